@@ -1,0 +1,210 @@
+"""The `Trajectories` container: demonstrations resampled onto a common time grid."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from demospace.errors import DataError
+
+DEFAULT_STEPS = 200
+
+
+def _fail(where: str, problem: str, fix: str) -> DataError:
+    return DataError(f"{where}: {problem}. {fix}")
+
+
+def resample(values: np.ndarray, timestamps: np.ndarray, n_steps: int = DEFAULT_STEPS) -> np.ndarray:
+    """Linearly interpolate one recording (T_i, D) sampled at `timestamps` onto
+    `n_steps` equally spaced times from its first to its last timestamp."""
+    t = np.asarray(timestamps, dtype=np.float64)
+    grid = np.linspace(t[0], t[-1], n_steps)
+    v = np.asarray(values, dtype=np.float64)
+    out = np.empty((n_steps, v.shape[1]), dtype=np.float64)
+    for c in range(v.shape[1]):
+        out[:, c] = np.interp(grid, t, v[:, c])
+    return out
+
+
+def check_recording(values: Any, timestamps: Any | None, where: str, n_channels: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """Validate one recording and return it as float64 (T_i, D) with its timestamps."""
+    try:
+        v = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise _fail(where, f"values are not numeric ({exc})", "Store numbers only.") from None
+    if v.ndim == 1:
+        v = v[:, None]
+    if v.ndim != 2:
+        raise _fail(where, f"expected a (time, channels) array, got shape {v.shape}",
+                    "Store one 2-D array per demonstration.")
+    if n_channels is not None and v.shape[1] != n_channels:
+        raise _fail(where, f"has {v.shape[1]} channels but earlier demonstrations have {n_channels}",
+                    "Every demonstration must record the same channels.")
+    if v.shape[0] < 2:
+        raise _fail(where, f"has {v.shape[0]} sample(s); at least 2 are needed to interpolate",
+                    "Remove this demonstration or record it for longer.")
+    bad = ~np.isfinite(v)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise _fail(where, f"contains NaN or inf (first at sample {row}, channel {col})",
+                    "Interpolate or drop the missing samples before loading.")
+    if timestamps is None:
+        t = np.linspace(0.0, 1.0, v.shape[0])
+    else:
+        t = np.asarray(timestamps, dtype=np.float64).reshape(-1)
+        if t.shape[0] != v.shape[0]:
+            raise _fail(where, f"has {t.shape[0]} timestamps for {v.shape[0]} samples",
+                        "Give exactly one timestamp per sample.")
+        if not np.isfinite(t).all():
+            raise _fail(where, "timestamps contain NaN or inf", "Fix the time column.")
+        steps = np.diff(t)
+        if (steps <= 0).any():
+            i = int(np.argmax(steps <= 0))
+            raise _fail(where, f"timestamps are not strictly increasing (sample {i + 1}: "
+                        f"{t[i + 1]!r} after {t[i]!r})",
+                        "Sort the samples by time and drop duplicated timestamps.")
+    return v, t
+
+
+@dataclass(frozen=True)
+class Trajectories:
+    """N demonstrations on a common grid of T equally spaced times in [0, 1].
+
+    values: (N, T, D) float32; channels: D names; labels: optional N strings
+    (recording ids or classes); timestamps: the original, ragged timestamps of
+    each recording (None when the source had none); meta: facts about the
+    source, e.g. a normalisation already applied by the file.
+    """
+
+    values: np.ndarray
+    channels: tuple[str, ...]
+    labels: tuple[str, ...] | None = None
+    timestamps: tuple[np.ndarray, ...] | None = None
+    source: str = ""
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.values, dtype=np.float32)
+        where = self.source or "trajectories"
+        if v.ndim != 3:
+            raise _fail(where, f"values must be (N, T, D), got shape {v.shape}", "Reshape the array.")
+        if v.shape[0] == 0:
+            raise _fail(where, "the dataset is empty", "Provide at least one demonstration.")
+        if v.shape[1] < 2:
+            raise _fail(where, f"{v.shape[1]} timestep(s) per demonstration", "Use at least 2.")
+        if not np.isfinite(v).all():
+            raise _fail(where, "values contain NaN or inf", "Clean the data before loading.")
+        object.__setattr__(self, "values", v)
+        channels = tuple(str(c) for c in self.channels)
+        if len(channels) != v.shape[2]:
+            raise _fail(where, f"{len(channels)} channel names for {v.shape[2]} channels",
+                        "Give one name per channel.")
+        if len(set(channels)) != len(channels):
+            raise _fail(where, f"duplicate channel names {channels}", "Make channel names unique.")
+        object.__setattr__(self, "channels", channels)
+        if self.labels is not None:
+            labels = tuple(str(x) for x in self.labels)
+            if len(labels) != v.shape[0]:
+                raise _fail(where, f"{len(labels)} labels for {v.shape[0]} demonstrations",
+                            "Give one label per demonstration.")
+            object.__setattr__(self, "labels", labels)
+        if self.timestamps is not None:
+            ts = tuple(np.asarray(t, dtype=np.float64) for t in self.timestamps)
+            if len(ts) != v.shape[0]:
+                raise _fail(where, f"{len(ts)} timestamp arrays for {v.shape[0]} demonstrations",
+                            "Give one timestamp array per demonstration.")
+            object.__setattr__(self, "timestamps", ts)
+
+    @classmethod
+    def from_recordings(
+        cls,
+        recordings: Sequence[Any],
+        channels: Sequence[str] | None = None,
+        timestamps: Sequence[Any] | None = None,
+        labels: Sequence[str] | None = None,
+        n_steps: int = DEFAULT_STEPS,
+        source: str = "",
+        meta: dict[str, Any] | None = None,
+    ) -> Trajectories:
+        """Validate ragged recordings (each (T_i, D)) and resample them to `n_steps`
+        equally spaced times by linear interpolation in time."""
+        where = source or "recordings"
+        if n_steps < 2:
+            raise _fail(where, f"n_steps={n_steps}", "Resample to at least 2 timesteps.")
+        if len(recordings) == 0:
+            raise _fail(where, "the dataset is empty (no demonstrations)",
+                        "Check the path and the keys you asked for.")
+        if timestamps is not None and len(timestamps) != len(recordings):
+            raise _fail(where, f"{len(timestamps)} timestamp arrays for {len(recordings)} recordings",
+                        "Give one timestamp array per recording.")
+        names = [str(x) for x in labels] if labels is not None else None
+        out, kept_t, n_channels = [], [], None
+        for i, rec in enumerate(recordings):
+            tag = f"{where}, demonstration {i}" + (f" ({names[i]})" if names else "")
+            v, t = check_recording(rec, None if timestamps is None else timestamps[i], tag, n_channels)
+            n_channels = v.shape[1]
+            out.append(resample(v, t, n_steps))
+            kept_t.append(t)
+        if channels is None:
+            channels = [f"c{j}" for j in range(n_channels)]
+        return cls(np.stack(out), tuple(channels), labels=None if names is None else tuple(names),
+                   timestamps=tuple(kept_t) if timestamps is not None else None,
+                   source=source, meta=dict(meta or {}))
+
+    # --- shape -----------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return int(self.values.shape[0])
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.values.shape[1])
+
+    @property
+    def n_channels(self) -> int:
+        return int(self.values.shape[2])
+
+    @property
+    def times(self) -> np.ndarray:
+        """The common normalised time grid, (T,) in [0, 1]."""
+        return np.linspace(0.0, 1.0, self.n_steps, dtype=np.float32)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def subset(self, index: Sequence[int] | np.ndarray) -> Trajectories:
+        """The demonstrations at `index`, keeping names, labels and timestamps."""
+        idx = np.asarray(index, dtype=np.int64).reshape(-1)
+        return Trajectories(
+            self.values[idx], self.channels,
+            labels=None if self.labels is None else tuple(self.labels[i] for i in idx),
+            timestamps=None if self.timestamps is None else tuple(self.timestamps[i] for i in idx),
+            source=self.source, meta=dict(self.meta),
+        )
+
+    def with_values(self, values: np.ndarray) -> Trajectories:
+        """The same demonstrations with new values of the same shape (e.g. normalised)."""
+        return Trajectories(values, self.channels, self.labels, self.timestamps, self.source,
+                            dict(self.meta))
+
+    def split(self, val_fraction: float = 0.25, seed: int = 0) -> tuple[Trajectories, Trajectories]:
+        """Seeded random train/validation split (a permutation from `numpy.random.default_rng(seed)`).
+
+        The first `round(N * (1 - val_fraction))` demonstrations of the permutation
+        train, the rest validate; 240 fork demonstrations give 180 / 60.
+        """
+        if not 0.0 < val_fraction < 1.0:
+            raise DataError(f"val_fraction={val_fraction} must lie strictly between 0 and 1.")
+        n_train = int(round(self.n * (1.0 - val_fraction)))
+        if n_train < 1 or n_train >= self.n:
+            raise DataError(f"{self.source or 'dataset'}: {self.n} demonstrations cannot be split "
+                            f"with val_fraction={val_fraction}; use more data or another fraction.")
+        perm = np.random.default_rng(seed).permutation(self.n)
+        return self.subset(np.sort(perm[:n_train])), self.subset(np.sort(perm[n_train:]))
+
+    def __repr__(self) -> str:
+        return (f"Trajectories(n={self.n}, steps={self.n_steps}, channels={list(self.channels)}, "
+                f"source={self.source!r})")
