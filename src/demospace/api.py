@@ -1,0 +1,33 @@
+"""Python entry points that mirror the CLI: `train` and `evaluate`."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from demospace.data import Trajectories, load
+from demospace.evaluate import evaluate_trained
+from demospace.trained import TrainedModel, load_model
+from demospace.train.run import RunConfig, load_run_config, parse_run_config, train_run
+
+
+def train(config: RunConfig | Mapping[str, Any] | str | Path, resume: bool = False,
+          out: str | Path | None = None, overrides: tuple[str, ...] = ()) -> Path:
+    """Train from a RunConfig, a config mapping, or a YAML/JSON path; return the model folder."""
+    if isinstance(config, RunConfig):
+        run = config
+    elif isinstance(config, Mapping):
+        run = parse_run_config(config)
+    else:
+        run = load_run_config(config, overrides)
+    return train_run(run, resume=resume, out=out)
+
+
+def evaluate(model: TrainedModel | str | Path, data: Trajectories | str | Path,
+             step_pattern: str = "symmetric1", **load_options: Any) -> dict[str, Any]:
+    """A-RMSE (normalised units) and rate of `model` on `data` (physical units)."""
+    trained = model if isinstance(model, TrainedModel) else load_model(model)
+    traj = data if isinstance(data, Trajectories) else load(
+        data, n_steps=trained.n_steps, **load_options)
+    return evaluate_trained(trained, {"data": traj}, step_pattern)

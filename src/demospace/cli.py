@@ -1,0 +1,274 @@
+"""The `demospace` command line: thin wrappers that parse, call the API and print."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from demospace.errors import DemospaceError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Learn latent spaces of demonstrated trajectories and sample new ones.")
+
+
+@contextlib.contextmanager
+def _user_errors() -> Iterator[None]:
+    """Print user errors as one readable line (no traceback) and exit with code 2."""
+    try:
+        yield
+    except DemospaceError as exc:
+        typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
+        raise typer.Exit(2) from None
+
+
+def _echo_json(obj: Any) -> None:
+    typer.echo(json.dumps(obj, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+@app.command()
+def train(
+    config: Annotated[Path, typer.Argument(help="YAML/JSON run config (data, model, train, out).")],
+    out: Annotated[Path | None, typer.Option(help="Model folder (overrides `out`).")] = None,
+    resume: Annotated[bool, typer.Option(help="Continue from the folder's last checkpoint.")] = False,
+    steps: Annotated[int | None, typer.Option(help="Override train.steps.")] = None,
+    epochs: Annotated[int | None, typer.Option(help="Override train.epochs.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Override train.seed.")] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="Override any key: --set model.beta=0.1")] = None,
+) -> None:
+    """Train a model from a config file; writes a model folder."""
+    from demospace.api import train as api_train
+
+    overrides = list(set_ or [])
+    for key, val in (("train.steps", steps), ("train.epochs", epochs), ("train.seed", seed)):
+        if val is not None:
+            overrides.append(f"{key}={val}")
+    with _user_errors():
+        folder = api_train(config, resume=resume, out=out, overrides=tuple(overrides))
+        metrics = json.loads((folder / "metrics.json").read_text())
+        typer.echo(f"model folder: {folder}")
+        _print_scores(metrics)
+
+
+def _print_scores(metrics: dict[str, Any]) -> None:
+    rows = metrics.get("splits", {})
+    head = f"{'split':<8}{'n':>6}{'A-RMSE':>10}{'RMSE':>10}{'rate bits':>11}{'KL nats':>10}{'log2 KL':>9}"
+    typer.echo(head)
+    for name, r in rows.items():
+        def f(k: str, w: int, r: dict = r) -> str:
+            return f"{r[k]:>{w}.4f}" if k in r else f"{'n/a':>{w}}"
+        typer.echo(f"{name:<8}{r['n']:>6}{f('armse', 10)}{f('rmse', 10)}{f('rate_bits', 11)}"
+                   f"{f('kl_nats', 10)}{f('log2_kl_nats', 9)}")
+    typer.echo("(A-RMSE/RMSE in the model's normalised units; rate in true bits = KL/ln 2; "
+               "log2 KL is what the dissertation's Table 3.1 'Rate' column shows)")
+
+
+@app.command()
+def evaluate(
+    model: Annotated[Path, typer.Argument(help="Model folder.")],
+    data: Annotated[str, typer.Argument(help="Data file, folder or lasa:<Shape>.")],
+    key: Annotated[str | None, typer.Option(help="Array key for .npz files (e.g. test).")] = None,
+    format: Annotated[str | None, typer.Option(help="Loader name when not auto-detected.")] = None,  # noqa: A002
+    units: Annotated[str, typer.Option(help="auto | physical | normalized (already in the model's units).")] = "auto",
+    step_pattern: Annotated[str, typer.Option(help="DTW step pattern: symmetric1 | symmetric2.")] = "symmetric1",
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the scores here.")] = None,
+) -> None:
+    """A-RMSE and rate of MODEL on DATA (train/validation splits when DATA is the training set)."""
+    from demospace.evaluate import evaluate_trained
+    from demospace.train.run import DataConfig, split_data
+    from demospace.trained import load_model
+
+    with _user_errors():
+        if units not in ("auto", "physical", "normalized"):
+            raise DemospaceError(f"--units {units!r}: use auto, physical or normalized.")
+        trained = load_model(model)
+        traj, splits = _load_for_model(trained, data, key, format, units)
+        dcfg = trained.config.get("data", {})
+        same = (str(data) == str(dcfg.get("source")) and (key is None or key == dcfg.get(
+            "options", {}).get("key", key)) and dcfg.get("val_fraction", 0) > 0)
+        if same and splits is None:
+            tr, va = split_data(DataConfig(source=str(data), val_fraction=dcfg["val_fraction"],
+                                           split_seed=dcfg.get("split_seed", 0)), traj)
+            splits = {"train": tr, "val": va}
+        if splits is None:
+            splits = {"data": traj}
+        result = evaluate_trained(trained, splits, step_pattern)
+        result.update({"model": str(model), "data": str(data)})
+        _print_scores(result)
+        typer.echo(json.dumps(result))
+        if json_out is not None:
+            json_out.write_text(json.dumps(result, indent=2))
+
+
+def _load_for_model(trained: Any, data: str, key: str | None, fmt: str | None,
+                    units: str) -> tuple[Any, dict[str, Any] | None]:
+    """Load DATA for `trained`; returns the trajectories, or splits of tensors
+    already in normalised units when the file holds values in the model's units."""
+    from demospace.data import load
+
+    options = {"key": key} if key is not None else {}
+    traj = load(data, format=fmt, n_steps=trained.n_steps, **options)
+    trained_on_normalized_file = trained.config.get("data", {}).get("file_normalization") is not None
+    has_stats = traj.meta.get("file_normalization") is not None
+    assume_normalized = units == "auto" and not has_stats and trained_on_normalized_file
+    if units == "normalized" or assume_normalized:
+        import torch
+
+        if assume_normalized:
+            typer.secho(f"note: {data} stores no normalisation; its values are taken to be in the "
+                        "model's normalised units, like its training file (--units physical to "
+                        "override).", err=True, fg=typer.colors.YELLOW)
+        raw = trained.normalizer.transform(traj.values) if has_stats else traj.values
+        return traj, {"data": torch.from_numpy(raw.astype("float32"))}
+    return traj, None
+
+
+def _parse_z(text: str, dim: int) -> list[float]:
+    try:
+        vals = [float(v) for v in text.replace(" ", ",").split(",") if v]
+    except ValueError:
+        raise DemospaceError(f"--z {text!r}: write the latent as {dim} comma-separated numbers, "
+                             f"e.g. --z {','.join(['0'] * dim)}.") from None
+    if len(vals) != dim:
+        raise DemospaceError(f"--z {text!r}: this model has {dim} latent dimensions; got "
+                             f"{len(vals)} values.")
+    return vals
+
+
+@app.command()
+def sample(
+    model: Annotated[Path, typer.Argument(help="Model folder.")],
+    z: Annotated[list[str] | None, typer.Option(help="Latent as comma-separated numbers; repeat for several.")] = None,
+    random: Annotated[int, typer.Option(help="Also draw this many latents from N(0, I).")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed for --random.")] = 0,
+    steps: Annotated[int | None, typer.Option(help="Timesteps to output (default: the model's).")] = None,
+    out: Annotated[Path, typer.Option(help="Output .csv or .npz.")] = Path("sample.csv"),
+) -> None:
+    """Decode latents into trajectories in physical units (CSV or NPZ)."""
+    import numpy as np
+
+    from demospace.trained import load_model
+
+    with _user_errors():
+        trained = load_model(model)
+        zs = [_parse_z(t, trained.latent_dim) for t in (z or [])]
+        if random:
+            zs += np.random.default_rng(seed).standard_normal((random, trained.latent_dim)).tolist()
+        if not zs:
+            zs = [[0.0] * trained.latent_dim]
+        if steps is not None and steps < 2:
+            raise DemospaceError(f"--steps {steps}: need at least 2 timesteps.")
+        times = np.linspace(0, 1, steps or trained.n_steps)
+        traj = trained.decode(np.asarray(zs), times)
+        if out.suffix == ".npz":
+            np.savez(out, trajectories=traj, times=times, z=np.asarray(zs),
+                     channels=np.asarray(trained.channels))
+        elif out.suffix == ".csv":
+            with out.open("w") as f:
+                f.write(",".join(["sample", "time", *trained.channels,
+                                  *[f"z{i + 1}" for i in range(trained.latent_dim)]]) + "\n")
+                for k, row in enumerate(traj):
+                    zt = ",".join(f"{v:.6g}" for v in zs[k])
+                    for t, vals in zip(times, row, strict=True):
+                        f.write(f"{k},{t:.6f}," + ",".join(f"{v:.8g}" for v in vals) + f",{zt}\n")
+        else:
+            raise DemospaceError(f"--out {out}: use a .csv or .npz file name.")
+        typer.echo(f"wrote {len(zs)} trajectories x {len(times)} steps to {out}")
+
+
+@app.command("sweep-latent")
+def sweep_latent(
+    model: Annotated[Path, typer.Argument(help="Model folder.")],
+    out: Annotated[Path | None, typer.Option(help="PNG path (default MODEL/latent_sweeps.png).")] = None,
+    values: Annotated[int, typer.Option(help="Values per latent.")] = 7,
+    sigma: Annotated[float, typer.Option(help="Sweep ± this many std of the training latents.")] = 2.0,
+) -> None:
+    """PNG grid of latent sweeps: one row per latent dimension."""
+    from demospace.trained import load_model
+    from demospace.viz import plot_latent_sweeps
+
+    with _user_errors():
+        if values < 2 or sigma <= 0:
+            raise DemospaceError("--values must be >= 2 and --sigma > 0.")
+        trained = load_model(model)
+        path = plot_latent_sweeps(trained, out or Path(model) / "latent_sweeps.png", values, sigma)
+        typer.echo(f"wrote {path}")
+
+
+@app.command()
+def info(
+    model: Annotated[Path, typer.Argument(help="Model folder.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """What a model folder holds: family, latent size, data, training, scores."""
+    from demospace.train import checkpoint as ckpt
+    from demospace.trained import load_model
+
+    with _user_errors():
+        trained = load_model(model)
+        facts = trained.info()
+        mpath = Path(model) / ckpt.METRICS
+        facts["metrics"] = ckpt.read_json(mpath, "metrics") if mpath.exists() else None
+        if as_json:
+            _echo_json(facts)
+            return
+        d = facts["data"] or {}
+        typer.echo(f"{facts['family']}  latent_dim={facts['latent_dim']}  "
+                   f"parameters={facts['parameters']:,}")
+        typer.echo(f"data: {d.get('source')}  ({d.get('n_demonstrations')} demonstrations, "
+                   f"{facts['n_steps']} steps, channels {', '.join(facts['channels'])})")
+        tr = (facts["metrics"] or {}).get("training", {})
+        if tr:
+            typer.echo(f"training: {tr.get('steps')} steps, {tr.get('status')}, "
+                       f"{tr.get('seconds', 0):.1f} s")
+        if facts["metrics"]:
+            _print_scores(facts["metrics"])
+
+
+@app.command()
+def report(
+    model: Annotated[Path, typer.Argument(help="Model folder.")],
+    out: Annotated[Path, typer.Option(help="Report folder.")] = Path("report"),
+) -> None:
+    """Write a report folder: metrics JSON, latent sweeps, reconstructions, an HTML page."""
+    from demospace.report import write_report
+
+    with _user_errors():
+        page = write_report(model, out)
+        typer.echo(f"report: {page}")
+
+
+@app.command()
+def data(
+    source: Annotated[str, typer.Argument(help="Data file, folder or lasa:<Shape>.")],
+    key: Annotated[str | None, typer.Option(help="Array key for .npz files.")] = None,
+    format: Annotated[str | None, typer.Option(help="Loader name when not auto-detected.")] = None,  # noqa: A002
+    steps: Annotated[int, typer.Option(help="Resample to this many timesteps.")] = 200,
+) -> None:
+    """Load a dataset and describe it: size, channels and their normalisation roles."""
+    from demospace.data import infer_roles, load
+
+    with _user_errors():
+        traj = load(source, format=format, n_steps=steps, **({"key": key} if key else {}))
+        roles = infer_roles(traj.channels)
+        typer.echo(f"{traj.n} demonstrations x {traj.n_steps} steps x {traj.n_channels} channels")
+        for c, r in zip(traj.channels, roles, strict=True):
+            j = traj.channels.index(c)
+            v = traj.values[:, :, j]
+            typer.echo(f"  {c:<24} {r:<11} min {v.min():10.4g}  max {v.max():10.4g}")
+        if traj.meta.get("file_normalization"):
+            typer.echo("  (the file stores a normalisation; values shown in physical units)")
+
+
+def main() -> None:
+    """Console entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,67 @@
+"""The dissertation's measures for a model on trajectory sets: A-RMSE and rate."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from demospace.data import Trajectories
+from demospace.metrics import aligned_rmse, rate
+from demospace.models.base import LatentModel
+
+
+@torch.no_grad()
+def score_model(model: LatentModel, x: torch.Tensor, step_pattern: str = "symmetric1",
+                batch_size: int = 512) -> dict[str, Any]:
+    """A-RMSE and plain RMSE of the noiseless reconstruction (decode of the encoder
+    mean) and the rate, all in normalised units, for normalised trajectories x."""
+    was_training = model.training
+    model.eval()
+    mus, logvars, recons = [], [], []
+    for i in range(0, len(x), batch_size):
+        mu, logvar = model.encode(x[i:i + batch_size])
+        mus.append(mu)
+        logvars.append(logvar)
+        recons.append(model.decode(mu))
+    model.train(was_training)
+    recon = torch.cat(recons).numpy()
+    xn = x.numpy()
+    out: dict[str, Any] = {
+        "n": int(len(x)),
+        "armse": float(aligned_rmse(xn, recon, step_pattern=step_pattern)),
+        "rmse": float(np.sqrt(np.mean(np.sum((xn - recon) ** 2, axis=-1)))),
+    }
+    if logvars[0] is not None:
+        r = rate(torch.cat(mus).numpy(), torch.cat(logvars).numpy())
+        out.update({k: float(v) for k, v in r.items()})
+    return out
+
+
+def evaluate_trained(trained: Any, splits: Mapping[str, Trajectories | torch.Tensor],
+                     step_pattern: str = "symmetric1") -> dict[str, Any]:
+    """Scores per named split. Trajectories are physical units; tensors are taken
+    as already normalised."""
+    out = {}
+    for name, data in splits.items():
+        x = data if torch.is_tensor(data) else trained.normalize(data)
+        out[name] = score_model(trained.model, x, step_pattern)
+    return {"units": "normalized", "step_pattern": step_pattern, "splits": out}
+
+
+def evaluate_folder_model(folder: str | Path, splits: Mapping[str, Trajectories | torch.Tensor],
+                          step_pattern: str = "symmetric1") -> dict[str, Any]:
+    from demospace.trained import load_model
+
+    return evaluate_trained(load_model(folder), splits, step_pattern)
+
+
+def latent_stats(trained: Any, data: Trajectories) -> dict[str, list[float]]:
+    """Mean, std, min and max per latent of the encoder means of `data` (the
+    default sweep range and, later, the candidate latent box)."""
+    mu, _ = trained.encode(data)
+    return {"mean": mu.mean(0).tolist(), "std": mu.std(0).tolist(),
+            "min": mu.min(0).tolist(), "max": mu.max(0).tolist()}

@@ -1,0 +1,102 @@
+"""The `LatentModel` interface every model family implements.
+
+All tensors are in normalised units (see `demospace.data.Normalizer`); a model
+never sees physical units. Trajectories are (B, T, D), latents (B, latent_dim),
+times are normalised to [0, 1].
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+from torch import nn
+
+from demospace.config import require
+from demospace.data.augment import interp
+
+
+@dataclass
+class ModelConfig:
+    """Fields every model has; `n_steps` / `n_channels` are filled from the data."""
+
+    latent_dim: int = 3
+    n_steps: int = 200
+    n_channels: int = 0
+
+    def check(self) -> None:
+        require(self.latent_dim >= 1, "latent_dim", f"must be >= 1, got {self.latent_dim}.")
+        require(self.n_steps >= 2, "n_steps", f"must be >= 2, got {self.n_steps}.")
+        require(self.n_channels >= 0, "n_channels", f"must be >= 0, got {self.n_channels}.")
+
+
+class LatentModel(nn.Module, ABC):
+    """encode(x) -> (mu, logvar); decode(z, t) -> trajectory; loss(batch) -> dict."""
+
+    family: ClassVar[str]
+    config_class: ClassVar[type[ModelConfig]]
+    #: trained by gradient steps (False: fitted in closed form by `fit`)
+    trainable: ClassVar[bool] = True
+    #: names of loss weights the trainer may anneal (e.g. "beta")
+    annealable: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.config = config
+
+    @property
+    def latent_dim(self) -> int:
+        return self.config.latent_dim
+
+    @abstractmethod
+    def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Latent mean and log-variance (None for deterministic models) of (B, T, D)."""
+
+    @abstractmethod
+    def decode(self, z: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
+        """Trajectories (B, len(t), D) at normalised times t (default: the training grid)."""
+
+    @abstractmethod
+    def loss(self, batch: Mapping[str, torch.Tensor],
+             weights: Mapping[str, float] | None = None) -> dict[str, torch.Tensor]:
+        """Named scalar loss terms plus "loss", the total to minimise.
+
+        `weights` overrides configured weights (the trainer passes annealed values).
+        """
+
+    def fit(self, x: torch.Tensor) -> None:
+        """Closed-form fit for non-trainable models."""
+        raise NotImplementedError(f"{self.family} is trained by gradient steps, not fit().")
+
+    def reconstruct(self, x: torch.Tensor) -> torch.Tensor:
+        """Decode the encoder mean (the noiseless reconstruction used for metrics)."""
+        return self.decode(self.encode(x)[0])
+
+    def weight(self, name: str, weights: Mapping[str, float] | None) -> float:
+        if weights is not None and name in weights:
+            return float(weights[name])
+        return float(getattr(self.config, name))
+
+    def extra_state(self) -> dict[str, Any]:
+        """JSON-ready state beyond the weights (none by default)."""
+        return {}
+
+
+def grid(n_steps: int) -> torch.Tensor:
+    """The training grid of `n_steps` equally spaced normalised times."""
+    return torch.linspace(0.0, 1.0, n_steps)
+
+
+def at_times(y: torch.Tensor, t: torch.Tensor | None) -> torch.Tensor:
+    """Linearly interpolate grid outputs (B, T, D) to times t (len M, or (B, M)),
+    for decoders that produce a fixed grid."""
+    if t is None:
+        return y
+    b, n, _ = y.shape
+    t = torch.as_tensor(t, dtype=y.dtype)
+    t = t.expand(b, -1) if t.dim() == 1 else t
+    src = grid(n).to(y.dtype).expand(b, n)
+    return interp(t.clamp(0, 1), src, y)

@@ -1,0 +1,86 @@
+"""1-D convolutional encoder and upsampling decoder of dissertation Table A.1."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from demospace.errors import ConfigError
+
+
+def conv_out_length(length: int, strides: Sequence[int], kernel: int = 3) -> int:
+    """Length after unpadded convolutions with the given strides."""
+    for s in strides:
+        length = (length - kernel) // s + 1
+        if length < 1:
+            raise ConfigError(f"trajectories of this length are too short for conv strides "
+                              f"{list(strides)} with kernel {kernel}; use more timesteps.")
+    return length
+
+
+class ConvEncoder(nn.Module):
+    """Unpadded conv1d stack over time, flattened into two linear heads (mu, logvar).
+
+    Input (B, T, D) in channels-last trajectory layout.
+    """
+
+    def __init__(self, n_steps: int, n_channels: int, latent_dim: int, channels: Sequence[int],
+                 strides: Sequence[int], kernel: int = 3, activation: type[nn.Module] = nn.ReLU):
+        super().__init__()
+        if len(channels) != len(strides):
+            raise ConfigError(f"encoder channels {list(channels)} and strides {list(strides)} "
+                              "need the same length.")
+        layers: list[nn.Module] = []
+        c_in = n_channels
+        for c, s in zip(channels, strides, strict=True):
+            layers += [nn.Conv1d(c_in, c, kernel, stride=s), activation()]
+            c_in = c
+        self.convs = nn.Sequential(*layers)
+        self.out_length = conv_out_length(n_steps, strides, kernel)
+        flat = c_in * self.out_length
+        self.mu = nn.Linear(flat, latent_dim)
+        self.logvar = nn.Linear(flat, latent_dim)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.convs(x.transpose(1, 2)).flatten(1)
+        return self.mu(h), self.logvar(h)
+
+
+class UpsampleConvDecoder(nn.Module):
+    """Linear layer to (channels, T / 2^k), then k blocks of x2 nearest-neighbour
+    upsampling + 'same' conv (the reference's stride-free upsampling).
+
+    Output (B, T, n_channels).
+    """
+
+    def __init__(self, n_steps: int, n_channels: int, latent_dim: int, fc: int = 800,
+                 start_channels: int = 32, channels: Sequence[int] = (20, 20), kernel: int = 3,
+                 activation: type[nn.Module] = nn.ReLU):
+        super().__init__()
+        k = len(channels) + 1
+        if n_steps % (2 ** k) or fc % start_channels:
+            raise ConfigError(f"the upsampling decoder needs n_steps divisible by {2 ** k} and fc "
+                              f"divisible by {start_channels}; got n_steps={n_steps}, fc={fc}.")
+        self.start_channels = start_channels
+        self.start_length = fc // start_channels
+        if self.start_length * 2 ** k != n_steps:
+            raise ConfigError(f"decoder fc={fc} gives {self.start_length} x {start_channels}, "
+                              f"which upsamples to {self.start_length * 2 ** k} steps, not "
+                              f"{n_steps}; set fc = {start_channels * n_steps // 2 ** k}.")
+        self.fc = nn.Sequential(nn.Linear(latent_dim, fc), activation())
+        layers: list[nn.Module] = []
+        c_in = start_channels
+        outs = [*channels, n_channels]
+        for i, c in enumerate(outs):
+            layers += [nn.Upsample(scale_factor=2, mode="nearest"),
+                       nn.Conv1d(c_in, c, kernel, padding="same")]
+            if i < len(outs) - 1:
+                layers.append(activation())
+            c_in = c
+        self.convs = nn.Sequential(*layers)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        h = self.fc(z).view(z.shape[0], self.start_channels, self.start_length)
+        return self.convs(h).transpose(1, 2)

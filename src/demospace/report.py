@@ -1,0 +1,94 @@
+"""A report folder for a trained model: metrics JSON, pictures and an HTML page linking them."""
+
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+from typing import Any
+
+from demospace.data import Trajectories
+from demospace.train import checkpoint as ckpt
+from demospace.train.sinks import read_log
+
+
+def _plot_curve(folder: Path, out: Path) -> Path | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    log = folder / ckpt.LOG
+    if not log.exists():
+        return None
+    recs = read_log(log)
+    if not recs:
+        return None
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+    steps = [r["step"] for r in recs]
+    ax[0].plot(steps, [r["loss"] for r in recs], lw=0.8)
+    ax[0].set_yscale("log")
+    ax[0].set_xlabel("step")
+    ax[0].set_title("training loss")
+    val = [(r["step"], r["val_armse"]) for r in recs if "val_armse" in r]
+    if val:
+        ax[1].plot(*zip(*val, strict=True), "o-", ms=3)
+        ax[1].set_title("validation A-RMSE")
+        ax[1].set_xlabel("step")
+    else:
+        ax[1].axis("off")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def write_report(model_folder: str | Path, out: str | Path,
+                 data: Trajectories | None = None) -> Path:
+    """Write metrics.json, latent_sweeps.png, reconstructions.png, training.png and
+    index.html into `out`; returns the HTML path."""
+    from demospace.train.run import DataConfig, load_data, split_data
+    from demospace.trained import load_model
+    from demospace.viz import plot_latent_sweeps, plot_reconstructions
+
+    folder, out = Path(model_folder), Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    trained = load_model(folder)
+    metrics: dict[str, Any] = ckpt.read_json(folder / ckpt.METRICS, "metrics") if (
+        folder / ckpt.METRICS).exists() else {}
+    ckpt.atomic_write_json(out / "metrics.json", metrics)
+    pictures = [("Latent sweeps", plot_latent_sweeps(trained, out / "latent_sweeps.png"))]
+    if data is None:
+        dcfg = trained.config["data"]
+        known = {k: dcfg[k] for k in ("source", "format", "options", "n_steps", "val_fraction",
+                                      "split_seed") if k in dcfg}
+        full = load_data(DataConfig(**known))
+        _, val = split_data(DataConfig(**known), full)
+        data = val if val is not None else full
+    pictures.append(("Validation reconstructions",
+                     plot_reconstructions(trained, data, out / "reconstructions.png")))
+    curve = _plot_curve(folder, out / "training.png")
+    if curve is not None:
+        pictures.append(("Training", curve))
+    rows = "".join(
+        f"<tr><td>{html.escape(k)}</td><td>{v['n']}</td><td>{v['armse']:.4f}</td>"
+        f"<td>{v['rmse']:.4f}</td><td>{v.get('rate_bits', float('nan')):.3f}</td>"
+        f"<td>{v.get('kl_nats', float('nan')):.3f}</td></tr>"
+        for k, v in metrics.get("splits", {}).items())
+    figs = "".join(f"<h2>{html.escape(t)}</h2><img src='{p.name}' alt='{html.escape(t)}'>"
+                   for t, p in pictures)
+    info = trained.info()
+    page = f"""<!doctype html><html><head><meta charset="utf-8">
+<title>demospace report: {html.escape(info['family'])}</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}img{{max-width:100%}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:4px 10px}}</style></head>
+<body><h1>{html.escape(info['family'])} on {html.escape(str(info['data'].get('source')))}</h1>
+<p>latent dimension {info['latent_dim']}, {info['parameters']:,} parameters, channels
+{html.escape(', '.join(info['channels']))}. Model folder: <code>{html.escape(str(folder))}</code>.</p>
+<table><tr><th>split</th><th>n</th><th>A-RMSE</th><th>RMSE</th><th>rate (bits)</th>
+<th>KL (nats)</th></tr>{rows}</table>
+<p>A-RMSE and RMSE in the model's normalised units. <a href="metrics.json">metrics.json</a></p>
+{figs}
+<pre>{html.escape(json.dumps(metrics.get('training', {}), indent=2))}</pre></body></html>"""
+    (out / "index.html").write_text(page)
+    return out / "index.html"

@@ -1,0 +1,204 @@
+"""Model-folder I/O: JSON + safetensors only, written atomically, never pickle.
+
+A model folder holds
+  config.json          what was trained, on what, how (format marker + versions)
+  weights.safetensors  the model's weights (latest checkpoint or final)
+  normalizer.json      the data normalisation (physical <-> normalised units)
+  metrics.json         evaluation results, when evaluated
+  log.jsonl            one line of loss terms per step
+  checkpoint/          optimiser state + RNG + step, for resuming
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from demospace.errors import CheckpointError
+
+FORMAT = "demospace-model"
+FORMAT_VERSION = 1
+CONFIG, WEIGHTS, NORMALIZER, METRICS, LOG = (
+    "config.json", "weights.safetensors", "normalizer.json", "metrics.json", "log.jsonl")
+CHECKPOINT = "checkpoint"
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write via a temporary file in the same folder and `os.replace`, so a crash
+    leaves either the old file or the new one, never half of one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_json(path: Path, obj: Any) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, default=_json_default) + "\n").encode())
+
+
+def _json_default(o: Any) -> Any:
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def save_tensors(path: Path, tensors: Mapping[str, torch.Tensor], meta: Mapping[str, str] | None = None) -> None:
+    """safetensors file written atomically (contiguous CPU copies)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, tmp,
+                  metadata=dict(meta or {}))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_tensors(path: Path) -> dict[str, torch.Tensor]:
+    """Load a safetensors file; a missing, truncated or foreign file is a CheckpointError."""
+    if not path.is_file():
+        raise CheckpointError(f"{path}: file is missing; is this a demospace model folder?")
+    try:
+        return load_file(str(path))
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{path}: cannot be read as safetensors ({exc}); the file is "
+                              "truncated or was not written by demospace. Retrain, or resume "
+                              "from an intact checkpoint.") from None
+
+
+def read_json(path: Path, what: str) -> dict[str, Any]:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: {what} is missing; is this a demospace model folder?")
+    try:
+        obj = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{path}: {what} is not valid JSON ({exc}); the file is truncated "
+                              "or not ours.") from None
+    if not isinstance(obj, dict):
+        raise CheckpointError(f"{path}: {what} is not a JSON object; not a demospace file.")
+    return obj
+
+
+def read_config(folder: Path) -> dict[str, Any]:
+    """config.json of a model folder, checked to be ours and of a known version."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise CheckpointError(f"{folder}: no such model folder. Train one with `demospace train`.")
+    cfg = read_json(folder / CONFIG, "config.json")
+    if cfg.get("format") != FORMAT:
+        raise CheckpointError(f"{folder / CONFIG}: not a demospace model config (no "
+                              f"\"format\": \"{FORMAT}\").")
+    if int(cfg.get("format_version", -1)) > FORMAT_VERSION:
+        raise CheckpointError(f"{folder}: written by a newer demospace (format version "
+                              f"{cfg.get('format_version')}); upgrade demospace to load it.")
+    for key in ("family", "model"):
+        if key not in cfg:
+            raise CheckpointError(f"{folder / CONFIG}: missing {key!r}.")
+    return cfg
+
+
+def optimizer_to_tensors(opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """Split an optimiser state dict into tensors (safetensors) and JSON-ready rest."""
+    sd = opt.state_dict()
+    tensors: dict[str, torch.Tensor] = {}
+    scalars: dict[str, dict[str, Any]] = {}
+    for pid, st in sd["state"].items():
+        for k, v in st.items():
+            if torch.is_tensor(v):
+                tensors[f"state.{pid}.{k}"] = v
+            else:
+                scalars.setdefault(str(pid), {})[k] = v
+    return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
+
+
+def optimizer_from_tensors(opt: torch.optim.Optimizer, tensors: Mapping[str, torch.Tensor],
+                           rest: Mapping[str, Any]) -> None:
+    state: dict[int, dict[str, Any]] = {}
+    for key, v in tensors.items():
+        if key.startswith("state."):
+            _, pid, name = key.split(".", 2)
+            state.setdefault(int(pid), {})[name] = v
+    for pid, sc in rest.get("scalars", {}).items():
+        state.setdefault(int(pid), {}).update(sc)
+    try:
+        opt.load_state_dict({"state": state, "param_groups": rest["param_groups"]})
+    except (KeyError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"optimiser state does not match this model ({exc}).") from None
+
+
+def save_checkpoint(folder: Path, model: torch.nn.Module, opt: torch.optim.Optimizer | None,
+                    state: Mapping[str, Any]) -> None:
+    """Write weights + optimiser + RNG + trainer state as one unit: into a fresh
+    temporary folder, then swapped in by renames."""
+    folder = Path(folder)
+    tmp = folder / f".{CHECKPOINT}.tmp"
+    old = folder / f".{CHECKPOINT}.old"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    save_tensors(tmp / WEIGHTS, model.state_dict())
+    extra: dict[str, Any] = {}
+    tensors = {"rng.torch": torch.get_rng_state()}
+    if opt is not None:
+        opt_t, extra = optimizer_to_tensors(opt)
+        tensors.update(opt_t)
+    save_tensors(tmp / "optimizer.safetensors", tensors)
+    atomic_write_json(tmp / "state.json", {**state, "optimizer": extra})
+    current = folder / CHECKPOINT
+    shutil.rmtree(old, ignore_errors=True)
+    if current.exists():
+        os.replace(current, old)
+    os.replace(tmp, current)
+    shutil.rmtree(old, ignore_errors=True)
+    save_tensors(folder / WEIGHTS, model.state_dict())
+
+
+def find_checkpoint(folder: Path) -> Path | None:
+    """The intact checkpoint folder, also after a crash in the middle of a swap."""
+    for name in (CHECKPOINT, f".{CHECKPOINT}.old"):
+        p = Path(folder) / name
+        if (p / "state.json").is_file():
+            return p
+    return None
+
+
+def load_checkpoint(ckpt: Path, model: torch.nn.Module, opt: torch.optim.Optimizer | None) -> dict[str, Any]:
+    """Restore weights, optimiser and RNG from `ckpt`; return the trainer state."""
+    state = read_json(ckpt / "state.json", "checkpoint state")
+    load_weights(model, ckpt / WEIGHTS)
+    tensors = load_tensors(ckpt / "optimizer.safetensors")
+    if opt is not None:
+        optimizer_from_tensors(opt, tensors, state.get("optimizer", {}))
+    if "rng.torch" in tensors:
+        torch.set_rng_state(tensors["rng.torch"])
+    return state
+
+
+def load_weights(model: torch.nn.Module, path: Path) -> None:
+    """Load safetensors weights into `model`, with a clear error on any mismatch."""
+    tensors = load_tensors(Path(path))
+    try:
+        model.load_state_dict(tensors, strict=True)
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0]
+        raise CheckpointError(f"{path}: weights do not match the model in config.json "
+                              f"({first}).") from None

@@ -1,0 +1,194 @@
+"""The training loop: Adam, annealing, logging, checkpoints, exact resume.
+
+Read top to bottom: batches are a deterministic function of (seed, step), all
+other randomness comes from torch's global RNG whose state is checkpointed, so
+a run killed at any moment and resumed from its last checkpoint ends with the
+same weights as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm.auto import tqdm
+
+from demospace.config import require
+from demospace.data.augment import timing_noise
+from demospace.errors import TrainingError
+from demospace.models.base import LatentModel
+from demospace.train import checkpoint as ckpt
+from demospace.train.schedules import annealed_weights
+from demospace.train.sinks import JsonlLog, TensorBoardLog
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation settings; defaults follow the dissertation (A.10.1)."""
+
+    epochs: int = 100
+    #: total optimiser steps; overrides `epochs` when set
+    steps: int | None = None
+    batch_size: int = 64
+    lr: float = 1e-4
+    seed: int = 0
+    #: loss weight name -> number of steps over which it rises linearly from 0
+    anneal: dict[str, int] = field(default_factory=dict)
+    grad_clip: float | None = None
+    #: eta of the A.9 timing-noise augmentation (0 = off)
+    timing_noise: float = 0.0
+    checkpoint_every: int = 500
+    log_every: int = 1
+    #: run the validation callback every this many steps (0 = only at the end)
+    eval_every: int = 0
+    #: torch intra-op threads (1 is fastest for these small models on a laptop CPU)
+    threads: int | None = 1
+    #: stop (and checkpoint) after this much wall time
+    max_minutes: float | None = None
+    tensorboard: bool = True
+    progress: bool = True
+
+    def check(self) -> None:
+        require(self.epochs >= 1, "epochs", f"must be >= 1, got {self.epochs}.")
+        require(self.steps is None or self.steps >= 1, "steps", f"must be >= 1, got {self.steps}.")
+        require(self.batch_size >= 1, "batch_size", f"must be >= 1, got {self.batch_size}.")
+        require(self.lr > 0 and math.isfinite(self.lr), "lr", f"must be > 0, got {self.lr}.")
+        require(self.grad_clip is None or self.grad_clip > 0, "grad_clip", "must be > 0 or null.")
+        require(self.timing_noise >= 0, "timing_noise", "must be >= 0.")
+        require(self.checkpoint_every >= 1, "checkpoint_every", "must be >= 1.")
+        require(self.log_every >= 1, "log_every", "must be >= 1.")
+        require(self.eval_every >= 0, "eval_every", "must be >= 0.")
+        require(self.threads is None or self.threads >= 1, "threads", "must be >= 1 or null.")
+        require(self.max_minutes is None or self.max_minutes > 0, "max_minutes", "must be > 0.")
+        for k, v in self.anneal.items():
+            require(v >= 0, f"anneal.{k}", f"must be a number of steps >= 0, got {v}.")
+
+
+def steps_per_epoch(n: int, batch_size: int) -> int:
+    return max(1, math.ceil(n / batch_size))
+
+
+def batch_indices(step: int, n: int, batch_size: int, seed: int) -> torch.Tensor:
+    """Indices of the batch at `step`: a fresh permutation per epoch, seeded by (seed, epoch)."""
+    spe = steps_per_epoch(n, batch_size)
+    epoch, j = divmod(step, spe)
+    g = torch.Generator().manual_seed(seed * 1_000_003 + epoch)
+    perm = torch.randperm(n, generator=g)
+    return perm[j * batch_size:(j + 1) * batch_size]
+
+
+class Trainer:
+    """Trains one `LatentModel` on normalised trajectories, writing into `folder`."""
+
+    def __init__(self, model: LatentModel, train_x: torch.Tensor, config: TrainConfig,
+                 folder: Path, evaluate: Callable[[LatentModel], dict[str, float]] | None = None,
+                 on_checkpoint: Callable[[], None] | None = None) -> None:
+        for name in config.anneal:
+            if name not in model.annealable:
+                raise TrainingError(f"train.anneal.{name}: {model.family} has no annealable weight "
+                                    f"{name!r}; annealable: {list(model.annealable) or 'none'}.")
+        self.model, self.x, self.cfg, self.folder = model, train_x, config, Path(folder)
+        self.evaluate, self.on_checkpoint = evaluate, on_checkpoint
+        self.total = config.steps or config.epochs * steps_per_epoch(len(train_x), config.batch_size)
+        self.opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+        self.targets = {k: float(getattr(model.config, k)) for k in config.anneal}
+
+    def _save(self, step: int, last_terms: dict[str, float], status: str) -> None:
+        ckpt.save_checkpoint(self.folder, self.model, self.opt,
+                             {"step": step, "total_steps": self.total, "status": status,
+                              "last_terms": last_terms})
+        if self.on_checkpoint is not None:
+            self.on_checkpoint()
+
+    def fit(self, resume: bool = False) -> dict[str, Any]:
+        """Train to `total` steps (or the time budget); return a summary dict."""
+        cfg = self.cfg
+        if cfg.threads is not None:
+            torch.set_num_threads(cfg.threads)
+        start = 0
+        found = ckpt.find_checkpoint(self.folder) if resume else None
+        if found is not None:
+            start = int(ckpt.load_checkpoint(found, self.model, self.opt)["step"])
+        else:
+            torch.manual_seed(cfg.seed)
+        log = JsonlLog(self.folder / ckpt.LOG, resume_step=start if found else None)
+        tb = TensorBoardLog(self.folder / "tensorboard", enabled=cfg.tensorboard)
+        t0, last, status = time.perf_counter(), {}, "finished"
+        bar = tqdm(total=self.total, initial=start, disable=not cfg.progress, unit="step",
+                   desc=f"train {self.model.family}", dynamic_ncols=True, mininterval=0.5)
+        self.model.train()
+        step = start
+        try:
+            while step < self.total:
+                if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
+                    status = "stopped: time budget"
+                    break
+                last = self._step(step)
+                step += 1
+                record = {"step": step, **last}
+                if self.evaluate is not None and cfg.eval_every and step % cfg.eval_every == 0:
+                    record.update(self._evaluate())
+                if step % cfg.log_every == 0 or step == self.total:
+                    log.write(record)
+                    tb.write(record)
+                bar.update(1)
+                if step % 10 == 0 or step == self.total:
+                    bar.set_postfix({k: f"{v:.4g}" for k, v in last.items() if k != "grad_norm"},
+                                    refresh=False)
+                if step % cfg.checkpoint_every == 0 and step < self.total:
+                    log.flush()
+                    self._save(step, last, "running")
+        except KeyboardInterrupt:
+            status = "interrupted"
+        finally:
+            bar.close()
+            log.close()
+            tb.close()
+        self._save(step, last, status)
+        self.model.eval()
+        summary = {"steps": step, "total_steps": self.total, "status": status,
+                   "seconds": time.perf_counter() - t0, "final_terms": last}
+        if status == "interrupted":
+            raise TrainingError(f"training interrupted at step {step}/{self.total}; checkpoint "
+                                f"saved in {self.folder}. Resume with --resume.")
+        return summary
+
+    def _evaluate(self) -> dict[str, float]:
+        self.model.eval()
+        with torch.no_grad():
+            out = self.evaluate(self.model)
+        self.model.train()
+        return out
+
+    def _step(self, step: int) -> dict[str, float]:
+        cfg = self.cfg
+        x = self.x[batch_indices(step, len(self.x), cfg.batch_size, cfg.seed)]
+        if cfg.timing_noise > 0:
+            x = timing_noise(x, cfg.timing_noise)
+        weights = annealed_weights(step, self.targets, cfg.anneal)
+        terms = self.model.loss({"x": x}, weights)
+        values = {k: float(v.detach()) for k, v in terms.items()}
+        for k, v in values.items():
+            if not math.isfinite(v):
+                found = ckpt.find_checkpoint(self.folder)
+                kept = (f"the last good checkpoint is kept in {found}" if found is not None
+                        else "no checkpoint was written yet")
+                raise TrainingError(f"loss term {k!r} is {v} at step {step + 1}; {kept}. Try a "
+                                    "lower learning rate (train.lr) or train.grad_clip.")
+        self.opt.zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(),
+                                              cfg.grad_clip if cfg.grad_clip else float("inf"))
+        if not torch.isfinite(norm):
+            raise TrainingError(f"the gradient is {float(norm)} at step {step + 1} (loss terms "
+                                f"{values}); weights were not updated. Try a lower train.lr or "
+                                "train.grad_clip.")
+        self.opt.step()
+        values["grad_norm"] = float(norm)
+        values.update({f"w_{k}": v for k, v in weights.items()})
+        return values

@@ -1,0 +1,131 @@
+"""`TrainedModel`: a model folder loaded for use, in physical units.
+
+This is the one place that joins a model with its normaliser; the CLI, the
+evaluation code, plots (and later the explorer, library and robot pipeline) all
+decode through it, so no consumer re-implements normalisation or decoding.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from demospace.data import Normalizer, Trajectories
+from demospace.errors import CheckpointError, DataError
+from demospace.models import build_model
+from demospace.models.base import LatentModel
+from demospace.train import checkpoint as ckpt
+
+
+class TrainedModel:
+    """A model, its normaliser and its config, loaded from a model folder."""
+
+    def __init__(self, model: LatentModel, normalizer: Normalizer, config: dict[str, Any],
+                 folder: Path | None = None) -> None:
+        self.model, self.normalizer, self.config, self.folder = model, normalizer, config, folder
+        self.model.eval()
+
+    @classmethod
+    def load(cls, folder: str | Path) -> TrainedModel:
+        """Load config.json, normalizer.json and weights.safetensors from `folder`."""
+        folder = Path(folder)
+        cfg = ckpt.read_config(folder)
+        try:
+            model = build_model(cfg["family"], cfg["model"], prefix=f"{folder / ckpt.CONFIG}: model")
+        except Exception as exc:  # config written by us but for an incompatible version
+            raise CheckpointError(f"{folder / ckpt.CONFIG}: cannot build the model ({exc}).") from None
+        ckpt.load_weights(model, folder / ckpt.WEIGHTS)
+        normalizer = Normalizer.load(folder / ckpt.NORMALIZER)
+        return cls(model, normalizer, cfg, folder)
+
+    # --- facts ---------------------------------------------------------------------
+    @property
+    def family(self) -> str:
+        return self.model.family
+
+    @property
+    def latent_dim(self) -> int:
+        return self.model.latent_dim
+
+    @property
+    def channels(self) -> list[str]:
+        return list(self.normalizer.channels_ or [])
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.model.config.n_steps)
+
+    # --- units -----------------------------------------------------------------------
+    def _values(self, data: Trajectories | np.ndarray) -> np.ndarray:
+        arr = data.values if isinstance(data, Trajectories) else np.asarray(data, dtype=np.float64)
+        if arr.ndim == 2:
+            arr = arr[None]
+        if arr.ndim != 3 or arr.shape[2] != len(self.channels):
+            raise DataError(f"trajectories must be (N, T, {len(self.channels)}) with channels "
+                            f"{self.channels}; got shape {arr.shape}.")
+        if isinstance(data, Trajectories) and list(data.channels) != self.channels and not all(
+                c.startswith("c") for c in data.channels):
+            raise DataError(f"data channels {list(data.channels)} differ from the model's "
+                            f"{self.channels}.")
+        if arr.shape[1] != self.n_steps:
+            raise DataError(f"trajectories have {arr.shape[1]} timesteps; this model was trained "
+                            f"on {self.n_steps}. Resample them (n_steps={self.n_steps}).")
+        return arr
+
+    def normalize(self, data: Trajectories | np.ndarray) -> torch.Tensor:
+        """Physical units -> the model's normalised units, as a float32 tensor."""
+        return torch.from_numpy(self.normalizer.transform(self._values(data)))
+
+    def denormalize(self, x: torch.Tensor | np.ndarray) -> np.ndarray:
+        """Normalised units -> physical units."""
+        arr = x.detach().cpu().numpy() if torch.is_tensor(x) else np.asarray(x)
+        return self.normalizer.inverse_transform(arr)
+
+    # --- encode / decode -----------------------------------------------------------------
+    def _z(self, z: Any) -> torch.Tensor:
+        zt = torch.as_tensor(np.asarray(z, dtype=np.float32))
+        if zt.dim() == 1:
+            zt = zt[None]
+        if zt.dim() != 2 or zt.shape[1] != self.latent_dim:
+            raise DataError(f"latent must have {self.latent_dim} values per row; got shape "
+                            f"{tuple(zt.shape)}.")
+        if not torch.isfinite(zt).all():
+            raise DataError("latent contains NaN or inf.")
+        return zt
+
+    @torch.no_grad()
+    def encode(self, data: Trajectories | np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Latent means and log-variances (None for PCA) of physical-unit trajectories."""
+        mu, logvar = self.model.encode(self.normalize(data))
+        return mu.numpy(), None if logvar is None else logvar.numpy()
+
+    @torch.no_grad()
+    def decode(self, z: Any, times: Any | None = None) -> np.ndarray:
+        """Trajectories (B, T, D) in physical units for latents z, at normalised
+        times in [0, 1] (default: the training grid)."""
+        t = None if times is None else torch.as_tensor(np.asarray(times, dtype=np.float32))
+        return self.denormalize(self.model.decode(self._z(z), t))
+
+    @torch.no_grad()
+    def decode_normalized(self, z: Any, times: Any | None = None) -> torch.Tensor:
+        t = None if times is None else torch.as_tensor(np.asarray(times, dtype=np.float32))
+        return self.model.decode(self._z(z), t)
+
+    def reconstruct(self, data: Trajectories | np.ndarray) -> np.ndarray:
+        """Decode the encoder mean, in physical units."""
+        return self.decode(self.encode(data)[0])
+
+    def info(self) -> dict[str, Any]:
+        n_params = sum(p.numel() for p in self.model.parameters())
+        return {"folder": str(self.folder), "family": self.family, "latent_dim": self.latent_dim,
+                "channels": self.channels, "n_steps": self.n_steps, "parameters": n_params,
+                "model": self.config.get("model"), "data": self.config.get("data"),
+                "train": self.config.get("train"), "created": self.config.get("created")}
+
+
+def load_model(folder: str | Path) -> TrainedModel:
+    """Load a model folder written by `demospace train` (see `TrainedModel`)."""
+    return TrainedModel.load(folder)
