@@ -22,53 +22,10 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit, prange
 
-from demospace.metrics.dtw import _DIAG, _LEFT, _as_batch_pair, _forward, _is_symmetric2, _prepare
+from demospace.metrics.dtw import _aligned_sq_errors, _as_batch_pair, _is_symmetric2
 
 __all__ = ["aligned_rmse", "aligned_sq_errors"]
-
-
-@njit(cache=True, nogil=True)
-def _path_mean_sq(a: np.ndarray, b: np.ndarray, steps: np.ndarray, out: np.ndarray) -> None:
-    """Walk the DTW path back from (n-1, m-1) and write, for each original
-    timestep i, the mean squared distance to its paired points into out[i]."""
-    n = a.shape[0]
-    dim = a.shape[1]
-    sums = np.zeros(n)
-    counts = np.zeros(n)
-    i = n - 1
-    j = b.shape[0] - 1
-    while True:
-        c = 0.0
-        for d in range(dim):
-            diff = a[i, d] - b[j, d]
-            c += diff * diff
-        sums[i] += c
-        counts[i] += 1.0
-        if i == 0 and j == 0:
-            break
-        s = steps[i + j, i]
-        if s == _DIAG:
-            i -= 1
-            j -= 1
-        elif s == _LEFT:
-            j -= 1
-        else:
-            i -= 1
-    for t in range(n):
-        out[t] = sums[t] / counts[t]
-
-
-@njit(cache=True, parallel=True)
-def _aligned_sq_errors(x: np.ndarray, y: np.ndarray, sym2: bool) -> np.ndarray:
-    N, n, _ = x.shape
-    out = np.empty((N, n))
-    for k in prange(N):
-        aT, brT, steps = _prepare(x[k], y[k])
-        _forward(aT, brT, sym2, steps)
-        _path_mean_sq(x[k], y[k], steps, out[k])
-    return out
 
 
 def aligned_sq_errors(

@@ -20,6 +20,11 @@ then the step in ``a`` only ``(i-1, j)``. The path is backtracked from
 ``(n-1, m-1)`` to ``(0, 0)`` following the step chosen at each cell. Because
 the order is the same as dtw-python's, the paths agree with it even on ties as
 long as both compute the same local costs to the last bit.
+
+All numba kernels of :mod:`demospace.metrics` live in this one file on
+purpose: numba's on-disk cache (``cache=True``) is invalidated by the source
+file of the cached function only, so a kernel in another file that calls
+these would keep running a stale copy of them after an edit.
 """
 
 from __future__ import annotations
@@ -312,6 +317,49 @@ def _dtw_many(
         costs[k] = _forward(aT, brT, sym2, steps)
         lengths[k] = _backtrack(steps, n, m, ia[k], ib[k])
     return ia, ib, lengths, costs
+
+
+@njit(cache=True, nogil=True)
+def _path_mean_sq(a: np.ndarray, b: np.ndarray, steps: np.ndarray, out: np.ndarray) -> None:
+    """Walk the DTW path back from (n-1, m-1) and write, for each original
+    timestep i, the mean squared distance to its paired points into out[i]
+    (the per-timestep term of the aligned RMSE, see aligned_rmse.py)."""
+    n = a.shape[0]
+    dim = a.shape[1]
+    sums = np.zeros(n)
+    counts = np.zeros(n)
+    i = n - 1
+    j = b.shape[0] - 1
+    while True:
+        c = 0.0
+        for d in range(dim):
+            diff = a[i, d] - b[j, d]
+            c += diff * diff
+        sums[i] += c
+        counts[i] += 1.0
+        if i == 0 and j == 0:
+            break
+        s = steps[i + j, i]
+        if s == _DIAG:
+            i -= 1
+            j -= 1
+        elif s == _LEFT:
+            j -= 1
+        else:
+            i -= 1
+    for t in range(n):
+        out[t] = sums[t] / counts[t]
+
+
+@njit(cache=True, parallel=True)
+def _aligned_sq_errors(x: np.ndarray, y: np.ndarray, sym2: bool) -> np.ndarray:
+    N, n, _ = x.shape
+    out = np.empty((N, n))
+    for k in prange(N):  # one trajectory per iteration
+        aT, brT, steps = _prepare(x[k], y[k])
+        _forward(aT, brT, sym2, steps)
+        _path_mean_sq(x[k], y[k], steps, out[k])
+    return out
 
 
 # ----------------------------------------------------------------------------

@@ -173,6 +173,7 @@ def train_run(run: RunConfig, resume: bool = False, out: str | Path | None = Non
     data = load_data(run.data)
     train, val = split_data(run.data, data)
     normalizer = make_normalizer(run.data, train)
+    torch.manual_seed(run.train.seed)  # weight initialisation is part of the seeded run
     model = build_for_data(run.model, data)
     x_train = to_tensor(train, normalizer)
     split = {"train_labels": list(train.labels) if train.labels else None,

@@ -14,7 +14,7 @@ class JsonlLog:
         self.path = Path(path)
         if resume_step is not None and self.path.exists():
             kept = [ln for ln in self.path.read_text().splitlines()
-                    if ln.strip() and _step_of(ln) < resume_step]
+                    if ln.strip() and _step_of(ln) <= resume_step]
             self.path.write_text("".join(ln + "\n" for ln in kept))
         elif resume_step is None:
             self.path.write_text("")

@@ -1,0 +1,172 @@
+"""Trainer: determinism, exact resume after SIGKILL, NaN handling, annealing, model folders."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from demospace.api import train
+from demospace.errors import CheckpointError, TrainingError
+from demospace.models import build_model
+from demospace.train import checkpoint as ckpt
+from demospace.train.run import parse_run_config
+from demospace.train.trainer import TrainConfig, Trainer, batch_indices
+from demospace.trained import load_model
+
+
+def _config(data: Path, out: Path, **train_kw) -> dict:
+    return {"data": {"source": str(data), "val_fraction": 0.25},
+            "model": {"family": "beta_vae", "latent_dim": 2, "beta": 0.01},
+            "train": {"steps": 30, "batch_size": 8, "lr": 1e-3, "checkpoint_every": 10,
+                      "anneal": {"beta": 20}, "timing_noise": 0.1, "progress": False,
+                      "tensorboard": False, **train_kw},
+            "out": str(out)}
+
+
+RUNNER = textwrap.dedent("""
+    import json, os, signal, sys
+    from demospace.train.trainer import Trainer
+    cfg, kill_at, resume = json.loads(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "1"
+    if kill_at > 0:
+        original = Trainer._step
+        def step(self, i):
+            if i == kill_at:
+                os.kill(os.getpid(), signal.SIGKILL)
+            return original(self, i)
+        Trainer._step = step
+    from demospace.api import train
+    train(cfg, resume=resume)
+""")
+
+
+def _run(cfg: dict, kill_at: int = 0, resume: bool = False) -> int:
+    return subprocess.run([sys.executable, "-c", RUNNER, json.dumps(cfg), str(kill_at),
+                           "1" if resume else "0"], capture_output=True, text=True).returncode
+
+
+def test_sigkill_and_resume_gives_identical_weights(tmp_path, wavy_npz) -> None:
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    assert _run(_config(wavy_npz, full)) == 0
+    rc = _run(_config(wavy_npz, killed), kill_at=25)
+    assert rc == -9  # really killed
+    assert json.loads((killed / "checkpoint" / "state.json").read_text())["step"] == 20
+    assert _run(_config(wavy_npz, killed), resume=True) == 0
+    a, b = load_file(full / "weights.safetensors"), load_file(killed / "weights.safetensors")
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    steps = [json.loads(line)["step"] for line in (killed / "log.jsonl").read_text().splitlines()]
+    assert steps == list(range(1, 31))
+
+
+def test_training_is_deterministic_and_lowers_the_loss(tmp_path, wavy_npz) -> None:
+    f1 = train(_config(wavy_npz, tmp_path / "a", steps=60))
+    f2 = train(_config(wavy_npz, tmp_path / "b", steps=60))
+    a, b = load_file(f1 / "weights.safetensors"), load_file(f2 / "weights.safetensors")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    log = [json.loads(x) for x in (f1 / "log.jsonl").read_text().splitlines()]
+    assert {"loss", "recon", "kl", "grad_norm", "w_beta"} <= set(log[0])
+    assert log[0]["w_beta"] == 0.0 and log[-1]["w_beta"] == pytest.approx(0.01)
+    assert sum(r["recon"] for r in log[-10:]) < 0.75 * sum(r["recon"] for r in log[:10])
+    metrics = json.loads((f1 / "metrics.json").read_text())
+    assert set(metrics["splits"]) == {"train", "val"}
+    assert metrics["splits"]["train"]["n"] == 18 and metrics["splits"]["val"]["n"] == 6
+    assert len(metrics["latent"]["mean"]) == 2
+
+
+def test_existing_model_folder_is_not_overwritten(tmp_path, wavy_npz) -> None:
+    cfg = _config(wavy_npz, tmp_path / "m", steps=2)
+    train(cfg)
+    from demospace.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="--resume"):
+        train(cfg)
+
+
+def test_nan_loss_stops_with_term_and_step_and_keeps_checkpoint(tmp_path) -> None:
+    torch.manual_seed(0)
+    model = build_model("beta_vae", {"n_channels": 2, "latent_dim": 2})
+    original = model.loss
+    calls = {"n": 0}
+
+    def loss(batch, weights=None):
+        out = original(batch, weights)
+        calls["n"] += 1
+        if calls["n"] == 8:
+            out["kl"] = out["kl"] * float("nan")
+        return out
+
+    model.loss = loss
+    cfg = TrainConfig(steps=20, batch_size=4, checkpoint_every=5, progress=False, tensorboard=False)
+    trainer = Trainer(model, torch.randn(12, 200, 2), cfg, tmp_path)
+    with pytest.raises(TrainingError, match=r"'kl' is nan at step 8.*checkpoint"):
+        trainer.fit()
+    state = json.loads((tmp_path / "checkpoint" / "state.json").read_text())
+    assert state["step"] == 5
+    weights = load_file(tmp_path / "weights.safetensors")
+    assert all(torch.isfinite(v).all() for v in weights.values())
+
+
+def test_anneal_of_unknown_weight_is_rejected(tmp_path) -> None:
+    model = build_model("beta_vae", {"n_channels": 2, "latent_dim": 2})
+    with pytest.raises(TrainingError, match="anneal.gamma"):
+        Trainer(model, torch.randn(4, 200, 2), TrainConfig(anneal={"gamma": 5}), tmp_path)
+
+
+def test_batches_cover_each_epoch_once() -> None:
+    idx = torch.cat([batch_indices(s, 10, 4, seed=3) for s in range(3)])
+    assert sorted(idx.tolist()) == list(range(10))
+    assert torch.equal(batch_indices(4, 10, 4, 3), batch_indices(4, 10, 4, 3))
+
+
+def test_model_folder_round_trip_and_corruption(tmp_path, wavy_npz) -> None:
+    folder = train(_config(wavy_npz, tmp_path / "m", steps=5))
+    m1, m2 = load_model(folder), load_model(folder)
+    z = torch.randn(3, 2).numpy()
+    assert (m1.decode(z) == m2.decode(z)).all()
+    # no pickle anywhere in the folder
+    for p in folder.rglob("*"):
+        assert p.suffix in {".json", ".jsonl", ".safetensors", ""}, p
+    # truncated weights
+    w = folder / "weights.safetensors"
+    w.write_bytes(w.read_bytes()[: len(w.read_bytes()) // 2])
+    with pytest.raises(CheckpointError, match="truncated"):
+        load_model(folder)
+    # a file that is not ours
+    (folder / "config.json").write_text(json.dumps({"hello": 1}))
+    with pytest.raises(CheckpointError, match="not a demospace"):
+        load_model(folder)
+    with pytest.raises(CheckpointError, match="no such model folder"):
+        load_model(tmp_path / "nothing")
+
+
+def test_pca_trains_through_the_same_pipeline(tmp_path, wavy_npz) -> None:
+    cfg = _config(wavy_npz, tmp_path / "pca")
+    cfg["model"] = {"family": "pca", "latent_dim": 3}
+    cfg["train"] = {"progress": False}
+    folder = train(parse_run_config(cfg))
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["training"]["status"] == "fitted"
+    assert "rate_bits" not in metrics["splits"]["train"]
+    assert metrics["splits"]["train"]["armse"] <= metrics["splits"]["train"]["rmse"] + 1e-9
+
+
+def test_tensorboard_sink_writes_events(tmp_path) -> None:
+    pytest.importorskip("tensorboard")
+    model = build_model("beta_vae", {"n_channels": 2, "latent_dim": 2})
+    Trainer(model, torch.randn(8, 200, 2), TrainConfig(steps=3, progress=False), tmp_path).fit()
+    assert list((tmp_path / "tensorboard").glob("events.out.tfevents.*"))
+
+
+def test_checkpoint_swap_survives_a_crash_between_renames(tmp_path) -> None:
+    model = build_model("beta_vae", {"n_channels": 2, "latent_dim": 2})
+    ckpt.save_checkpoint(tmp_path, model, None, {"step": 3})
+    (tmp_path / "checkpoint").rename(tmp_path / ".checkpoint.old")  # crash mid-swap
+    found = ckpt.find_checkpoint(tmp_path)
+    assert found is not None and ckpt.load_checkpoint(found, model, None)["step"] == 3
