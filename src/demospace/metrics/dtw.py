@@ -118,7 +118,9 @@ def _as_sequence(x: Any, name: str, where: str) -> np.ndarray:
     return arr
 
 
-def _as_batch_pair(a: Any, b: Any, where: str, names: tuple[str, str]) -> tuple[np.ndarray, np.ndarray]:
+def _as_batch_pair(
+    a: Any, b: Any, where: str, names: tuple[str, str]
+) -> tuple[np.ndarray, np.ndarray]:
     """Two (N, T, D) / (N, T', D) float64 batches with matching N and D."""
     na, nb = names
     x = _to_float64(a, na, where)
@@ -432,4 +434,3 @@ def dtw_batch(a: Any, b: Any, step_pattern: str = "symmetric1") -> DTWBatch:
     sym2 = _is_symmetric2(step_pattern, where)
     x, y = _as_batch_pair(a, b, where, ("a", "b"))
     return DTWBatch(*_dtw_many(x, y, sym2))
-

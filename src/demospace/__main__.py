@@ -1,0 +1,5 @@
+"""`python -m demospace` runs the CLI."""
+
+from demospace.cli import main
+
+main()
