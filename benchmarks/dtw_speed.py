@@ -33,8 +33,8 @@ import numpy as np
 from demospace.metrics import aligned_rmse
 
 N, T, D = 105, 200, 7
-REPEATS = 15  # ours (fast)
-REF_REPEATS = 7  # dtw-python loop (slow)
+ROUNDS = 9  # interleaved rounds; each runs the reference once and ours INNER times
+INNER = 3
 SEED = 0
 TARGET = 20.0
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -74,15 +74,26 @@ def reference_aligned_rmse(x: np.ndarray, y: np.ndarray, step_pattern: str) -> f
     return float(np.sqrt(total / (n * t)))
 
 
-def median_seconds(fn: Callable[[], float], repeats: int) -> tuple[float, float]:
-    """Median wall time of ``repeats`` calls after one warm-up call; and the value."""
-    value = fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), value
+def interleaved_medians(
+    fns: dict[str, Callable[[], float]], threads: dict[str, int], rounds: int, inner: dict[str, int]
+) -> dict[str, tuple[float, float]]:
+    """Median wall time and value of each function, measured in interleaved rounds
+    (so that load from other processes hits all of them alike), after one
+    warm-up call each. ``inner[name]`` calls per round; ``threads[name]`` numba
+    threads while it runs."""
+    values: dict[str, float] = {}
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for name, fn in fns.items():
+        numba.set_num_threads(threads[name])
+        values[name] = fn()
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            numba.set_num_threads(threads[name])
+            for _ in range(inner[name]):
+                t0 = time.perf_counter()
+                fn()
+                times[name].append(time.perf_counter() - t0)
+    return {name: (statistics.median(times[name]), values[name]) for name in fns}
 
 
 def cold_compile_seconds() -> float:
@@ -126,18 +137,26 @@ def main() -> None:
     first_call = time.perf_counter() - t0  # cache load (or compile) in this process
     aligned_rmse(x[:1, :5], y[:1, :5], "symmetric2")
 
+    load_before = os.getloadavg()
     rows = []
     for step in ("symmetric1", "symmetric2"):
+        res = interleaved_medians(
+            {
+                "ours": lambda s=step: aligned_rmse(x, y, s),
+                "ours1": lambda s=step: aligned_rmse(x, y, s),
+                "ref": lambda s=step: reference_aligned_rmse(x, y, s),
+            },
+            threads={"ours": default_threads, "ours1": 1, "ref": default_threads},
+            rounds=ROUNDS,
+            inner={"ours": INNER, "ours1": INNER, "ref": 1},
+        )
         numba.set_num_threads(default_threads)
-        ours, v_ours = median_seconds(lambda s=step: aligned_rmse(x, y, s), REPEATS)
-        numba.set_num_threads(1)
-        ours1, v_ours1 = median_seconds(lambda s=step: aligned_rmse(x, y, s), REPEATS)
-        numba.set_num_threads(default_threads)
-        ref, v_ref = median_seconds(lambda s=step: reference_aligned_rmse(x, y, s), REF_REPEATS)
+        (ours, v_ours), (ours1, v_ours1), (ref, v_ref) = res["ours"], res["ours1"], res["ref"]
         rel = abs(v_ours - v_ref) / v_ref
-        assert v_ours == v_ours1, "thread count changed the result"
+        assert v_ours == v_ours1, "the thread count changed the result"
         assert rel < 1e-9, f"A-RMSE disagrees with the reference: {v_ours} vs {v_ref}"
         rows.append((step, ours, ours1, ref, v_ours, v_ref, rel))
+    load_after = os.getloadavg()
 
     machine = (f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs "
                f"({platform.system()} {platform.release()}), Python {platform.python_version()}, "
@@ -148,7 +167,8 @@ def main() -> None:
         f"`demospace.metrics.aligned_rmse` on {N} trajectories x {T} steps x {D} channels "
         f"(random walks re-timed by random warps + noise, seed {SEED}) against a Python loop "
         "over dtw-python (`dtw.dtw(..., dist_method='sqeuclidean')`) computing the same A-RMSE. "
-        f"Medians of {REPEATS} (ours) / {REF_REPEATS} (reference) runs after a warm-up; "
+        f"Medians of {ROUNDS * INNER} (ours) / {ROUNDS} (reference) runs after a warm-up, "
+        "interleaved in rounds so that background load hits both alike; "
         "numba compilation excluded.",
         "",
         "| step pattern | ours, "
@@ -172,7 +192,9 @@ def main() -> None:
         f"- target >= {TARGET:.0f}x with default threads: "
         f"{'met' if worst >= TARGET else 'NOT met'} (worst {worst:.1f}x); "
         f"values agree to {max(r[6] for r in rows):.1e} relative.",
-        f"- machine: {machine}.",
+        f"- machine: {machine}; load average (1 min) {load_before[0]:.2f} before, "
+        f"{load_after[0]:.2f} after (other processes share these CPUs, so timings vary "
+        "from run to run, the 2-thread column most).",
         f"- command: `.venv/bin/python benchmarks/dtw_speed.py`; "
         f"date: {_dt.date.today().isoformat()}.",
     ]

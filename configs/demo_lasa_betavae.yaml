@@ -9,7 +9,7 @@ model:
   latent_dim: 4
   beta: 0.01
 train:
-  steps: 6000
+  steps: 12000
   batch_size: 64
   lr: 1.0e-3
   anneal: {beta: 1000}

@@ -11,7 +11,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from demospace.data import Normalizer, Trajectories, infer_roles, random_warp, resample, timing_noise
+from demospace.data import (
+    Normalizer,
+    Trajectories,
+    infer_roles,
+    random_warp,
+    resample,
+    timing_noise,
+)
 from demospace.data.augment import random_knots
 from demospace.errors import DataError
 
@@ -38,7 +45,7 @@ def test_resample_identity_on_uniform_grid() -> None:
 
 
 def test_from_recordings_ragged() -> None:
-    recs = [np.random.rand(n, 2) for n in (10, 57, 300)]
+    recs = [np.random.default_rng(n).random((n, 2)) for n in (10, 57, 300)]
     traj = Trajectories.from_recordings(recs, ["x", "y"], timestamps=[np.arange(len(r)) * 0.1 for r in recs])
     assert traj.values.shape == (3, 200, 2) and traj.values.dtype == np.float32
     assert traj.timestamps is not None and len(traj.timestamps[1]) == 57
@@ -62,7 +69,7 @@ def test_from_recordings_errors(recs, times, fragment) -> None:
 
 
 def test_split_is_seeded_and_disjoint() -> None:
-    traj = Trajectories(np.random.rand(240, 5, 1), ("c",), labels=[str(i) for i in range(240)])
+    traj = Trajectories(np.random.default_rng(0).random((240, 5, 1)), ("c",), labels=[str(i) for i in range(240)])
     a_tr, a_va = traj.split(0.25, seed=0)
     b_tr, b_va = traj.split(0.25, seed=0)
     c_tr, _ = traj.split(0.25, seed=1)
@@ -149,7 +156,7 @@ def test_normaliser_errors(tmp_path) -> None:
         Normalizer().transform(np.zeros((1, 2, 2)))
     with pytest.raises(DataError, match="one role per channel"):
         Normalizer(roles=["position"]).fit(np.zeros((1, 2, 2)), ["a", "b"])
-    norm = Normalizer().fit(np.random.rand(2, 3, 2), ["x", "y"])
+    norm = Normalizer().fit(np.random.default_rng(0).random((2, 3, 2)), ["x", "y"])
     with pytest.raises(DataError, match="channels"):
         norm.transform(np.zeros((1, 3, 3)))
     (tmp_path / "bad.json").write_text("{trunc")

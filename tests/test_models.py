@@ -16,14 +16,14 @@ from demospace.regularizers import gaussian_reconstruction, kl_divergence
 
 def test_beta_vae_shapes_follow_table_a1() -> None:
     m = build_model("beta_vae", {"n_channels": 7, "latent_dim": 3})
-    convs = [l for l in m.encoder.convs if isinstance(l, torch.nn.Conv1d)]
+    convs = [c for c in m.encoder.convs if isinstance(c, torch.nn.Conv1d)]
     assert [c.out_channels for c in convs] == [16, 32, 64, 32]
     assert [c.stride[0] for c in convs] == [1, 2, 2, 2]
     assert all(c.kernel_size == (3,) and c.padding == (0,) for c in convs)
     assert m.encoder.out_length == 23
     assert m.encoder.mu.in_features == 32 * 23
     assert m.decoder.fc[0].out_features == 800 and m.decoder.start_length == 25
-    dec_convs = [l for l in m.decoder.convs if isinstance(l, torch.nn.Conv1d)]
+    dec_convs = [c for c in m.decoder.convs if isinstance(c, torch.nn.Conv1d)]
     assert [c.out_channels for c in dec_convs] == [20, 20, 7]
     x = torch.randn(5, 200, 7)
     mu, logvar = m.encode(x)

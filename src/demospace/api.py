@@ -8,8 +8,8 @@ from typing import Any
 
 from demospace.data import Trajectories, load
 from demospace.evaluate import evaluate_trained
-from demospace.trained import TrainedModel, load_model
 from demospace.train.run import RunConfig, load_run_config, parse_run_config, train_run
+from demospace.trained import TrainedModel, load_model
 
 
 def train(config: RunConfig | Mapping[str, Any] | str | Path, resume: bool = False,

@@ -29,7 +29,9 @@ def resample(values: np.ndarray, timestamps: np.ndarray, n_steps: int = DEFAULT_
     return out
 
 
-def check_recording(values: Any, timestamps: Any | None, where: str, n_channels: int | None) -> tuple[np.ndarray, np.ndarray]:
+def check_recording(
+    values: Any, timestamps: Any | None, where: str, n_channels: int | None
+) -> tuple[np.ndarray, np.ndarray]:
     """Validate one recording and return it as float64 (T_i, D) with its timestamps."""
     try:
         v = np.asarray(values, dtype=np.float64)
