@@ -265,6 +265,20 @@ def data(
             typer.echo("  (the file stores a normalisation; values shown in physical units)")
 
 
+#: modules that add commands to the app through a `register(app)` function
+EXTENSIONS: tuple[str, ...] = ()
+
+
+def _register_extensions() -> None:
+    from importlib import import_module
+
+    for module in EXTENSIONS:
+        import_module(module).register(app)
+
+
+_register_extensions()
+
+
 def main() -> None:
     """Console entry point."""
     app()

@@ -1,29 +1,39 @@
-"""Model families behind one `LatentModel` interface, looked up by name."""
+"""Model families behind one `LatentModel` interface, looked up by name.
+
+Families are registered by import path so that adding one is one line here and
+importing `demospace.models` stays cheap.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from importlib import import_module
 from typing import Any
 
 from demospace.config import from_mapping
 from demospace.errors import ConfigError
 from demospace.models.base import LatentModel, ModelConfig
-from demospace.models.beta_vae import BetaVAE, BetaVAEConfig
-from demospace.models.pca import PCAConfig, PCAModel
 
-FAMILIES: dict[str, type[LatentModel]] = {m.family: m for m in (BetaVAE, PCAModel)}
+REGISTRY: dict[str, str] = {
+    "beta_vae": "demospace.models.beta_vae:BetaVAE",
+    "pca": "demospace.models.pca:PCAModel",
+}
 
-__all__ = ["FAMILIES", "BetaVAE", "BetaVAEConfig", "LatentModel", "ModelConfig", "PCAConfig",
-           "PCAModel", "build_model", "model_class"]
+__all__ = ["REGISTRY", "LatentModel", "ModelConfig", "build_model", "families", "model_class"]
+
+
+def families() -> list[str]:
+    """Names of all registered model families."""
+    return sorted(REGISTRY)
 
 
 def model_class(family: str) -> type[LatentModel]:
     """The class registered under `family`."""
-    try:
-        return FAMILIES[family]
-    except KeyError:
+    if family not in REGISTRY:
         raise ConfigError(f"model.family: unknown model family {family!r}; known families: "
-                          f"{', '.join(sorted(FAMILIES))}.") from None
+                          f"{', '.join(families())}.")
+    module, name = REGISTRY[family].split(":")
+    return getattr(import_module(module), name)
 
 
 def build_model(family: str, params: Mapping[str, Any], prefix: str = "model") -> LatentModel:
