@@ -76,8 +76,8 @@ def reference_aligned_rmse(x: np.ndarray, y: np.ndarray, step_pattern: str) -> f
 
 def interleaved_medians(
     fns: dict[str, Callable[[], float]], threads: dict[str, int], rounds: int, inner: dict[str, int]
-) -> dict[str, tuple[float, float]]:
-    """Median wall time and value of each function, measured in interleaved rounds
+) -> dict[str, tuple[float, float, float]]:
+    """Median and minimum wall time and value of each function, measured in interleaved rounds
     (so that load from other processes hits all of them alike), after one
     warm-up call each. ``inner[name]`` calls per round; ``threads[name]`` numba
     threads while it runs."""
@@ -93,7 +93,9 @@ def interleaved_medians(
                 t0 = time.perf_counter()
                 fn()
                 times[name].append(time.perf_counter() - t0)
-    return {name: (statistics.median(times[name]), values[name]) for name in fns}
+    return {
+        name: (statistics.median(times[name]), min(times[name]), values[name]) for name in fns
+    }
 
 
 def cold_compile_seconds() -> float:
@@ -151,11 +153,12 @@ def main() -> None:
             inner={"ours": INNER, "ours1": INNER, "ref": 1},
         )
         numba.set_num_threads(default_threads)
-        (ours, v_ours), (ours1, v_ours1), (ref, v_ref) = res["ours"], res["ours1"], res["ref"]
+        (ours, best, v_ours), (ours1, best1, v_ours1) = res["ours"], res["ours1"]
+        ref, ref_best, v_ref = res["ref"]
         rel = abs(v_ours - v_ref) / v_ref
         assert v_ours == v_ours1, "the thread count changed the result"
         assert rel < 1e-9, f"A-RMSE disagrees with the reference: {v_ours} vs {v_ref}"
-        rows.append((step, ours, ours1, ref, v_ours, v_ref, rel))
+        rows.append((step, ours, ours1, ref, v_ours, v_ref, rel, best, best1, ref_best))
     load_after = os.getloadavg()
 
     machine = (f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs "
@@ -176,7 +179,7 @@ def main() -> None:
         f"({default_threads} thr) | speed-up (1 thr) | A-RMSE ours | A-RMSE reference |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
-    for step, ours, ours1, ref, v_ours, v_ref, _ in rows:
+    for step, ours, ours1, ref, v_ours, v_ref, *_ in rows:
         lines.append(
             f"| {step} | {ours * 1e3:.2f} ms | {ours1 * 1e3:.2f} ms | {ref * 1e3:.1f} ms "
             f"| {ref / ours:.1f}x | {ref / ours1:.1f}x | {v_ours:.9f} | {v_ref:.9f} |"
@@ -184,9 +187,20 @@ def main() -> None:
     worst = min(r[3] / r[1] for r in rows)
     lines += [
         "",
+        "Fastest single runs (less sensitive to background load): "
+        + "; ".join(
+            f"{r[0]}: ours {r[7] * 1e3:.2f} ms ({default_threads} thr) / {r[8] * 1e3:.2f} ms "
+            f"(1 thr), reference {r[9] * 1e3:.1f} ms, i.e. {r[9] / r[7]:.1f}x / {r[9] / r[8]:.1f}x"
+            for r in rows
+        )
+        + ".",
+        "",
         f"- numba threads: {default_threads} by default (NUMBA_NUM_THREADS="
         f"{numba.config.NUMBA_NUM_THREADS}, threading layer {numba.threading_layer()}); "
-        "the 1-thread column uses `numba.set_num_threads(1)`.",
+        "the 1-thread column uses `numba.set_num_threads(1)`. When other processes keep the "
+        "CPUs busy, the threaded run can be slower than one thread (each call waits for the "
+        "worker thread to get a time slice); `numba.set_num_threads(1)` is then the faster "
+        "setting.",
         f"- numba compilation: {compile_cold:.2f} s cold (fresh process, empty cache); "
         f"first call in this process {first_call:.2f} s (on-disk cache load).",
         f"- target >= {TARGET:.0f}x with default threads: "

@@ -6,8 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from demospace.data import Trajectories
+
+# one intra-op thread: on 2 shared cores it is several times faster for these small models
+torch.set_num_threads(1)
 
 REPO = Path(__file__).resolve().parents[1]
 FORK = REPO.parent / "shared" / "data" / "fork_yarn" / "train.npz"

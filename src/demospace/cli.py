@@ -280,7 +280,13 @@ _register_extensions()
 
 
 def main() -> None:
-    """Console entry point."""
+    """Console entry point. Uses one torch thread unless DEMOSPACE_THREADS says otherwise:
+    on small CPUs one thread is several times faster for these models (docs/BENCHMARKS.md)."""
+    import os
+
+    import torch
+
+    torch.set_num_threads(int(os.environ.get("DEMOSPACE_THREADS", "1")))
     app()
 
 

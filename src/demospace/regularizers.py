@@ -14,3 +14,12 @@ def gaussian_reconstruction(x: torch.Tensor, x_hat: torch.Tensor, sigma2: float)
     """Eq. 1.2: squared error summed over channels, averaged over trajectories and
     timesteps, divided by the reconstruction variance sigma_R^2."""
     return (x - x_hat).pow(2).sum(dim=-1).mean() / sigma2
+
+
+def timewarp_penalty(theta: torch.Tensor) -> torch.Tensor:
+    """Eq. 3.5: (1/K) sum_j (Theta_j - 1) log Theta_j per trajectory, shape (B,).
+
+    The integral of (phi' - 1) log phi' for a piecewise-linear warp with slopes
+    Theta; zero only for the identity warp, and equal for phi and phi^-1 (A.6).
+    """
+    return ((theta - 1.0) * torch.log(theta)).mean(dim=1)

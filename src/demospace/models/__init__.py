@@ -17,6 +17,7 @@ from demospace.models.base import LatentModel, ModelConfig
 REGISTRY: dict[str, str] = {
     "beta_vae": "demospace.models.beta_vae:BetaVAE",
     "pca": "demospace.models.pca:PCAModel",
+    "timewarp_vae": "demospace.models.timewarp_vae:TimewarpVAE",
 }
 
 __all__ = ["REGISTRY", "LatentModel", "ModelConfig", "build_model", "families", "model_class"]

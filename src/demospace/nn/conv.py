@@ -20,6 +20,19 @@ def conv_out_length(length: int, strides: Sequence[int], kernel: int = 3) -> int
     return length
 
 
+def conv_stack(n_channels: int, channels: Sequence[int], strides: Sequence[int], kernel: int = 3,
+               activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
+    """Unpadded conv1d layers over time, each followed by `activation`."""
+    if len(channels) != len(strides):
+        raise ConfigError(f"conv channels {list(channels)} and strides {list(strides)} need the same length.")
+    layers: list[nn.Module] = []
+    c_in = n_channels
+    for c, s in zip(channels, strides, strict=True):
+        layers += [nn.Conv1d(c_in, c, kernel, stride=s), activation()]
+        c_in = c
+    return nn.Sequential(*layers)
+
+
 class ConvEncoder(nn.Module):
     """Unpadded conv1d stack over time, flattened into two linear heads (mu, logvar).
 
@@ -29,17 +42,9 @@ class ConvEncoder(nn.Module):
     def __init__(self, n_steps: int, n_channels: int, latent_dim: int, channels: Sequence[int],
                  strides: Sequence[int], kernel: int = 3, activation: type[nn.Module] = nn.ReLU):
         super().__init__()
-        if len(channels) != len(strides):
-            raise ConfigError(f"encoder channels {list(channels)} and strides {list(strides)} "
-                              "need the same length.")
-        layers: list[nn.Module] = []
-        c_in = n_channels
-        for c, s in zip(channels, strides, strict=True):
-            layers += [nn.Conv1d(c_in, c, kernel, stride=s), activation()]
-            c_in = c
-        self.convs = nn.Sequential(*layers)
+        self.convs = conv_stack(n_channels, channels, strides, kernel, activation)
         self.out_length = conv_out_length(n_steps, strides, kernel)
-        flat = c_in * self.out_length
+        flat = channels[-1] * self.out_length
         self.mu = nn.Linear(flat, latent_dim)
         self.logvar = nn.Linear(flat, latent_dim)
 

@@ -1,0 +1,144 @@
+"""TimewarpVAE (dissertation chapter 3): spatial latents plus a learned time-warper.
+
+The spatial encoder gives z; the temporal encoder gives slopes Theta of a
+piecewise-linear warp phi (eq. 3.4); the decoder f(s, z) = T(z) g(s) produces the
+pose at canonical time s = phi(t). Loss (eqs. 3.1-3.3, 3.5):
+
+    L = (1/sigma_R^2) E ||x(t) - f(phi(t), z + eps)||^2 + beta KL + lambda L_phi
+
+Ablations are switches of this one class: `timewarp: false` (NoTimewarp: the
+warper is the identity), `t_hidden: []` (NoNonlinearity: T linear in z), and
+`train.timing_noise: 0` (NoAugment).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import torch
+
+from demospace.config import require
+from demospace.models.base import LatentModel, ModelConfig, grid
+from demospace.nn.conv import ConvEncoder
+from demospace.nn.factorized import FactorizedDecoder
+from demospace.nn.timewarp import TemporalEncoder, warp
+from demospace.regularizers import gaussian_reconstruction, kl_divergence, timewarp_penalty
+
+
+@dataclass
+class TimewarpVAEConfig(ModelConfig):
+    """Defaults: Table A.1, section 3.4 and A.10.1."""
+
+    beta: float = 0.01
+    sigma2: float = 0.01
+    #: lambda, weight of the time-warp regulariser L_phi (eq. 3.5)
+    lambda_warp: float = 0.05
+    #: False = the NoTimewarp ablation (identity warper, no temporal encoder)
+    timewarp: bool = True
+    #: number of warp segments K
+    k: int = 50
+    enc_channels: list[int] = field(default_factory=lambda: [16, 32, 64, 32])
+    enc_strides: list[int] = field(default_factory=lambda: [1, 2, 2, 2])
+    temporal_channels: list[int] = field(default_factory=lambda: [16, 32, 32, 64, 64, 64])
+    temporal_strides: list[int] = field(default_factory=lambda: [1, 2, 1, 2, 1, 2])
+    kernel: int = 3
+    #: g(s) hidden layers, T(z) hidden layers ([] = NoNonlinearity), width m of both outputs
+    g_hidden: list[int] = field(default_factory=lambda: [500, 500])
+    t_hidden: list[int] = field(default_factory=lambda: [200])
+    m: int = 64
+    #: A.8 initialisation of g's first layer: weights +-init_gain, crossings in [-margin, 1+margin]
+    init_gain: float = 10.0
+    init_margin: float = 0.1
+    #: timesteps per trajectory in the reconstruction term (random each step, an
+    #: unbiased estimate of L_R); null = all timesteps
+    recon_timesteps: int | None = None
+    #: evaluate g(s) at this many knots and interpolate (see FactorizedDecoder); null = exact
+    g_grid: int | None = None
+
+    def check(self) -> None:
+        super().check()
+        require(self.beta >= 0, "beta", f"must be >= 0, got {self.beta}.")
+        require(self.sigma2 > 0, "sigma2", f"must be > 0, got {self.sigma2}.")
+        require(self.lambda_warp >= 0, "lambda_warp", f"must be >= 0, got {self.lambda_warp}.")
+        require(self.k >= 1, "k", f"must be >= 1, got {self.k}.")
+        require(self.m >= 1, "m", f"must be >= 1, got {self.m}.")
+        require(self.recon_timesteps is None or self.recon_timesteps >= 1, "recon_timesteps",
+                "must be >= 1 or null.")
+        require(self.g_grid is None or self.g_grid >= 2, "g_grid", "must be >= 2 or null.")
+
+
+class TimewarpVAE(LatentModel):
+    """TimewarpVAE and its NoTimewarp / NoNonlinearity ablations."""
+
+    family = "timewarp_vae"
+    config_class = TimewarpVAEConfig
+    annealable = ("beta", "lambda_warp")
+
+    def __init__(self, config: TimewarpVAEConfig) -> None:
+        super().__init__(config)
+        c = config
+        self.encoder = ConvEncoder(c.n_steps, c.n_channels, c.latent_dim, c.enc_channels, c.enc_strides, c.kernel)
+        self.temporal = (TemporalEncoder(c.n_steps, c.n_channels, c.k, c.temporal_channels, c.temporal_strides,
+                                         c.kernel) if c.timewarp else None)
+        self.decoder = FactorizedDecoder(c.latent_dim, c.n_channels, c.m, c.g_hidden, c.t_hidden,
+                                         c.init_gain, c.init_margin, c.g_grid)
+
+    # --- the interface -------------------------------------------------------------
+    def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.encoder(x)
+
+    def decode(self, z: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
+        """Canonical trajectories: f(s, z) at canonical times s (default: the grid), no warper."""
+        s = grid(self.config.n_steps) if t is None else torch.as_tensor(t, dtype=torch.float32)
+        return self.decoder(s.clamp(0, 1), z)
+
+    def loss(self, batch: Mapping[str, torch.Tensor],
+             weights: Mapping[str, float] | None = None) -> dict[str, torch.Tensor]:
+        x = batch["x"]
+        b, n_t, d = x.shape
+        mu, logvar = self.encode(x)
+        z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
+        if self.config.recon_timesteps is None or self.config.recon_timesteps >= n_t:
+            t = grid(n_t).expand(b, n_t)
+            target = x
+        else:
+            idx = torch.randint(0, n_t, (b, self.config.recon_timesteps))
+            t = idx.to(x.dtype) / (n_t - 1)
+            target = x.gather(1, idx.unsqueeze(-1).expand(-1, -1, d))
+        terms: dict[str, torch.Tensor] = {}
+        if self.temporal is not None:
+            theta = self.temporal(x)
+            s = warp(t, theta)
+            terms["warp"] = timewarp_penalty(theta).mean()
+        else:
+            s = t
+        recon = gaussian_reconstruction(target, self.decoder(s, z), self.config.sigma2)
+        kl = kl_divergence(mu, logvar).mean()
+        loss = recon + self.weight("beta", weights) * kl
+        if "warp" in terms:
+            loss = loss + self.weight("lambda_warp", weights) * terms["warp"]
+        return {"loss": loss, "recon": recon, "kl": kl, **terms}
+
+    # --- timing -----------------------------------------------------------------------
+    def timing(self, x: torch.Tensor) -> torch.Tensor:
+        """Warp slopes Theta (B, K) of each trajectory (all ones for NoTimewarp)."""
+        if self.temporal is None:
+            return x.new_ones(x.shape[0], self.config.k)
+        return self.temporal(x)
+
+    def decode_warped(self, z: torch.Tensor, theta: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
+        """Trajectories f(phi(t), z) under the warps with slopes theta (B, K)."""
+        t = grid(self.config.n_steps) if t is None else torch.as_tensor(t, dtype=torch.float32)
+        return self.decoder(warp(t, theta), z)
+
+    def reconstruct_warped(self, x: torch.Tensor) -> torch.Tensor:
+        """Reconstruction with the trajectory's own timing: f(phi_x(t), e(x))."""
+        return self.decode_warped(self.encode(x)[0], self.timing(x))
+
+    def interpolate(self, x_a: torch.Tensor, x_b: torch.Tensor, alphas: torch.Tensor) -> torch.Tensor:
+        """Canonical trajectories along the line between the spatial latents of two
+        demonstrations (alpha 0.5 is the mean, Fig. 3.2); (len(alphas), T, D)."""
+        za, zb = self.encode(x_a[None])[0], self.encode(x_b[None])[0]
+        alphas = torch.as_tensor(alphas, dtype=za.dtype).reshape(-1, 1)
+        return self.decode((1 - alphas) * za + alphas * zb)

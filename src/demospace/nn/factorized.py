@@ -1,0 +1,74 @@
+"""The factorised decoder f(s, z) = T(z) g(s) of TimewarpVAE (Fig. 3.7, appendix A.8)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+
+def mlp(sizes: Sequence[int], activation: type[nn.Module] = nn.ELU) -> nn.Sequential:
+    """Linear layers between consecutive `sizes`, `activation` between them (not after the last)."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(activation())
+    return nn.Sequential(*layers)
+
+
+def init_time_layer(layer: nn.Linear, gain: float = 10.0, margin: float = 0.1,
+                    generator: torch.Generator | None = None) -> None:
+    """A.8: weights of the first layer of g(s) are +-G with equal probability, and
+    each unit's zero crossing s = -b/W is uniform in [-margin, 1 + margin], so the
+    units' kinks spread evenly over the canonical-time range [0, 1]."""
+    with torch.no_grad():
+        sign = torch.randint(0, 2, layer.weight.shape, generator=generator).to(layer.weight.dtype) * 2 - 1
+        layer.weight.copy_(sign * gain)
+        cross = torch.rand(layer.bias.shape, generator=generator) * (1 + 2 * margin) - margin
+        layer.bias.copy_(-layer.weight[:, 0] * cross)
+
+
+class FactorizedDecoder(nn.Module):
+    """f(s, z) = T(z) g(s): g maps a canonical time to m features, T maps a latent
+    to an (n x m) matrix. `t_hidden=[]` makes T linear in z (the NoNonlinearity
+    ablation).
+
+    `g_grid=N` evaluates the g network only at N equally spaced knots of [0, 1] and
+    interpolates linearly between them: g is a function of one scalar shared by the
+    whole batch, so this replaces B x T evaluations of the 500 x 500 network by N,
+    whatever the batch. Training and decoding then use the same (interpolated) g.
+    """
+
+    def __init__(self, latent_dim: int, n_channels: int, m: int = 64,
+                 g_hidden: Sequence[int] = (500, 500), t_hidden: Sequence[int] = (200,),
+                 init_gain: float = 10.0, init_margin: float = 0.1, g_grid: int | None = None) -> None:
+        super().__init__()
+        self.n, self.m, self.g_grid = n_channels, m, g_grid
+        self.g = mlp([1, *g_hidden, m])
+        self.T = mlp([latent_dim, *t_hidden, n_channels * m])
+        init_time_layer(self.g[0], init_gain, init_margin)
+
+    def time_features(self, s: torch.Tensor) -> torch.Tensor:
+        """g(s): (..., M) canonical times -> (..., M, m)."""
+        if self.g_grid is None:
+            return self.g(s.unsqueeze(-1))
+        n = self.g_grid
+        knots = self.g(torch.linspace(0.0, 1.0, n, dtype=s.dtype, device=s.device).unsqueeze(-1))
+        pos = s.clamp(0.0, 1.0) * (n - 1)
+        i0 = pos.detach().floor().clamp(max=n - 2).long()
+        w = (pos - i0.to(pos.dtype)).unsqueeze(-1)
+        return knots[i0] * (1 - w) + knots[i0 + 1] * w
+
+    def matrix(self, z: torch.Tensor) -> torch.Tensor:
+        """T(z): (B, l) -> (B, n, m)."""
+        return self.T(z).view(z.shape[0], self.n, self.m)
+
+    def forward(self, s: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Poses (B, M, n) at canonical times s ((M,) shared or (B, M) per row)."""
+        g = self.time_features(s)
+        tz = self.matrix(z)
+        if g.dim() == 2:
+            return torch.einsum("sm,bnm->bsn", g, tz)
+        return torch.einsum("bsm,bnm->bsn", g, tz)

@@ -1,0 +1,152 @@
+"""Where trials run, behind one interface: this process, a local process pool, or Ray.
+
+A backend gets a list of tasks (plain dicts: id, params, seed, config, folder) and yields
+`(task, outcome)` as each trial ends, in completion order. The outcome is what
+`demospace.sweep.trial.execute_trial` returns; a worker that dies becomes a failed outcome.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from typing import Any
+
+from demospace.errors import ConfigError, DemospaceError
+from demospace.sweep.trial import describe, execute_trial, record_failure
+
+Task = dict[str, Any]
+Outcome = dict[str, Any]
+
+_DIED = ("its worker process died ({}) while running it (killed, or out of memory?); "
+         "re-run the sweep with --retry-failed to try it again.")
+
+
+class Backend:
+    """Runs trials; `slots` is how many run at once."""
+
+    name = "base"
+    slots = 1
+
+    def run(self, tasks: Sequence[Task]) -> Iterator[tuple[Task, Outcome]]:  # pragma: no cover
+        """Run every task, yielding `(task, outcome)` as each one ends."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release workers / the cluster connection."""
+
+    def __enter__(self) -> Backend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class LocalBackend(Backend):
+    """`workers` processes on this machine (spawned, so each trial has a clean torch);
+    `workers=0` runs trials one after another in this process (handy for debugging)."""
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None) -> None:
+        if workers is not None and workers < 0:
+            raise ConfigError(f"workers: must be >= 0 (0 = in this process), got {workers}.")
+        self.workers = (os.cpu_count() or 1) if workers is None else workers
+        self.slots = max(1, self.workers)
+
+    def run(self, tasks: Sequence[Task]) -> Iterator[tuple[Task, Outcome]]:
+        if not tasks:
+            return
+        if self.workers == 0:
+            for task in tasks:
+                yield task, execute_trial({**task, "reraise_interrupt": True})
+            return
+        pool = ProcessPoolExecutor(max_workers=min(self.workers, len(tasks)),
+                                   mp_context=multiprocessing.get_context("spawn"))
+        futures: dict[Future, Task] = {pool.submit(execute_trial, task): task for task in tasks}
+        try:
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    task = futures[fut]
+                    try:
+                        outcome = fut.result()
+                    except Exception as exc:  # BrokenProcessPool: a worker was killed
+                        outcome = record_failure(task, _DIED.format(describe(exc)))
+                    yield task, outcome
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
+
+
+class RayBackend(Backend):
+    """Trials as Ray tasks with `cpus`/`gpus` each, on the cluster at `address`
+    (`auto`, `ray://host:port`), on an already initialised Ray, or on a local Ray started
+    for the sweep (`address=None`, `workers` CPUs). On a multi-machine cluster the sweep
+    folder must be on storage every node sees, and demospace installed on every node."""
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, cpus: float = 1.0, gpus: float = 0.0,
+                 workers: int | None = None) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise DemospaceError("--backend ray needs Ray: pip install 'demospace[ray]' "
+                                 "(or use the default --backend local).") from None
+        self.ray, self.cpus, self.gpus, self._started = ray, cpus, gpus, False
+        if not ray.is_initialized():
+            try:
+                if address:
+                    ray.init(address=address, include_dashboard=False)
+                else:
+                    ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False)
+            except Exception as exc:
+                where = f"the Ray cluster at {address}" if address else "a local Ray instance"
+                raise DemospaceError(f"could not start or reach {where} ({describe(exc)}); check "
+                                     "--address (auto, ray://host:10001) and that `ray status` works.") from None
+            self._started = True
+        total = ray.cluster_resources().get("CPU", 1.0)
+        self.slots = max(1, int(total // cpus)) if cpus > 0 else 1
+        if gpus > 0:
+            self.slots = min(self.slots, max(1, int(ray.cluster_resources().get("GPU", 0) // gpus)))
+
+    def run(self, tasks: Sequence[Task]) -> Iterator[tuple[Task, Outcome]]:
+        ray = self.ray
+        remote = ray.remote(execute_trial).options(num_cpus=self.cpus, num_gpus=self.gpus, max_retries=0)
+        refs = {remote.remote(task): task for task in tasks}
+        try:
+            while refs:
+                done, _ = ray.wait(list(refs), num_returns=1)
+                for ref in done:
+                    task = refs.pop(ref)
+                    try:
+                        outcome = ray.get(ref)
+                    except Exception as exc:  # the worker died, or the node went away
+                        outcome = record_failure(task, _DIED.format(describe(exc)))
+                    yield task, outcome
+        finally:
+            for ref in refs:
+                ray.cancel(ref)
+
+    def close(self) -> None:
+        if self._started:
+            self.ray.shutdown()
+            self._started = False
+
+
+BACKENDS = ("local", "ray")
+
+
+def make_backend(name: str, workers: int | None = None, address: str | None = None,
+                 cpus: float = 1.0, gpus: float = 0.0) -> Backend:
+    """The backend called `name` (local or ray)."""
+    if name == "local":
+        if address:
+            raise ConfigError(f"--address {address}: only the ray backend connects to a cluster; "
+                              "add --backend ray.")
+        return LocalBackend(workers)
+    if name == "ray":
+        return RayBackend(address, cpus, gpus, workers)
+    raise ConfigError(f"backend {name!r}: use one of {', '.join(BACKENDS)}.")

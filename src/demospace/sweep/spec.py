@@ -1,0 +1,306 @@
+"""SWEEP.yaml: a base run config, a grid and/or random search over dotted config keys, and seeds.
+
+    base: configs/fork_betavae.yaml      # a run config file, or the mapping itself
+    set: {train.steps: 2000}             # optional overrides of the base (dotted keys)
+    grid: {model.beta: [0.001, 0.01, 0.1], model.latent_dim: [2, 3]}
+    random: {samples: 8, seed: 0, params: {train.lr: {loguniform: [1.0e-4, 1.0e-2]}}}
+    seeds: 5                             # or a list [0, 1, 2]; written to train.seed
+    out: runs/sweeps/beta                # the sweep folder
+    backend: local                       # local | ray
+    workers: 2                           # trials at once (local); 0 = in this process
+
+Every grid point is combined with every random sample and every seed. Relative paths
+(`base`, `data.source`, `out`) are relative to the current directory, as for `demospace train`.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from demospace.config import from_mapping, require
+from demospace.errors import ConfigError
+from demospace.sweep.search import check_distribution, grid_points, random_points
+
+SECTIONS = ("data", "model", "train")
+#: keys that do not change what a trial computes (ignored when checking a re-run against a trial)
+COSMETIC = ("out", "train.progress", "train.tensorboard")
+
+
+@dataclass
+class RandomSearch:
+    """`samples` seeded draws of each parameter (uniform, loguniform, randint, choice)."""
+
+    samples: int = 1
+    seed: int = 0
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def check(self) -> None:
+        require(self.samples >= 1, "samples", f"must be >= 1, got {self.samples}.")
+        require(bool(self.params), "params", "is empty; give at least one key, e.g. "
+                "{train.lr: {loguniform: [1.0e-4, 1.0e-2]}}.")
+        for key, spec in self.params.items():
+            check_distribution(key, spec, f"params.{key}")
+
+
+@dataclass
+class Resources:
+    """What one trial reserves on a Ray cluster (the local backend uses `workers` instead)."""
+
+    cpus: float = 1.0
+    gpus: float = 0.0
+
+    def check(self) -> None:
+        require(self.cpus > 0, "cpus", f"must be > 0, got {self.cpus}.")
+        require(self.gpus >= 0, "gpus", f"must be >= 0, got {self.gpus}.")
+
+
+@dataclass
+class SweepFile:
+    """The keys of a SWEEP.yaml file, validated like run configs."""
+
+    base: Any = None
+    set: dict[str, Any] = field(default_factory=dict)
+    grid: dict[str, list[Any]] = field(default_factory=dict)
+    #: a RandomSearch mapping (samples, seed, params); parsed in load_sweep for precise errors
+    random: dict[str, Any] | None = None
+    seeds: int | list[int] = 1
+    seed_keys: str | list[str] = "train.seed"
+    name: str | None = None
+    out: str | None = None
+    backend: Literal["local", "ray"] = "local"
+    workers: int | None = None
+    address: str | None = None
+    resources: Resources = field(default_factory=Resources)
+
+    def check(self) -> None:
+        require(self.base is not None, "base", "is required: a run config file (e.g. "
+                "configs/fork_betavae.yaml) or a mapping with data, model and train.")
+        require(self.workers is None or self.workers >= 0, "workers", "must be >= 0 (0 = in this process).")
+        if isinstance(self.seeds, int):
+            require(self.seeds >= 1, "seeds", f"must be >= 1 (a count) or a list of seeds, got {self.seeds}.")
+        else:
+            require(len(self.seeds) >= 1, "seeds", "is an empty list; give at least one seed.")
+            require(len(set(self.seeds)) == len(self.seeds), "seeds", f"has repeated values {self.seeds}.")
+
+
+@dataclass
+class Trial:
+    """One training of a sweep: swept values, seed, the full run config and its folder name."""
+
+    id: str
+    params: dict[str, Any]
+    seed: int
+    config: dict[str, Any]
+
+
+@dataclass
+class SweepSpec:
+    """A validated sweep: where it lives, what it runs and how."""
+
+    name: str
+    source: str
+    base: dict[str, Any]
+    grid: dict[str, list[Any]]
+    random: RandomSearch | None
+    seeds: list[int]
+    seed_keys: list[str]
+    out: Path
+    backend: str = "local"
+    workers: int | None = None
+    address: str | None = None
+    resources: Resources = field(default_factory=Resources)
+
+    @property
+    def keys(self) -> list[str]:
+        """The swept keys (grid first, then random), without the seed."""
+        return [*self.grid, *(self.random.params if self.random else {})]
+
+    def points(self) -> list[dict[str, Any]]:
+        """Every combination of swept values (grid x random samples)."""
+        grid = grid_points(self.grid) if self.grid else [{}]
+        rand = (random_points(self.random.params, self.random.samples, self.random.seed)
+                if self.random else [{}])
+        return [{**g, **r} for g in grid for r in rand]
+
+    def trials(self) -> list[Trial]:
+        """All trials, seeds varying fastest; ids depend only on the trial's own values."""
+        out, seen = [], {}
+        for params in self.points():
+            for seed in self.seeds:
+                cfg = copy.deepcopy(self.base)
+                for key, value in params.items():
+                    set_dotted(cfg, key, copy.deepcopy(value))
+                for key in self.seed_keys:
+                    set_dotted(cfg, key, seed)
+                _absolute_source(cfg)
+                tid = trial_id(params, seed)
+                if tid in seen:
+                    raise ConfigError(f"{self.source}: two trials have the same values {params} and seed "
+                                      f"{seed}; remove the repeated value from grid/random.")
+                seen[tid] = True
+                cfg["out"] = str(self.out / "trials" / tid)
+                out.append(Trial(tid, dict(params), seed, cfg))
+        return out
+
+
+def set_dotted(d: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set `a.b.c` in nested dict `d`, creating sections as needed."""
+    keys = dotted.split(".")
+    for k in keys[:-1]:
+        d = d.setdefault(k, {})
+        if not isinstance(d, dict):
+            raise ConfigError(f"{dotted}: {k!r} is a value, not a section; check the key.")
+    d[keys[-1]] = value
+
+
+def get_dotted(d: Mapping[str, Any], dotted: str, default: Any = None) -> Any:
+    """The value at `a.b.c` in nested mapping `d`, or `default`."""
+    for k in dotted.split("."):
+        if not isinstance(d, Mapping) or k not in d:
+            return default
+        d = d[k]
+    return d
+
+
+def _check_key(key: str, where: str) -> None:
+    parts = key.split(".")
+    if len(parts) < 2 or parts[0] not in SECTIONS or not all(parts):
+        hint = " (the sweep sets `out` itself)" if parts[0] == "out" else ""
+        raise ConfigError(f"{where}.{key}: swept keys are dotted paths into a run config section "
+                          f"{'/'.join(SECTIONS)}, e.g. model.beta or train.lr{hint}.")
+
+
+def _absolute_source(cfg: dict[str, Any]) -> None:
+    """Make a relative data.source absolute, so trials run from any directory (pool and Ray workers)."""
+    source = get_dotted(cfg, "data.source")
+    if isinstance(source, str) and source and Path(source).exists():
+        cfg["data"]["source"] = str(Path(source).resolve())
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9.+-]+")
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, bool) or value is None:
+        return str(value).lower()
+    if isinstance(value, int | float | str):
+        return str(value)
+    return json.dumps(value, separators=(",", ":"))
+
+
+def trial_id(params: Mapping[str, Any], seed: int) -> str:
+    """A readable, filesystem-safe folder name, e.g. `beta=0.01_latent_dim=2_seed=0`.
+
+    Keys are shortened to their last part; a short hash of the exact values is appended
+    when shortening or cleaning the name could make two trials collide."""
+    last = [k.rsplit(".", 1)[-1] for k in params]
+    lossy = len(set(last)) != len(last)
+    names = list(params) if lossy else last
+    parts = []
+    for name, value in zip(names, params.values(), strict=True):
+        text = f"{name}={_fmt(value)}"
+        clean = _UNSAFE.sub("-", text.replace("=", "\0")).replace("\0", "=")
+        lossy = lossy or clean != text
+        parts.append(clean)
+    parts.append(f"seed={seed}")
+    tid = "_".join(parts)
+    if lossy or len(tid) > 100:
+        digest = hashlib.sha1(json.dumps([list(params.items()), seed], sort_keys=True,
+                                         default=str).encode()).hexdigest()[:8]
+        tid = f"{tid[:90]}_{digest}"
+    return tid
+
+
+def _read_yaml(path: Path, what: str) -> Any:
+    if not path.is_file():
+        raise ConfigError(f"{path}: {what} not found.")
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({exc}).") from None
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """`key.path=value` strings (values parsed as YAML) as a mapping."""
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: write it as key.path=value, e.g. train.steps=200.")
+        key, value = item.split("=", 1)
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def load_sweep(source: str | Path | Mapping[str, Any], out: str | Path | None = None,
+               overrides: Sequence[str] = (), **options: Any) -> SweepSpec:
+    """Read and validate a sweep (a SWEEP.yaml path or its mapping).
+
+    `out` replaces the file's sweep folder, `overrides` (`key=value`) are applied to the base
+    config after the file's `set`, and `options` replace top-level keys (backend, workers, seeds ...)."""
+    where = str(source) if not isinstance(source, Mapping) else "sweep"
+    raw = _read_yaml(Path(source), "sweep file") if not isinstance(source, Mapping) else source
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"{where}: expected a mapping with base, grid and/or random, seeds, out.")
+    raw = {**raw, **{k: v for k, v in options.items() if v is not None}}
+    try:
+        sf = from_mapping(SweepFile, raw, "")
+        search = None if sf.random is None else from_mapping(RandomSearch, sf.random, "random")
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    if isinstance(sf.base, str):
+        base = _read_yaml(Path(sf.base), "base config (key `base`)") or {}
+    elif isinstance(sf.base, Mapping):
+        base = copy.deepcopy(dict(sf.base))
+    else:
+        raise ConfigError(f"{where}: base must be a run config path or mapping, got {sf.base!r}.")
+    if not isinstance(base, dict) or not set(base) <= {*SECTIONS, "out"}:
+        raise ConfigError(f"{where}: base {sf.base if isinstance(sf.base, str) else ''} must be a run "
+                          f"config with sections {', '.join(SECTIONS)}.")
+    base.pop("out", None)
+    for key, value in {**sf.set, **parse_overrides(overrides)}.items():
+        _check_key(key, "set")
+        set_dotted(base, key, value)
+    seed_keys = [sf.seed_keys] if isinstance(sf.seed_keys, str) else list(sf.seed_keys)
+    for key in seed_keys:
+        _check_key(key, "seed_keys")
+    for key in sf.grid:
+        _check_key(key, "grid")
+    rand = search.params if search else {}
+    for key in rand:
+        _check_key(key, "random.params")
+        if key in sf.grid:
+            raise ConfigError(f"{where}: {key} is in both grid and random.params; keep it in one.")
+    for key in seed_keys:
+        if key in sf.grid or key in rand:
+            raise ConfigError(f"{where}: {key} is set by `seeds`; do not sweep it in grid/random "
+                              "(use seeds: [..] instead).")
+    name = sf.name or (Path(source).stem if not isinstance(source, Mapping) else "sweep")
+    folder = Path(out or sf.out or Path("runs") / "sweeps" / name).resolve()
+    seeds = list(range(sf.seeds)) if isinstance(sf.seeds, int) else list(sf.seeds)
+    return SweepSpec(name=name, source=where, base=base, grid=dict(sf.grid), random=search,
+                     seeds=seeds, seed_keys=seed_keys, out=folder, backend=sf.backend,
+                     workers=sf.workers, address=sf.address, resources=sf.resources)
+
+
+def changed_keys(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ between two run configs (cosmetic keys ignored)."""
+    out = []
+    for key in sorted(set(old) | set(new)):
+        path = f"{prefix}{key}"
+        if path in COSMETIC:
+            continue
+        a, b = old.get(key), new.get(key)
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            out += changed_keys(a, b, f"{path}.")
+        elif a != b:
+            out.append(path)
+    return out

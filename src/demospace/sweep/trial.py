@@ -1,0 +1,147 @@
+"""One trial on disk and its execution: the code a worker (process or Ray task) runs.
+
+A trial's folder is a normal model folder plus `trial.json`, the sweep's record of it:
+its values, seed, run config, status (pending, running, finished, stopped, failed),
+error, and one entry per attempt (start, end, seconds, step it resumed from, host, pid).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import time
+import traceback
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from demospace.errors import DemospaceError
+from demospace.train import checkpoint as ckpt
+
+STATE = "trial.json"
+ERROR_LOG = "error.txt"
+#: training statuses (metrics.json training.status) that mean "done"
+DONE = ("finished", "fitted")
+
+
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%S")
+
+
+def read_state(folder: Path) -> dict[str, Any] | None:
+    """The folder's trial.json, or None when there is none (or it is unreadable)."""
+    path = Path(folder) / STATE
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    return obj if isinstance(obj, dict) else None
+
+
+def write_state(folder: Path, state: Mapping[str, Any]) -> None:
+    """Write trial.json atomically (a kill leaves the old or the new file)."""
+    ckpt.atomic_write_json(Path(folder) / STATE, dict(state))
+
+
+def read_metrics(folder: Path) -> dict[str, Any] | None:
+    """metrics.json of the trial's model folder, or None when absent or unreadable."""
+    try:
+        obj = json.loads((Path(folder) / ckpt.METRICS).read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    return obj if isinstance(obj, dict) else None
+
+
+def is_finished(folder: Path) -> bool:
+    """A trial is finished when its metrics.json says training finished (or the model was fitted)."""
+    metrics = read_metrics(folder)
+    return bool(metrics) and metrics.get("training", {}).get("status") in DONE
+
+
+def checkpoint_step(folder: Path) -> int:
+    """The step of the folder's last checkpoint (0 when there is none)."""
+    found = ckpt.find_checkpoint(Path(folder))
+    if found is None:
+        return 0
+    try:
+        return int(json.loads((found / "state.json").read_text()).get("step", 0))
+    except (OSError, ValueError, json.JSONDecodeError):
+        return 0
+
+
+def new_state(task: Mapping[str, Any]) -> dict[str, Any]:
+    """A fresh trial.json for `task` (id, params, seed, config)."""
+    return {"id": task["id"], "params": task["params"], "seed": task["seed"], "config": task["config"],
+            "status": "pending", "error": None, "attempts": [], "wall_seconds": 0.0}
+
+
+def describe(exc: BaseException) -> str:
+    """One line for an error: user errors by their message, others with their type."""
+    text = str(exc).strip() or repr(exc)
+    return text if isinstance(exc, DemospaceError) else f"{type(exc).__name__}: {text}"
+
+
+def execute_trial(task: Mapping[str, Any]) -> dict[str, Any]:
+    """Train (or resume) one trial into task["folder"]; never raises for a failing trial.
+
+    Returns the trial's final state (as written to trial.json) with the metrics added, so
+    a backend whose workers do not share the sweep folder can still stream results back."""
+    from demospace.train.run import parse_run_config, train_run
+
+    folder = Path(task["folder"])
+    folder.mkdir(parents=True, exist_ok=True)
+    state = read_state(folder) or new_state(task)
+    state.update(config=task["config"], status="running", error=None)
+    attempt = {"started": _now(), "resumed_from": checkpoint_step(folder),
+               "host": socket.gethostname(), "pid": os.getpid()}
+    state["attempts"] = [*state.get("attempts", []), attempt]
+    write_state(folder, state)
+    t0, since = time.perf_counter(), time.time()
+    interrupted = False
+    try:
+        run = parse_run_config(task["config"], where=f"trial {task['id']}")
+        train_run(run, resume=True, out=folder)
+        metrics = read_metrics(folder) or {}
+        status = metrics.get("training", {}).get("status", "unknown")
+        state["status"] = "finished" if status in DONE else "stopped"
+        if state["status"] == "stopped":
+            state["error"] = f"training {status}; re-run the sweep to continue from the checkpoint."
+    except KeyboardInterrupt:
+        state.update(status="stopped", error="interrupted; re-run the sweep to continue.")
+        interrupted = True
+    except Exception as exc:  # a failing trial must not stop the sweep
+        if _was_interrupted(folder, since):
+            state.update(status="stopped", error="interrupted; re-run the sweep to continue.")
+            interrupted = True
+        else:
+            state.update(status="failed", error=describe(exc))
+            (folder / ERROR_LOG).write_text(traceback.format_exc())
+    attempt.update(ended=_now(), seconds=time.perf_counter() - t0, status=state["status"])
+    state["wall_seconds"] = float(sum(a.get("seconds", 0.0) for a in state["attempts"]))
+    write_state(folder, state)
+    if interrupted and task.get("reraise_interrupt"):
+        raise KeyboardInterrupt
+    return {**state, "metrics": read_metrics(folder)}
+
+
+def _was_interrupted(folder: Path, since: float) -> bool:
+    """Whether the trainer stopped on Ctrl-C in this attempt (it checkpoints with status "interrupted")."""
+    found = ckpt.find_checkpoint(folder)
+    if found is None:
+        return False
+    try:
+        path = found / "state.json"
+        return path.stat().st_mtime >= since - 1 and json.loads(path.read_text()).get("status") == "interrupted"
+    except (OSError, json.JSONDecodeError):
+        return False
+
+
+def record_failure(task: Mapping[str, Any], error: str) -> dict[str, Any]:
+    """Mark a trial failed without running it (bad config, or its worker died); return its state."""
+    folder = Path(task["folder"])
+    folder.mkdir(parents=True, exist_ok=True)
+    state = read_state(folder) or new_state(task)
+    state.update(config=task["config"], status="failed", error=error)
+    write_state(folder, state)
+    return {**state, "metrics": read_metrics(folder)}
