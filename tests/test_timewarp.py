@@ -101,8 +101,8 @@ def test_architecture_shapes_follow_table_a1() -> None:
     m = build_model("timewarp_vae", {"n_channels": 7, "latent_dim": 3})
     assert m.encoder.out_length == 23 and m.temporal.out_length == 22
     assert m.temporal.logits.in_features == 64 * 22 and m.temporal.logits.out_features == 50
-    assert [l.out_features for l in m.decoder.g if isinstance(l, torch.nn.Linear)] == [500, 500, 64]
-    assert [l.out_features for l in m.decoder.T if isinstance(l, torch.nn.Linear)] == [200, 7 * 64]
+    assert [lin.out_features for lin in m.decoder.g if isinstance(lin, torch.nn.Linear)] == [500, 500, 64]
+    assert [lin.out_features for lin in m.decoder.T if isinstance(lin, torch.nn.Linear)] == [200, 7 * 64]
     assert isinstance(m.decoder.g[1], torch.nn.ELU)
     x = torch.randn(5, 200, 7)
     theta = m.timing(x)
