@@ -18,15 +18,21 @@ from demospace.models.base import LatentModel
 def score_model(model: LatentModel, x: torch.Tensor, step_pattern: str = "symmetric1",
                 batch_size: int = 512) -> dict[str, Any]:
     """A-RMSE and plain RMSE of the noiseless reconstruction (decode of the encoder
-    mean) and the rate, all in normalised units, for normalised trajectories x."""
+    mean; for TimewarpVAE the canonical trajectory, aligned by the A-RMSE's DTW as
+    in the reference code) and the rate, all in normalised units, for normalised
+    trajectories x. Models with a learned warper also get `armse_warped` /
+    `rmse_warped`, the reconstruction under their own predicted timing."""
     was_training = model.training
     model.eval()
-    mus, logvars, recons = [], [], []
+    warped = getattr(model, "reconstruct_warped", None)
+    mus, logvars, recons, recons_w = [], [], [], []
     for i in range(0, len(x), batch_size):
         mu, logvar = model.encode(x[i:i + batch_size])
         mus.append(mu)
         logvars.append(logvar)
         recons.append(model.decode(mu))
+        if warped is not None:
+            recons_w.append(warped(x[i:i + batch_size]))
     model.train(was_training)
     recon = torch.cat(recons).numpy()
     xn = x.numpy()
@@ -35,6 +41,10 @@ def score_model(model: LatentModel, x: torch.Tensor, step_pattern: str = "symmet
         "armse": float(aligned_rmse(xn, recon, step_pattern=step_pattern)),
         "rmse": float(np.sqrt(np.mean(np.sum((xn - recon) ** 2, axis=-1)))),
     }
+    if recons_w:  # second figure: reconstruction under the trajectory's own learned timing
+        rw = torch.cat(recons_w).numpy()
+        out["armse_warped"] = float(aligned_rmse(xn, rw, step_pattern=step_pattern))
+        out["rmse_warped"] = float(np.sqrt(np.mean(np.sum((xn - rw) ** 2, axis=-1))))
     if logvars[0] is not None:
         r = rate(torch.cat(mus).numpy(), torch.cat(logvars).numpy())
         out.update({k: float(v) for k, v in r.items()})

@@ -17,16 +17,17 @@ class SweepProgress:
         self.bar = tqdm(total=total, initial=finished + failed, unit="trial", desc=desc, smoothing=0,
                         disable=not enabled, dynamic_ncols=True, mininterval=0.2)
         self.enabled = enabled
-        self._postfix()
+        self._postfix(refresh=False)
 
-    def _postfix(self) -> None:
+    def _postfix(self, refresh: bool = True) -> None:
         self.bar.set_postfix_str(f"finished={self.finished} running={self.running} failed={self.failed}"
-                                 + (f" stopped={self.stopped}" if self.stopped else ""), refresh=True)
+                                 + (f" stopped={self.stopped}" if self.stopped else ""), refresh=refresh)
 
     def set_running(self, running: int) -> None:
         """How many trials are in flight now."""
-        self.running = running
-        self._postfix()
+        if running != self.running:
+            self.running = running
+            self._postfix()
 
     def ended(self, outcome: dict[str, Any]) -> None:
         """Count one ended trial and print a line about it (above the bar)."""
@@ -37,10 +38,10 @@ class SweepProgress:
             self.failed += 1
         else:
             self.stopped += 1
-        self.bar.update(1)
         if self.enabled and status != "finished":
             self.bar.write(f"{status}: {outcome.get('id')}: {outcome.get('error')}")
-        self._postfix()
+        self._postfix(refresh=False)
+        self.bar.update(1)
 
     def close(self) -> None:
         self.bar.close()

@@ -88,9 +88,12 @@ def write_parquet(folder: Path) -> Path | None:
         import pyarrow.parquet as pq
     except ImportError:
         return None
-    table = pa_csv.read_csv(Path(folder) / RESULTS)
     path = Path(folder) / PARQUET
-    pq.write_table(table, path)
+    try:
+        pq.write_table(pa_csv.read_csv(Path(folder) / RESULTS), path)
+    except Exception:  # the CSV is the record; a parquet copy that cannot be made is left out
+        path.unlink(missing_ok=True)
+        return None
     return path
 
 

@@ -186,7 +186,7 @@ def _absolute_source(cfg: dict[str, Any]) -> None:
         cfg["data"]["source"] = str(Path(source).resolve())
 
 
-_UNSAFE = re.compile(r"[^A-Za-z0-9.+-]+")
+_UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
 
 
 def _fmt(value: Any) -> str:
@@ -208,7 +208,7 @@ def trial_id(params: Mapping[str, Any], seed: int) -> str:
     parts = []
     for name, value in zip(names, params.values(), strict=True):
         text = f"{name}={_fmt(value)}"
-        clean = _UNSAFE.sub("-", text.replace("=", "\0")).replace("\0", "=")
+        clean = _UNSAFE.sub("-", text)
         lossy = lossy or clean != text
         parts.append(clean)
     parts.append(f"seed={seed}")

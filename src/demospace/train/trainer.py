@@ -97,11 +97,12 @@ class Trainer:
         self.total = config.steps or config.epochs * steps_per_epoch(len(train_x), config.batch_size)
         self.opt = torch.optim.Adam(model.parameters(), lr=config.lr)
         self.targets = {k: float(getattr(model.config, k)) for k in config.anneal}
+        self.elapsed = 0.0
 
     def _save(self, step: int, last_terms: dict[str, float], status: str) -> None:
         ckpt.save_checkpoint(self.folder, self.model, self.opt,
                              {"step": step, "total_steps": self.total, "status": status,
-                              "last_terms": last_terms})
+                              "elapsed": self.elapsed, "last_terms": last_terms})
         if self.on_checkpoint is not None:
             self.on_checkpoint()
 
@@ -112,8 +113,10 @@ class Trainer:
             torch.set_num_threads(cfg.threads)
         start = 0
         found = ckpt.find_checkpoint(self.folder) if resume else None
+        resumed_time = 0.0
         if found is not None:
-            start = int(ckpt.load_checkpoint(found, self.model, self.opt)["step"])
+            state = ckpt.load_checkpoint(found, self.model, self.opt)
+            start, resumed_time = int(state["step"]), float(state.get("elapsed", 0.0))
         else:
             torch.manual_seed(cfg.seed)
         log = JsonlLog(self.folder / ckpt.LOG, resume_step=start if found else None)
@@ -125,12 +128,12 @@ class Trainer:
         step = start
         try:
             while step < self.total:
-                if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
+                if cfg.max_minutes is not None and time.perf_counter() - t0 + resumed_time > 60 * cfg.max_minutes:
                     status = "stopped: time budget"
                     break
                 last = self._step(step)
                 step += 1
-                record = {"step": step, **last}
+                record = {"step": step, "time": round(time.perf_counter() - t0 + resumed_time, 3), **last}
                 if self.evaluate is not None and cfg.eval_every and step % cfg.eval_every == 0:
                     record.update(self._evaluate())
                 if step % cfg.log_every == 0 or step == self.total:
@@ -142,6 +145,7 @@ class Trainer:
                                     refresh=False)
                 if step % cfg.checkpoint_every == 0 and step < self.total:
                     log.flush()
+                    self.elapsed = time.perf_counter() - t0 + resumed_time
                     self._save(step, last, "running")
         except KeyboardInterrupt:
             status = "interrupted"
@@ -149,10 +153,11 @@ class Trainer:
             bar.close()
             log.close()
             tb.close()
+        self.elapsed = time.perf_counter() - t0 + resumed_time
         self._save(step, last, status)
         self.model.eval()
         summary = {"steps": step, "total_steps": self.total, "status": status,
-                   "seconds": time.perf_counter() - t0, "final_terms": last}
+                   "seconds": self.elapsed, "final_terms": last}
         if status == "interrupted":
             raise TrainingError(f"training interrupted at step {step}/{self.total}; checkpoint "
                                 f"saved in {self.folder}. Resume with --resume.")
