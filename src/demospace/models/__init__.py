@@ -18,6 +18,7 @@ REGISTRY: dict[str, str] = {
     "beta_vae": "demospace.models.beta_vae:BetaVAE",
     "pca": "demospace.models.pca:PCAModel",
     "timewarp_vae": "demospace.models.timewarp_vae:TimewarpVAE",
+    "rate_invariant_vae": "demospace.models.rate_invariant:RateInvariantVAE",
 }
 
 __all__ = ["REGISTRY", "LatentModel", "ModelConfig", "build_model", "families", "model_class"]

@@ -65,8 +65,9 @@ def sweep(
         resumed = sum(1 for s in plan.resume_step.values() if s)
         typer.echo(f"sweep {spec.name}: {len(spec.trials())} trials ({len(spec.points())} settings x "
                    f"{len(spec.seeds)} seeds) in {spec.out}")
-        typer.echo(f"  {len(plan.finished)} finished, {len(plan.failed)} failed before, {len(plan.run)} to run "
-                   f"({resumed} resumed from a checkpoint); backend {spec.backend}")
+        before = len(plan.failed) - len(plan.invalid)
+        typer.echo(f"  {len(plan.finished)} finished, {before} failed before, {len(plan.invalid)} with an invalid "
+                   f"config, {len(plan.run)} to run ({resumed} from a checkpoint); backend {spec.backend}")
         if dry_run:
             for line in plan.describe():
                 typer.echo(f"  {line}")
