@@ -35,8 +35,10 @@ END = "<!-- END fork_table -->"
 #: name -> model config (all share latent 3 and the training settings below)
 VARIANTS: dict[str, dict] = {
     "TimewarpVAE": {"family": "timewarp_vae", "g_grid": 512},
-    "NoTimewarp": {"family": "timewarp_vae", "timewarp": False, "g_grid": 512},
+    "NoTimewarp": {"family": "timewarp_vae", "warper": "identity", "g_grid": 512},
     "beta-VAE": {"family": "beta_vae"},
+    "RateInvariant": {"family": "rate_invariant_vae"},
+    "TimewarpVAE-DTW": {"family": "timewarp_vae", "warper": "dtw", "g_grid": 512},
 }
 PAPER = {  # Table 3.1 test A-RMSE, for reference
     ("TimewarpVAE", 0.01): 0.233, ("TimewarpVAE", 0.1): 0.234, ("RateInvariant", 0.01): 0.316,
@@ -115,7 +117,8 @@ def write_section(text: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--variants", nargs="+", default=["TimewarpVAE", "RateInvariant", "beta-VAE", "NoTimewarp"],
+                    choices=list(VARIANTS))
     ap.add_argument("--betas", nargs="+", type=float, default=[0.01, 0.1])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--minutes", type=float, default=20.0, help="wall-time budget per run")

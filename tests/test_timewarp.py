@@ -84,14 +84,14 @@ def _params(model: torch.nn.Module) -> dict[str, tuple[int, ...]]:
 
 def test_ablation_switches_change_exactly_their_part() -> None:
     base = _params(build_model("timewarp_vae", {"n_channels": 7}))
-    notw = _params(build_model("timewarp_vae", {"n_channels": 7, "timewarp": False}))
+    notw = _params(build_model("timewarp_vae", {"n_channels": 7, "warper": "identity"}))
     nonl = _params(build_model("timewarp_vae", {"n_channels": 7, "t_hidden": []}))
     assert {k for k in base if k not in notw} == {k for k in base if k.startswith("temporal.")}
     assert all(notw[k] == base[k] for k in notw)
     changed = {k for k in base if nonl.get(k) != base[k]} | {k for k in nonl if k not in base}
     assert changed and all(k.startswith("decoder.T.") for k in changed)
     assert nonl["decoder.T.0.weight"] == (7 * 64, 3)
-    m = build_model("timewarp_vae", {"n_channels": 7, "timewarp": False})
+    m = build_model("timewarp_vae", {"n_channels": 7, "warper": "identity"})
     x = torch.randn(2, 200, 7)
     assert torch.equal(m.timing(x), torch.ones(2, 50))
     assert "warp" not in m.loss({"x": x})
@@ -150,3 +150,20 @@ def test_short_training_lowers_the_loss() -> None:
         opt.step()
         losses.append(float(out["recon"].detach()))
     assert np.mean(losses[-10:]) < 0.5 * np.mean(losses[:10])
+
+
+def test_dtw_variant_loss_equals_squared_aligned_rmse() -> None:
+    """TimewarpVAE-DTW's reconstruction term is the squared A-RMSE of the noisy
+    canonical decode, times 1/sigma^2 (the same weighting as the metric)."""
+    from demospace.metrics import aligned_rmse
+    from demospace.models.timewarp_vae import dtw_reconstruction
+
+    torch.manual_seed(0)
+    x, y = torch.randn(5, 60, 3, dtype=torch.float64), torch.randn(5, 60, 3, dtype=torch.float64)
+    y.requires_grad_(True)
+    loss = dtw_reconstruction(x, y, 0.01)
+    assert float(loss) == pytest.approx(aligned_rmse(x.numpy(), y.detach().numpy()) ** 2 / 0.01, rel=1e-9)
+    loss.backward()
+    assert y.grad is not None and torch.isfinite(y.grad).all()
+    m = build_model("timewarp_vae", {"n_channels": 2, "latent_dim": 2, "warper": "dtw"})
+    assert m.temporal is None and set(m.loss({"x": torch.randn(3, 200, 2)})) == {"loss", "recon", "kl"}

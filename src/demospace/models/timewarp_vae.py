@@ -6,15 +6,18 @@ pose at canonical time s = phi(t). Loss (eqs. 3.1-3.3, 3.5):
 
     L = (1/sigma_R^2) E ||x(t) - f(phi(t), z + eps)||^2 + beta KL + lambda L_phi
 
-Ablations are switches of this one class: `timewarp: false` (NoTimewarp: the
-warper is the identity), `t_hidden: []` (NoNonlinearity: T linear in z), and
-`train.timing_noise: 0` (NoAugment).
+Ablations and variants are switches of this one class: `warper: identity`
+(NoTimewarp), `warper: dtw` (TimewarpVAE-DTW, A.10: the canonical trajectory is
+aligned to the data by DTW inside the loss, with the A-RMSE weighting),
+`t_hidden: []` (NoNonlinearity: T linear in z), and `train.timing_noise: 0`
+(NoAugment).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Literal
 
 import torch
 
@@ -34,8 +37,8 @@ class TimewarpVAEConfig(ModelConfig):
     sigma2: float = 0.01
     #: lambda, weight of the time-warp regulariser L_phi (eq. 3.5)
     lambda_warp: float = 0.05
-    #: False = the NoTimewarp ablation (identity warper, no temporal encoder)
-    timewarp: bool = True
+    #: "learned" (TimewarpVAE), "identity" (NoTimewarp ablation), "dtw" (TimewarpVAE-DTW, A.10)
+    warper: Literal["learned", "identity", "dtw"] = "learned"
     #: number of warp segments K
     k: int = 50
     enc_channels: list[int] = field(default_factory=lambda: [16, 32, 64, 32])
@@ -80,7 +83,7 @@ class TimewarpVAE(LatentModel):
         c = config
         self.encoder = ConvEncoder(c.n_steps, c.n_channels, c.latent_dim, c.enc_channels, c.enc_strides, c.kernel)
         self.temporal = (TemporalEncoder(c.n_steps, c.n_channels, c.k, c.temporal_channels, c.temporal_strides,
-                                         c.kernel) if c.timewarp else None)
+                                         c.kernel) if c.warper == "learned" else None)
         self.decoder = FactorizedDecoder(c.latent_dim, c.n_channels, c.m, c.g_hidden, c.t_hidden,
                                          c.init_gain, c.init_margin, c.g_grid)
 
@@ -99,6 +102,10 @@ class TimewarpVAE(LatentModel):
         b, n_t, d = x.shape
         mu, logvar = self.encode(x)
         z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
+        kl = kl_divergence(mu, logvar).mean()
+        if self.config.warper == "dtw":
+            recon = dtw_reconstruction(x, self.decode(z), self.config.sigma2)
+            return {"loss": recon + self.weight("beta", weights) * kl, "recon": recon, "kl": kl}
         if self.config.recon_timesteps is None or self.config.recon_timesteps >= n_t:
             t = grid(n_t).expand(b, n_t)
             target = x
@@ -114,7 +121,6 @@ class TimewarpVAE(LatentModel):
         else:
             s = t
         recon = gaussian_reconstruction(target, self.decoder(s, z), self.config.sigma2)
-        kl = kl_divergence(mu, logvar).mean()
         loss = recon + self.weight("beta", weights) * kl
         if "warp" in terms:
             loss = loss + self.weight("lambda_warp", weights) * terms["warp"]
@@ -122,7 +128,7 @@ class TimewarpVAE(LatentModel):
 
     # --- timing -----------------------------------------------------------------------
     def timing(self, x: torch.Tensor) -> torch.Tensor:
-        """Warp slopes Theta (B, K) of each trajectory (all ones for NoTimewarp)."""
+        """Warp slopes Theta (B, K) of each trajectory (all ones without a learned warper)."""
         if self.temporal is None:
             return x.new_ones(x.shape[0], self.config.k)
         return self.temporal(x)
@@ -136,9 +142,31 @@ class TimewarpVAE(LatentModel):
         """Reconstruction with the trajectory's own timing: f(phi_x(t), e(x))."""
         return self.decode_warped(self.encode(x)[0], self.timing(x))
 
+    @property
+    def has_warper(self) -> bool:
+        return self.temporal is not None
+
     def interpolate(self, x_a: torch.Tensor, x_b: torch.Tensor, alphas: torch.Tensor) -> torch.Tensor:
         """Canonical trajectories along the line between the spatial latents of two
         demonstrations (alpha 0.5 is the mean, Fig. 3.2); (len(alphas), T, D)."""
         za, zb = self.encode(x_a[None])[0], self.encode(x_b[None])[0]
         alphas = torch.as_tensor(alphas, dtype=za.dtype).reshape(-1, 1)
         return self.decode((1 - alphas) * za + alphas * zb)
+
+
+def dtw_reconstruction(x: torch.Tensor, x_hat: torch.Tensor, sigma2: float) -> torch.Tensor:
+    """A.10 loss: DTW-align each generated trajectory to its original (no gradient
+    through the path), then, like the A-RMSE, average for every original timestep
+    the squared errors to all generated points paired with it; mean over timesteps
+    and trajectories, divided by sigma_R^2."""
+    from demospace.metrics import dtw_batch
+
+    b, n_t, _ = x.shape
+    paths = dtw_batch(x.detach().double().numpy(), x_hat.detach().double().numpy())
+    weights = torch.zeros(b, n_t, x_hat.shape[1], dtype=x.dtype)
+    for k in range(b):
+        ia, ib = (torch.from_numpy(p) for p in paths.path(k))
+        counts = torch.bincount(ia, minlength=n_t).to(x.dtype)
+        weights[k].index_put_((ia, ib), 1.0 / counts[ia], accumulate=True)
+    sq = (x.unsqueeze(2) - x_hat.unsqueeze(1)).pow(2).sum(-1)  # (B, T, T')
+    return (weights * sq).sum() / (b * n_t) / sigma2

@@ -27,8 +27,8 @@ class IKOptions:
 
     damping: float = 0.01
     orientation_weight: float = 0.1
-    tol_position: float = 1e-4
-    tol_orientation: float = 1e-3
+    tol_position: float = 2e-5
+    tol_orientation: float = 2e-4
     max_iter_first: int = 300
     max_iter_step: int = 30
     max_step: float = 0.25

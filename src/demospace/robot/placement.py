@@ -26,6 +26,23 @@ DEFAULT_CENTER = (0.75, 0.0, 0.2)
 DEFAULT_YAW = -np.pi / 2
 
 
+def smooth_poses(poses: Any, window: int = 21, order: int = 3) -> np.ndarray:
+    """Savitzky-Golay smoothing of a pose path (T, 7) along time (positions and quaternions,
+    renormalised), for raw recordings whose sensor noise would otherwise be amplified into
+    joint accelerations by IK. Decoded model paths are smooth already. window <= 1: unchanged."""
+    poses = np.asarray(poses, dtype=np.float64)
+    if window <= 1:
+        return poses.copy()
+    from scipy.signal import savgol_filter
+
+    window = min(window | 1, len(poses) if len(poses) % 2 else len(poses) - 1)
+    if window <= order:
+        raise RobotError(f"smoothing window {window} must exceed the polynomial order {order} (path too short?).")
+    out = savgol_filter(poses, window, order, axis=0, mode="interp")
+    out[:, 3:] = check_quaternions(out[:, 3:], "smoothed path")
+    return out
+
+
 @dataclass(frozen=True)
 class Placement:
     """Rotation (quaternion rw, rx, ry, rz) and translation (m) from demonstration to base frame."""
