@@ -162,7 +162,7 @@ def test_dtw_variant_loss_equals_squared_aligned_rmse() -> None:
     x, y = torch.randn(5, 60, 3, dtype=torch.float64), torch.randn(5, 60, 3, dtype=torch.float64)
     y.requires_grad_(True)
     loss = dtw_reconstruction(x, y, 0.01)
-    assert float(loss) == pytest.approx(aligned_rmse(x.numpy(), y.detach().numpy()) ** 2 / 0.01, rel=1e-9)
+    assert float(loss.detach()) == pytest.approx(aligned_rmse(x.numpy(), y.detach().numpy()) ** 2 / 0.01, rel=1e-9)
     loss.backward()
     assert y.grad is not None and torch.isfinite(y.grad).all()
     m = build_model("timewarp_vae", {"n_channels": 2, "latent_dim": 2, "warper": "dtw"})
