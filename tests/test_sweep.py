@@ -274,11 +274,11 @@ def test_cli_sweep_and_report(grid_sweep, tmp_path, data) -> None:
     bad = runner.invoke(app, ["sweep", str(path), "--set", "train.steps=11", "--dry-run"])
     assert bad.exit_code == 2 and "train.steps changed" in bad.output and "--out" in bad.output
     small = tmp_path / "one"
-    ran = runner.invoke(app, ["sweep", str(path), "--out", str(small), "--seeds", "7", "--workers", "0",
+    ran = runner.invoke(app, ["sweep", str(path), "--out", str(small), "--seeds", "5,6", "--workers", "0",
                               "--set", "train.steps=3", "--no-progress"])
     assert ran.exit_code == 0, ran.output
-    assert "4 finished" in ran.output and len(read_results(small)) == 4
-    assert {r["seed"] for r in read_results(small)} == {7}
+    assert "8 finished" in ran.output and len(read_results(small)) == 8
+    assert {r["seed"] for r in read_results(small)} == {5, 6}
     rep = runner.invoke(app, ["sweep-report", str(result.folder), "--by", "model.beta", "--metric", "val_armse",
                               "--out", str(tmp_path / "r")])
     assert rep.exit_code == 0 and "| model.beta | count |" in rep.output and (tmp_path / "r" / "report.md").exists()

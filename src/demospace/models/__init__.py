@@ -19,6 +19,7 @@ REGISTRY: dict[str, str] = {
     "pca": "demospace.models.pca:PCAModel",
     "timewarp_vae": "demospace.models.timewarp_vae:TimewarpVAE",
     "rate_invariant_vae": "demospace.models.rate_invariant:RateInvariantVAE",
+    "parametric_dmp": "demospace.models.parametric_dmp:ParametricDMP",
 }
 
 __all__ = ["REGISTRY", "LatentModel", "ModelConfig", "build_model", "families", "model_class"]

@@ -23,12 +23,18 @@ from demospace.robot.model import RobotModel, check_quaternions
 
 @dataclass(frozen=True)
 class IKOptions:
-    """Tolerances and search settings (SI units; orientation weight in m/rad)."""
+    """Tolerances and search settings (SI units; orientation weight in m/rad).
+
+    tol_*: when the iterations at a waypoint stop (tight, so that the joint path is smooth
+    enough to differentiate twice for the dynamics); accept_*: the largest error a usable
+    path may have."""
 
     damping: float = 0.01
     orientation_weight: float = 0.1
-    tol_position: float = 2e-5
-    tol_orientation: float = 2e-4
+    tol_position: float = 1e-8
+    tol_orientation: float = 1e-7
+    accept_position: float = 1e-4
+    accept_orientation: float = 1e-3
     max_iter_first: int = 300
     max_iter_step: int = 30
     max_step: float = 0.25
@@ -89,7 +95,7 @@ def track(robot: RobotModel, poses: np.ndarray, q0: Any, options: IKOptions | No
           stop_early: bool = False) -> IKResult:
     """Follow the poses (T, 7) from the start configuration q0 (first pose solved from q0).
 
-    stop_early: give up at the first waypoint missed by more than 10x the tolerance (the
+    stop_early: give up at the first waypoint missed by more than the accept_* errors (the
     rest of the result then repeats that waypoint), to reject a bad start quickly."""
     opt = options or IKOptions()
     poses = np.asarray(poses, dtype=np.float64)
@@ -103,7 +109,7 @@ def track(robot: RobotModel, poses: np.ndarray, q0: Any, options: IKOptions | No
                                           opt.max_iter_first if i == 0 else opt.max_iter_step, opt, lo, hi)
         out[i] = q
         manip[i] = manipulability(robot.jacobian(q))
-        if stop_early and (perr[i] > 10 * opt.tol_position or rerr[i] > 10 * opt.tol_orientation):
+        if stop_early and (perr[i] > opt.accept_position or rerr[i] > opt.accept_orientation):
             out[i:], perr[i:], rerr[i:], manip[i:] = q, perr[i], rerr[i], manip[i]
             break
     return IKResult(out, perr, rerr, manip)
@@ -111,7 +117,7 @@ def track(robot: RobotModel, poses: np.ndarray, q0: Any, options: IKOptions | No
 
 def _acceptable(robot: RobotModel, res: IKResult, opt: IKOptions) -> str | None:
     """None if the path is usable, else why not."""
-    if res.position_error.max() > 10 * opt.tol_position or res.orientation_error.max() > 10 * opt.tol_orientation:
+    if res.position_error.max() > opt.accept_position or res.orientation_error.max() > opt.accept_orientation:
         return f"not reached (max error {1e3 * res.position_error.max():.2f} mm, " \
                f"{np.degrees(res.orientation_error.max()):.2f} deg)"
     lo, hi = robot.lower + opt.joint_margin, robot.upper - opt.joint_margin

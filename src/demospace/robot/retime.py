@@ -9,7 +9,7 @@ ds/dt squared is linear in s (constant path acceleration u_k), as in TOPP-RA, so
 
   time            T = sum_k 2 ds / (y_k + y_{k+1})
   joint speed     |q'(s_i)| y_i <= v_max
-  joint torque    tau_min <= a(s_i) u_k + b(s_i) y_i^2 + c(s_i) <= tau_max
+  joint torque    tau_min <= a(s_i) u_k + b(s_i) y_i^2 + c(s_i) <= tau_max  for i = k, k + 1
 
 with a = M q', b = M q'' + C(q, q') q', c = g(q) from MuJoCo inverse dynamics along the
 spline of the joint path. The time-warping budget (A.23-A.24),
@@ -46,19 +46,38 @@ Boundary = Literal["free", "rest"]
 
 # --- the path ---------------------------------------------------------------------------
 class JointPath:
-    """A C2 cubic spline q(s) through joint waypoints at path positions s in [0, 1]."""
+    """A C2 cubic spline q(s) through (or, with `segments`, fitted to) joint waypoints at
+    path positions s in [0, 1].
 
-    def __init__(self, s: Any, q: Any) -> None:
-        from scipy.interpolate import CubicSpline
+    segments=None interpolates the waypoints. segments=K fits a least-squares cubic spline
+    with K uniform pieces instead: the path then has no detail finer than 1/K, so a retiming
+    grid of a few points per piece sees everything the dynamics will (sensor noise in raw
+    recordings otherwise shows up as joint accelerations between grid points). The fit's
+    deviation from the waypoints is reported by `max_deviation`.
+    """
+
+    def __init__(self, s: Any, q: Any, segments: int | None = None) -> None:
+        from scipy.interpolate import CubicSpline, make_lsq_spline
 
         s, q = np.asarray(s, dtype=np.float64), np.asarray(q, dtype=np.float64)
         if q.ndim != 2 or len(s) != len(q) or len(s) < 4:
             raise RobotError(f"joint path needs >= 4 waypoints (T, nq) with one s each; got s {s.shape}, q {q.shape}.")
         if abs(s[0]) > 1e-12 or abs(s[-1] - 1.0) > 1e-12 or np.any(np.diff(s) <= 0):
             raise RobotError("joint path positions s must increase strictly from 0 to 1.")
-        self.s, self.q = s, q
-        self._spline = CubicSpline(s, q, axis=0, bc_type="not-a-knot")
-        self._d = [self._spline, self._spline.derivative(1), self._spline.derivative(2)]
+        self.s, self.q, self.segments = s, q, segments
+        if segments is None:
+            spline = CubicSpline(s, q, axis=0, bc_type="not-a-knot")
+        else:
+            if not 1 <= segments <= len(s) - 3:
+                raise RobotError(f"path segments must be in [1, {len(s) - 3}] for {len(s)} waypoints; got {segments}.")
+            knots = np.concatenate([[0.0] * 4, np.linspace(0.0, 1.0, segments + 1)[1:-1], [1.0] * 4])
+            spline = make_lsq_spline(s, q, knots, k=3, axis=0)
+        self._d = [spline, spline.derivative(1), spline.derivative(2)]
+
+    @property
+    def max_deviation(self) -> np.ndarray:
+        """Largest |q(s_i) - q_i| per joint over the waypoints (0 when interpolating)."""
+        return np.abs(self(self.s) - self.q).max(0)
 
     @property
     def dof(self) -> int:
@@ -281,12 +300,15 @@ def _ipopt(s: np.ndarray, y_max: np.ndarray, abc: tuple[np.ndarray, ...] | None,
     g, lbg, ubg = [], [], []
     if abc is not None:
         a, b, c = abc
-        u_ext = ca.vertcat(u, u[-1])  # the last grid point uses the last segment's acceleration
         nq = a.shape[1]
-        tau = ca.DM(a) * ca.repmat(u_ext, 1, nq) + ca.DM(b) * ca.repmat(x, 1, nq)
-        g.append(ca.reshape(tau, -1, 1))
-        lbg.append((lo[None, :] - c).reshape(-1, order="F"))
-        ubg.append((hi[None, :] - c).reshape(-1, order="F"))
+        # each segment's torque at both of its ends, with that segment's acceleration (TOPP-RA's
+        # "interpolation" discretisation): collocation at one end only lets the torque swing
+        # far past the limit between grid points when ds/dt jumps
+        for first, last, xs in ((0, n - 1, x[:-1]), (1, n, x[1:])):
+            tau = ca.DM(a[first:last]) * ca.repmat(u, 1, nq) + ca.DM(b[first:last]) * ca.repmat(xs, 1, nq)
+            g.append(ca.reshape(tau, -1, 1))
+            lbg.append((lo[None, :] - c[first:last]).reshape(-1, order="F"))
+            ubg.append((hi[None, :] - c[first:last]).reshape(-1, order="F"))
     if math.isfinite(c_warp):
         v = total * y
         f = (v - 1.0) * ca.log(v)
