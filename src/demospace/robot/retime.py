@@ -286,59 +286,86 @@ def _uniform(s: np.ndarray, qs: np.ndarray, vel: np.ndarray | None, abc: tuple[n
     return 1.0 / math.sqrt(r_max)
 
 
-def _ipopt(s: np.ndarray, y_max: np.ndarray, abc: tuple[np.ndarray, ...] | None, lo: np.ndarray | None,
-           hi: np.ndarray | None, c_warp: float, rest: bool, y0: np.ndarray,
-           options: dict[str, Any] | None) -> tuple[np.ndarray, int, str]:
+_SOLVERS: dict[tuple[Any, ...], Any] = {}
+
+
+def _nlp(n: int, nq: int, torque: bool, warp: bool, rest: bool, options: dict[str, Any]) -> Any:
+    """The IPOPT problem for a grid of n points, built once per shape and cached (CasADi's
+    derivative generation is most of the cost; the path enters through parameters).
+
+    Unknowns w = (y_0 .. y_{n-1}, T); parameters: the grid spacing, the torque coefficients
+    a, b at both ends and the middle of each segment (when torque is limited) and C_warp.
+    """
+    key = (n, nq, torque, warp, rest, tuple(sorted(options.items())))
+    if key in _SOLVERS:
+        return _SOLVERS[key]
     ca = require("casadi")
-    n = len(s)
-    ds = np.diff(s)
     y = ca.SX.sym("y", n)
+    total = ca.SX.sym("T")
+    ds = ca.SX.sym("ds", n - 1)
+    params = [ds]
     x = y ** 2
-    u = (x[1:] - x[:-1]) / (2.0 * ca.DM(ds))
-    dt = 2.0 * ca.DM(ds) / (y[:-1] + y[1:])
-    total = ca.sum1(dt)
-    g, lbg, ubg = [], [], []
-    if abc is not None:
-        a, b, c = abc
-        nq = a.shape[1]
-        # each segment's torque at both of its ends, with that segment's acceleration (TOPP-RA's
-        # "interpolation" discretisation): collocation at one end only lets the torque swing
-        # far past the limit between grid points when ds/dt jumps
-        for first, last, xs in ((0, n - 1, x[:-1]), (1, n, x[1:])):
-            tau = ca.DM(a[first:last]) * ca.repmat(u, 1, nq) + ca.DM(b[first:last]) * ca.repmat(xs, 1, nq)
-            g.append(ca.reshape(tau, -1, 1))
-            lbg.append((lo[None, :] - c[first:last]).reshape(-1, order="F"))
-            ubg.append((hi[None, :] - c[first:last]).reshape(-1, order="F"))
-    if math.isfinite(c_warp):
+    u = (x[1:] - x[:-1]) / (2.0 * ds)
+    dt = 2.0 * ds / (y[:-1] + y[1:])
+    g = [total - ca.sum1(dt), (x[:-1] + x[1:]) / 2.0]  # duration; ds/dt^2 at segment midpoints
+    if torque:
+        for xs in (x[:-1], x[1:], (x[:-1] + x[1:]) / 2.0):  # segment start, end, middle
+            a, b = ca.SX.sym("a", n - 1, nq), ca.SX.sym("b", n - 1, nq)
+            params += [ca.reshape(a, -1, 1), ca.reshape(b, -1, 1)]
+            g.append(ca.reshape(a * ca.repmat(u, 1, nq) + b * ca.repmat(xs, 1, nq), -1, 1))
+    if warp:
+        c_warp = ca.SX.sym("c_warp")
+        params.append(c_warp)
         v = total * y
         f = (v - 1.0) * ca.log(v)
         seg = dt * (f[:-1] + f[1:]) / 2.0
-        if rest:
+        if rest:  # exact integral over an end segment whose ds/dt starts (or ends) at 0
             def ramp(w: Any) -> Any:
                 return (w / 2.0 - 1.0) * ca.log(w) - w / 4.0 + 1.0
             seg = ca.vertcat(dt[0] * ramp(v[1]), seg[1:-1], dt[-1] * ramp(v[-2]))
-        g.append(ca.sum1(seg) / total)
-        lbg.append(np.array([-np.inf]))
-        ubg.append(np.array([c_warp]))
-    floor = 1e-6 * float(np.max(y0))
-    lbx = np.full(n, floor)
-    ubx = y_max.copy()
-    if rest:
-        lbx[[0, -1]] = ubx[[0, -1]] = 0.0
-    nlp = {"x": y, "f": total, "g": ca.vertcat(*g) if g else ca.SX(0, 1)}
+        g.append(ca.sum1(seg) - c_warp * total)  # (1/T) sum(...) <= C_warp, times T > 0
+    nlp = {"x": ca.vertcat(y, total), "f": total, "g": ca.vertcat(*g), "p": ca.vertcat(*params)}
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
-            "ipopt.acceptable_tol": 1e-8, "ipopt.max_iter": 3000, "ipopt.linear_solver": "mumps",
-            **(options or {})}
+            "ipopt.acceptable_tol": 1e-8, "ipopt.max_iter": 3000, "ipopt.linear_solver": "mumps", **options}
     solver = ca.nlpsol("retime", "ipopt", nlp, opts)
-    y_init = np.clip(y0, lbx, ubx)
-    sol = solver(x0=y_init, lbx=lbx, ubx=ubx, lbg=np.concatenate(lbg) if lbg else [],
-                 ubg=np.concatenate(ubg) if ubg else [])
+    _SOLVERS[key] = solver
+    return solver
+
+
+def _ipopt(s: np.ndarray, y_max: np.ndarray, x_mid_max: np.ndarray, abc: list[tuple[np.ndarray, ...]] | None,
+           lo: np.ndarray | None, hi: np.ndarray | None, c_warp: float, rest: bool, y0: np.ndarray,
+           options: dict[str, Any] | None) -> tuple[np.ndarray, int, str]:
+    """Solve the retiming NLP; abc: (a, b, c) at segment starts, ends and midpoints."""
+    n = len(s)
+    warp = math.isfinite(c_warp)
+    nq = abc[0][0].shape[1] if abc is not None else 0
+    solver = _nlp(n, nq, abc is not None, warp, rest, dict(options or {}))
+    params = [np.diff(s)]
+    lbg = [np.zeros(1), np.zeros(n - 1)]
+    ubg = [np.zeros(1), x_mid_max]
+    if abc is not None:
+        for a, b, c in abc:
+            params += [a.reshape(-1, order="F"), b.reshape(-1, order="F")]
+            lbg.append((lo[None, :] - c).reshape(-1, order="F"))
+            ubg.append((hi[None, :] - c).reshape(-1, order="F"))
+    if warp:
+        params.append(np.array([c_warp]))
+        lbg.append(np.array([-np.inf]))
+        ubg.append(np.zeros(1))
+    lbx = np.append(np.full(n, 1e-6 * float(np.max(y0))), 0.0)
+    ubx = np.append(y_max, np.inf)
+    if rest:
+        lbx[[0, n - 1]] = ubx[[0, n - 1]] = 0.0
+    y_init = np.clip(y0, lbx[:n], ubx[:n])
+    t_init = float(np.sum(2.0 * np.diff(s) / (y_init[:-1] + y_init[1:])))
+    sol = solver(x0=np.append(y_init, t_init), lbx=lbx, ubx=ubx, p=np.concatenate(params),
+                 lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
     stats = solver.stats()
     status = str(stats.get("return_status", ""))
     if not stats.get("success", False) and status not in ("Solved_To_Acceptable_Level",):
         raise RobotError(f"retiming: IPOPT did not converge ({status}). Try a coarser grid, boundary='free', "
                          "or a larger c_warp.")
-    return np.maximum(np.asarray(sol["x"]).ravel(), 0.0), int(stats.get("iter_count", 0)), status
+    return np.maximum(np.asarray(sol["x"]).ravel()[:n], 0.0), int(stats.get("iter_count", 0)), status
 
 
 # --- the fine check ------------------------------------------------------------------------------
@@ -379,13 +406,15 @@ def fine_check(timed: Retimed, constraints: list[Any], factor: int = 10) -> tupl
 
 # --- the entry point ---------------------------------------------------------------------------
 def retime(path: JointPath, constraints: list[Any], grid: int = 100, boundary: Boundary = "free",
-           safety: float = 0.01, check_factor: int = 10, ipopt_options: dict[str, Any] | None = None) -> Retimed:
+           safety: float = 0.01, check_factor: int = 10, midpoints: bool = True,
+           ipopt_options: dict[str, Any] | None = None) -> Retimed:
     """Fastest timing of `path` under `constraints` (JointSpeedLimit, JointTorqueLimit, WarpBudget).
 
     grid: solver grid points (uniform in s). boundary: "free" (end speeds free, as in A.11)
     or "rest" (ds/dt = 0, so joint velocities are 0, at both ends). safety: the solver works
     with limits scaled by (1 - safety); the fine check (check_factor x finer) then slows the
-    result uniformly if a limit is still exceeded between grid points.
+    result uniformly if a limit is still exceeded between grid points. midpoints: impose the
+    limits at segment midpoints too (False gives exactly TOPP-RA's "interpolation" problem).
     """
     t0 = time.perf_counter()
     if grid < 3:
@@ -418,8 +447,21 @@ def retime(path: JointPath, constraints: list[Any], grid: int = 100, boundary: B
         with np.errstate(divide="ignore"):
             y_max = np.min(vel_s / np.abs(qs), axis=1) if vel_s is not None else np.full(grid, np.inf)
         y_max = np.minimum(y_max, 1e3 / t_uniform)
-        sd, iters, solver = _ipopt(s, y_max, abc, lo, hi, c_warp, rest, np.full(grid, 1.0 / t_uniform),
-                                   ipopt_options)
+        # the limits are also imposed at segment midpoints (where ds/dt^2 is the mean of its ends)
+        sm = (s[:-1] + s[1:]) / 2.0
+        if vel_s is not None and midpoints:
+            with np.errstate(divide="ignore"):
+                x_mid_max = np.min((vel_s / np.abs(path(sm, 1))) ** 2, axis=1)
+        else:
+            x_mid_max = np.full(grid - 1, np.inf)
+        seg_abc = None
+        if abc is not None:
+            mid_abc = torque_coefficients(torque.robot, path, sm) if midpoints else None
+            if not midpoints:  # the start values again: a duplicate, harmless constraint
+                mid_abc = tuple(v[:-1] for v in abc)
+            seg_abc = [tuple(v[:-1] for v in abc), tuple(v[1:] for v in abc), mid_abc]
+        sd, iters, solver = _ipopt(s, y_max, x_mid_max, seg_abc, lo, hi, c_warp, rest,
+                                   np.full(grid, 1.0 / t_uniform), ipopt_options)
         solver = f"ipopt ({solver})"
     timed = Retimed(path, s, sd, c_warp, boundary, solver=solver, iterations=iters)
     check, slow = fine_check(timed, constraints, check_factor)

@@ -76,8 +76,10 @@ class LocalBackend(Backend):
                     except Exception as exc:  # BrokenProcessPool: a worker was killed
                         outcome = record_failure(task, _DIED.format(describe(exc)))
                     yield task, outcome
-        finally:
+        except BaseException:  # Ctrl-C, or the consumer stopped: do not wait for the workers
             pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
 
 
 class RayBackend(Backend):
