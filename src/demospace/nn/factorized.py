@@ -67,8 +67,25 @@ class FactorizedDecoder(nn.Module):
 
     def forward(self, s: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """Poses (B, M, n) at canonical times s ((M,) shared or (B, M) per row)."""
+        if self.g_grid is not None:
+            return self._forward_gridded(s, z)
         g = self.time_features(s)
         tz = self.matrix(z)
         if g.dim() == 2:
             return torch.einsum("sm,bnm->bsn", g, tz)
         return torch.einsum("bsm,bnm->bsn", g, tz)
+
+    def _forward_gridded(self, s: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        # T(z) g is linear in g, so interpolating g between knots equals interpolating
+        # the poses T(z) g(knot): project once onto the knots (B, N, n), then gather.
+        # Same values as interpolating g, without a (B, M, m) intermediate.
+        n_k = self.g_grid
+        knots = self.g(torch.linspace(0.0, 1.0, n_k, dtype=z.dtype, device=z.device).unsqueeze(-1))
+        poses = torch.einsum("bnm,km->bkn", self.matrix(z), knots)
+        b = z.shape[0]
+        s = s.expand(b, -1) if s.dim() == 1 else s
+        pos = s.clamp(0.0, 1.0) * (n_k - 1)
+        i0 = pos.detach().floor().clamp(max=n_k - 2).long()
+        w = (pos - i0.to(pos.dtype)).unsqueeze(-1)
+        idx = i0.unsqueeze(-1).expand(-1, -1, self.n)
+        return poses.gather(1, idx) * (1 - w) + poses.gather(1, idx + 1) * w

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from demospace.errors import ConfigError, DemospaceError
@@ -45,15 +47,24 @@ class Backend:
 
 class LocalBackend(Backend):
     """`workers` processes on this machine (spawned, so each trial has a clean torch);
-    `workers=0` runs trials one after another in this process (handy for debugging)."""
+    `workers=0` runs trials one after another in this process (handy for debugging).
+
+    At most `workers` trials are handed out at a time, so on Ctrl-C no queued trial starts:
+    the running ones checkpoint (the trainer stops on SIGINT) and the sweep ends."""
 
     name = "local"
+    #: seconds to wait for interrupted workers to checkpoint before stopping them
+    GRACE = 30.0
 
     def __init__(self, workers: int | None = None) -> None:
         if workers is not None and workers < 0:
             raise ConfigError(f"workers: must be >= 0 (0 = in this process), got {workers}.")
         self.workers = (os.cpu_count() or 1) if workers is None else workers
         self.slots = max(1, self.workers)
+
+    def _pool(self, n: int) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_ignore_sigint_between_trials)
 
     def run(self, tasks: Sequence[Task]) -> Iterator[tuple[Task, Outcome]]:
         if not tasks:
@@ -62,24 +73,52 @@ class LocalBackend(Backend):
             for task in tasks:
                 yield task, execute_trial({**task, "reraise_interrupt": True})
             return
-        pool = ProcessPoolExecutor(max_workers=min(self.workers, len(tasks)),
-                                   mp_context=multiprocessing.get_context("spawn"))
-        futures: dict[Future, Task] = {pool.submit(execute_trial, task): task for task in tasks}
+        n = min(self.workers, len(tasks))
+        queue = list(tasks)[::-1]
+        running: dict[Future, Task] = {}
+        pool = self._pool(n)
         try:
-            pending = set(futures)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            while queue or running:
+                while queue and len(running) < n:
+                    try:
+                        running[pool.submit(execute_trial, {**queue[-1], "pool_worker": True})] = queue[-1]
+                        queue.pop()
+                    except BrokenProcessPool:  # a worker died: the pool cannot take work, make a new one
+                        pool.shutdown(wait=False)
+                        pool = self._pool(n)
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for fut in done:
-                    task = futures[fut]
+                    task = running.pop(fut)
                     try:
                         outcome = fut.result()
-                    except Exception as exc:  # BrokenProcessPool: a worker was killed
+                    except Exception as exc:  # BrokenProcessPool: a worker was killed (and the pool with it)
                         outcome = record_failure(task, _DIED.format(describe(exc)))
                     yield task, outcome
-        except BaseException:  # Ctrl-C, or the consumer stopped: do not wait for the workers
-            pool.shutdown(wait=False, cancel_futures=True)
+        except BaseException:  # Ctrl-C, or the consumer stopped
+            self._stop(pool, running)
             raise
         pool.shutdown(wait=True)
+
+    def _stop(self, pool: ProcessPoolExecutor, running: dict[Future, Task]) -> None:
+        """Let running trials checkpoint (SIGINT), then stop what is left of the pool."""
+        procs = list((getattr(pool, "_processes", None) or {}).values())  # private, used best-effort
+        try:
+            _, late = wait(running, timeout=2.0)  # a terminal's Ctrl-C reached the workers too
+            if late:
+                for proc in procs:
+                    if proc.is_alive():
+                        os.kill(proc.pid, signal.SIGINT)
+                wait(late, timeout=self.GRACE)
+        finally:
+            for proc in procs:
+                if proc.is_alive():
+                    proc.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _ignore_sigint_between_trials() -> None:
+    """Pool-worker initialiser: Ctrl-C is ignored while idle (execute_trial enables it per trial)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class RayBackend(Backend):

@@ -234,6 +234,8 @@ def run_sweep(sweep: SweepSpec | str | Path | Mapping[str, Any], *, out: str | P
                 if rows[trial.id]["status"] in ("pending", "running"):
                     folder = plan.folder(trial)
                     rows[trial.id] = _row(plan, trial, read_state(folder), read_metrics(folder))
+                    if rows[trial.id]["status"] == "running":  # its worker was stopped with the sweep
+                        rows[trial.id]["status"] = "stopped"
             write_results(spec.out, list(rows.values()), spec.keys)
             write_parquet(spec.out)
     counts: dict[str, int] = {}

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import time
 import traceback
@@ -99,6 +100,8 @@ def execute_trial(task: Mapping[str, Any]) -> dict[str, Any]:
     write_state(folder, state)
     t0, since = time.perf_counter(), time.time()
     interrupted = False
+    if task.get("pool_worker"):  # Ctrl-C stops (and checkpoints) a running trial only
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         run = parse_run_config(task["config"], where=f"trial {task['id']}")
         train_run(run, resume=True, out=folder)
@@ -117,6 +120,8 @@ def execute_trial(task: Mapping[str, Any]) -> dict[str, Any]:
         else:
             state.update(status="failed", error=describe(exc))
             (folder / ERROR_LOG).write_text(traceback.format_exc())
+    if task.get("pool_worker"):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     attempt.update(ended=_now(), seconds=time.perf_counter() - t0, status=state["status"])
     state["wall_seconds"] = float(sum(a.get("seconds", 0.0) for a in state["attempts"]))
     write_state(folder, state)
