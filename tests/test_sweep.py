@@ -117,6 +117,31 @@ def test_bad_sweep_files_name_the_key(tmp_path, data, change, message) -> None:
         plan_sweep(load_sweep({**sweep_dict(data, tmp_path / "s"), **change}))
 
 
+def test_example_sweeps_parse(monkeypatch) -> None:
+    repo = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(repo)  # their paths are relative to the repository root, as in the README
+    files = sorted((repo / "configs" / "sweeps").glob("*.yaml"))
+    assert files
+    for f in files:
+        spec = load_sweep(f)
+        assert spec.trials() and not plan_sweep(spec).invalid, f
+
+
+def test_a_whole_section_can_be_swept_to_compare_families(tmp_path, data) -> None:
+    raw = sweep_dict(data, tmp_path / "fam", steps=3)
+    raw.update(grid={"model": [{"family": "beta_vae", "beta": 0.1}, {"family": "pca"}], "model.latent_dim": [2]},
+               seeds=1, workers=0)
+    result = run_sweep(raw, progress=False)
+    assert result.counts == {"finished": 2}
+    rows = read_results(result.folder)
+    assert [json.loads(r["model"])["family"] for r in rows] == ["beta_vae", "pca"]
+    assert rows[1]["val_rate_bits"] is None and rows[0]["val_rate_bits"] is not None  # PCA has no rate
+    cfg = json.loads((result.folder / rows[1]["folder"] / "config.json").read_text())
+    assert cfg["family"] == "pca" and cfg["model"]["latent_dim"] == 2
+    with pytest.raises(ConfigError, match="a whole section is swept with a list of mappings"):
+        load_sweep({**raw, "grid": {"model": [1, 2]}})
+
+
 def test_trial_ids_are_readable_and_safe() -> None:
     assert trial_id({"model.beta": 0.01, "model.latent_dim": 2}, 0) == "beta=0.01_latent_dim=2_seed=0"
     odd = trial_id({"data.source": "a/b c.npz"}, 1)

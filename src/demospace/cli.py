@@ -57,15 +57,17 @@ def train(
 
 def _print_scores(metrics: dict[str, Any]) -> None:
     rows = metrics.get("splits", {})
+    warped = any("armse_warped" in r for r in rows.values())
     head = f"{'split':<8}{'n':>6}{'A-RMSE':>10}{'RMSE':>10}{'rate bits':>11}{'KL nats':>10}{'log2 KL':>9}"
-    typer.echo(head)
+    typer.echo(head + (f"{'A-RMSE warped':>15}" if warped else ""))
     for name, r in rows.items():
         def f(k: str, w: int, r: dict = r) -> str:
             return f"{r[k]:>{w}.4f}" if k in r else f"{'n/a':>{w}}"
         typer.echo(f"{name:<8}{r['n']:>6}{f('armse', 10)}{f('rmse', 10)}{f('rate_bits', 11)}"
-                   f"{f('kl_nats', 10)}{f('log2_kl_nats', 9)}")
-    typer.echo("(A-RMSE/RMSE in the model's normalised units; rate in true bits = KL/ln 2; "
-               "log2 KL is what the dissertation's Table 3.1 'Rate' column shows)")
+                   f"{f('kl_nats', 10)}{f('log2_kl_nats', 9)}" + (f('armse_warped', 15) if warped else ""))
+    typer.echo("(A-RMSE/RMSE in the model's normalised units; A-RMSE scores the canonical reconstruction, "
+               "'warped' the one under the model's own timing; rate in true bits = KL/ln 2; log2 KL is what "
+               "the dissertation's Table 3.1 'Rate' column shows)")
 
 
 @app.command()

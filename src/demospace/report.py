@@ -49,7 +49,7 @@ def write_report(model_folder: str | Path, out: str | Path,
     index.html into `out`; returns the HTML path."""
     from demospace.train.run import DataConfig, load_data, split_data
     from demospace.trained import load_model
-    from demospace.viz import plot_latent_sweeps, plot_reconstructions
+    from demospace.viz import plot_interpolation, plot_latent_sweeps, plot_reconstructions, plot_warps
 
     folder, out = Path(model_folder), Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -67,6 +67,11 @@ def write_report(model_folder: str | Path, out: str | Path,
         data = val if val is not None else full
     pictures.append(("Validation reconstructions",
                      plot_reconstructions(trained, data, out / "reconstructions.png")))
+    if getattr(trained.model, "has_warper", False) and hasattr(trained.model, "timing"):
+        pictures.append(("Learned time warps", plot_warps(trained, data, out / "warps.png")))
+    if data.n >= 2:
+        interp_png = plot_interpolation(trained, data, out / "interpolation.png")
+        pictures.append(("Interpolating two demonstrations", interp_png))
     curve = _plot_curve(folder, out / "training.png")
     if curve is not None:
         pictures.append(("Training", curve))

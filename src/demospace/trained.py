@@ -34,7 +34,7 @@ class TrainedModel:
         folder = Path(folder)
         cfg = ckpt.read_config(folder)
         try:
-            model = build_model(cfg["family"], cfg["model"], prefix=f"{folder / ckpt.CONFIG}: model")
+            model = build_model(cfg["family"], cfg["model"], prefix="model")
         except Exception as exc:  # config written by us but for an incompatible version
             raise CheckpointError(f"{folder / ckpt.CONFIG}: cannot build the model ({exc}).") from None
         ckpt.load_weights(model, folder / ckpt.WEIGHTS)

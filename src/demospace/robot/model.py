@@ -134,6 +134,10 @@ class RobotModel:
         r = r0 @ quat_to_mat(np.asarray(tool.quat, dtype=np.float64))
         bspec = spec.body(body)
         bspec.add_site(name="demospace_tool", pos=p.tolist(), quat=mat_to_quat(r).tolist())
+        if np.linalg.norm(p - p0) > 1e-3:  # draw the tool (massless, no collisions)
+            bspec.add_geom(name="demospace_tool_geom", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.008, 0, 0],
+                           fromto=np.concatenate([p0, p]).tolist(), density=0.0, contype=0, conaffinity=0,
+                           rgba=[0.2, 0.2, 0.25, 1.0])
         if tool.mass > 0:
             payload = bspec.add_body(name="demospace_payload", pos=(p0 + r0 @ np.asarray(tool.com)).tolist(),
                                      quat=mat_to_quat(r0).tolist())

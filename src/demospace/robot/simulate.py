@@ -13,9 +13,10 @@ with the current mass matrix, Kp = M(q) w^2, Kd = 2 zeta M(q) w, Ki = Kp w / 10,
 stable in every configuration; gains="diagonal" uses decoupled per-joint gains from the
 diagonal of M at the start. The diagonal version is what a per-joint servo does, but the
 sampled loop can go unstable where two joint axes line up (e.g. joints 1 and 3 with joint 2
-near 0), because the coupled mode then has a far smaller inertia than either diagonal entry. The simulated arm starts on the planned state (with boundary="free" that
-is already moving) and the tool-tip error is reported against the planned tool path (FK of
-the planned joints) and against the target path (the decoded poses).
+near 0), because the coupled mode then has a far smaller inertia than either diagonal entry.
+The simulated arm starts on the planned state (with boundary="free" that is already moving)
+and the tool-tip error is reported against the planned tool path (FK of the planned joints)
+and against the target path (the decoded poses).
 """
 
 from __future__ import annotations
@@ -112,8 +113,9 @@ def simulate(plan: Plan, rate: float = 500.0, substeps: int = 4, feedforward: Fe
             e = q_des[k] - q
             integral += e * dt
             if gains == "inertia":
-                mujoco.mj_fullM(m, d, full) if k else None
-                gain = full if k else robot.mass_matrix(q)
+                mujoco.mj_forward(m, d)  # mass matrix at the sampled state (the state is unchanged)
+                mujoco.mj_fullM(m, d, full)
+                gain = full
             else:
                 gain = diag
             tau = ff[k] + gain @ (w ** 2 * e + 2.0 * w * (qd_des[k] - qd) + w ** 3 / 10.0 * integral)

@@ -91,17 +91,21 @@ def plot_metric_vs_key(rows: Sequence[Mapping[str, Any]], key: str, metrics: Seq
         lines: dict[tuple, list[dict[str, Any]]] = {}
         for g in groups:
             lines.setdefault(tuple(g[k] for k in others), []).append(g)
-        for label, gs in lines.items():
+        for i, (label, gs) in enumerate(lines.items()):
             gs = [g for g in gs if g["count"]]
             if not gs:
                 continue
-            x = [pos[g[key]] for g in gs]
             m = [g["mean"] for g in gs]
             se = [g["sem"] if _is_num(g["sem"]) else 0.0 for g in gs]
             name = ", ".join(f"{k.rsplit('.', 1)[-1]}={v}" for k, v in zip(others, label, strict=True)) or None
-            (line,) = ax.plot(x, m, marker="o", label=name)
-            ax.fill_between(x, [a - b for a, b in zip(m, se, strict=True)],
-                            [a + b for a, b in zip(m, se, strict=True)], color=line.get_color(), alpha=0.25)
+            if numeric:  # a line with a standard-error band
+                x = [pos[g[key]] for g in gs]
+                (line,) = ax.plot(x, m, marker="o", label=name)
+                ax.fill_between(x, [a - b for a, b in zip(m, se, strict=True)],
+                                [a + b for a, b in zip(m, se, strict=True)], color=line.get_color(), alpha=0.25)
+            else:  # categories: points with standard-error bars, side by side
+                shift = 0.3 * (i / max(1, len(lines) - 1) - 0.5) if len(lines) > 1 else 0.0
+                ax.errorbar([pos[g[key]] + shift for g in gs], m, yerr=se, fmt="o", capsize=4, label=name)
         if numeric and all(x > 0 for x in xs) and len(xs) > 1 and max(xs) / min(xs) >= 50:
             ax.set_xscale("log")
         if not numeric:

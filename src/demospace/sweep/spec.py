@@ -9,7 +9,9 @@
     backend: local                       # local | ray
     workers: 2                           # trials at once (local); 0 = in this process
 
-Every grid point is combined with every random sample and every seed. Relative paths
+Every grid point is combined with every random sample and every seed. A whole section may
+be swept too, e.g. `grid: {model: [{family: beta_vae, beta: 0.01}, {family: pca}]}`: each
+mapping replaces the base's section (to compare model families). Relative paths
 (`base`, `data.source`, `out`) are relative to the current directory, as for `demospace train`.
 """
 
@@ -137,8 +139,8 @@ class SweepSpec:
         for params in self.points():
             for seed in self.seeds:
                 cfg = copy.deepcopy(self.base)
-                for key, value in params.items():
-                    set_dotted(cfg, key, copy.deepcopy(value))
+                for key, value in sorted(params.items(), key=lambda kv: kv[0] not in SECTIONS):
+                    set_dotted(cfg, key, copy.deepcopy(value))  # whole sections first, then keys in them
                 for key in self.seed_keys:
                     set_dotted(cfg, key, seed)
                 _absolute_source(cfg)
@@ -171,8 +173,16 @@ def get_dotted(d: Mapping[str, Any], dotted: str, default: Any = None) -> Any:
     return d
 
 
-def _check_key(key: str, where: str) -> None:
+def _check_key(key: str, where: str, values: Any = None) -> None:
     parts = key.split(".")
+    if key in SECTIONS and values is not None:  # a whole section: each value replaces the base's
+        if isinstance(values, Mapping):  # random.params: {choice: [..]}
+            values = values.get("choice") if len(values) == 1 else None
+        if not isinstance(values, list) or not all(isinstance(v, Mapping) for v in values):
+            raise ConfigError(f"{where}.{key}: a whole section is swept with a list of mappings, e.g. "
+                              f"{key}: [{{family: beta_vae, beta: 0.01}}, {{family: pca}}]; each replaces "
+                              f"the base's {key} section.")
+        return
     if len(parts) < 2 or parts[0] not in SECTIONS or not all(parts):
         hint = " (the sweep sets `out` itself)" if parts[0] == "out" else ""
         raise ConfigError(f"{where}.{key}: swept keys are dotted paths into a run config section "
@@ -194,6 +204,8 @@ def _fmt(value: Any) -> str:
         return str(value).lower()
     if isinstance(value, int | float | str):
         return str(value)
+    if isinstance(value, Mapping):
+        return "+".join(f"{k}-{_fmt(v)}" for k, v in value.items())
     return json.dumps(value, separators=(",", ":"))
 
 
@@ -209,7 +221,7 @@ def trial_id(params: Mapping[str, Any], seed: int) -> str:
     for name, value in zip(names, params.values(), strict=True):
         text = f"{name}={_fmt(value)}"
         clean = _UNSAFE.sub("-", text)
-        lossy = lossy or clean != text
+        lossy = lossy or clean != text or isinstance(value, Mapping | list)
         parts.append(clean)
     parts.append(f"seed={seed}")
     tid = "_".join(parts)
@@ -272,11 +284,11 @@ def load_sweep(source: str | Path | Mapping[str, Any], out: str | Path | None = 
     seed_keys = [sf.seed_keys] if isinstance(sf.seed_keys, str) else list(sf.seed_keys)
     for key in seed_keys:
         _check_key(key, "seed_keys")
-    for key in sf.grid:
-        _check_key(key, "grid")
+    for key, values in sf.grid.items():
+        _check_key(key, "grid", values)
     rand = search.params if search else {}
-    for key in rand:
-        _check_key(key, "random.params")
+    for key, dist in rand.items():
+        _check_key(key, "random.params", dist)
         if key in sf.grid:
             raise ConfigError(f"{where}: {key} is in both grid and random.params; keep it in one.")
     for key in seed_keys:

@@ -1,0 +1,36 @@
+"""Robot execution: Kinova Gen3 model, IK, time-optimal retiming with a warp budget,
+simulated tracking and export (dissertation 2.5.2, 3.6, 3.7, A.11).
+
+Needs the `robot` extra (mujoco, casadi). Names are imported lazily, so `import
+demospace.robot` works without it and the first use says what to install.
+
+    from demospace.robot import plan_from_model, simulate
+    plan = plan_from_model("runs/fork", z=[0.0, 0.5, -1.0], c_warp=0.05)
+    plan.save("plan.json"); print(simulate(plan).summary())
+"""
+
+from __future__ import annotations
+
+from importlib import import_module
+from typing import Any
+
+from demospace.robot.errors import RobotError
+
+_EXPORTS = {
+    "RobotModel": "model", "Tool": "model", "FORK_IN_GRIPPER": "model",
+    "Placement": "placement", "smooth_poses": "placement",
+    "IKOptions": "ik", "IKResult": "ik", "solve_path": "ik",
+    "JointPath": "retime", "JointSpeedLimit": "retime", "JointTorqueLimit": "retime", "WarpBudget": "retime",
+    "Retimed": "retime", "retime": "retime", "gen3_limits": "retime",
+    "Plan": "plan", "plan_path": "plan", "plan_from_model": "plan", "model_poses": "plan",
+    "SimResult": "simulate", "simulate": "simulate", "render_frames": "simulate", "save_gif": "simulate",
+    "joint_trajectory": "export", "write_csv": "export", "write_json": "export", "read_csv": "export",
+}
+
+__all__ = ["RobotError", *_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(import_module(f"demospace.robot.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'demospace.robot' has no attribute {name!r}")
