@@ -1,5 +1,5 @@
 # Two commands do all the set-up on a fresh machine:
-#   make demo   train beta-VAE on the LASA handwriting data and write report/index.html
+#   make demo   train TimewarpVAE and beta-VAE on the LASA handwriting data, write report/index.html
 #   make test   run the test suite
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -16,9 +16,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	rm -rf runs/demo_lasa_betavae
+	rm -rf runs/demo_lasa_timewarpvae runs/demo_lasa_betavae report
+	$(VENV)/bin/demospace train configs/demo_lasa_timewarpvae.yaml --out runs/demo_lasa_timewarpvae
 	$(VENV)/bin/demospace train configs/demo_lasa_betavae.yaml --out runs/demo_lasa_betavae
-	$(VENV)/bin/demospace report runs/demo_lasa_betavae --out report
+	$(VENV)/bin/demospace report runs/demo_lasa_timewarpvae runs/demo_lasa_betavae --out report
 	@echo "open report/index.html"
 
 test: $(STAMP)

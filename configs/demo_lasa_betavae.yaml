@@ -9,11 +9,11 @@ model:
   latent_dim: 4
   beta: 0.01
 train:
-  steps: 12000
+  steps: 8000
   batch_size: 64
   lr: 1.0e-3
   anneal: {beta: 1000}
   eval_every: 500
   checkpoint_every: 1000
-  max_minutes: 4.0
+  max_minutes: 2.0
 out: runs/demo_lasa_betavae

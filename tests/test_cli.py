@@ -62,6 +62,13 @@ def test_end_to_end(tmp_path: Path, config: Path, wavy_npz: Path) -> None:
 
     cli("report", str(model), "--out", str(tmp_path / "report"))
     assert "latent_sweeps.png" in (tmp_path / "report" / "index.html").read_text()
+    import shutil
+
+    shutil.copytree(model, tmp_path / "model_b")
+    cli("report", str(model), str(tmp_path / "model_b"), "--out", str(tmp_path / "both"))
+    index = (tmp_path / "both" / "index.html").read_text()
+    assert "model/index.html" in index and "model_b/index.html" in index
+    assert (tmp_path / "both" / "model_b" / "reconstructions.png").exists()
 
     described = cli("data", str(wavy_npz))
     assert "24 demonstrations" in described.stdout

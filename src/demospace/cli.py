@@ -234,14 +234,15 @@ def info(
 
 @app.command()
 def report(
-    model: Annotated[Path, typer.Argument(help="Model folder.")],
+    models: Annotated[list[Path], typer.Argument(help="One or more model folders.")],
     out: Annotated[Path, typer.Option(help="Report folder.")] = Path("report"),
 ) -> None:
-    """Write a report folder: metrics JSON, latent sweeps, reconstructions, an HTML page."""
-    from demospace.report import write_report
+    """Write a report folder: metrics JSON, latent sweeps, reconstructions, an HTML page
+    (one per model and a comparison page when several are given)."""
+    from demospace.report import write_reports
 
     with _user_errors():
-        page = write_report(model, out)
+        page = write_reports(list(models), out)
         typer.echo(f"report: {page}")
 
 

@@ -97,3 +97,35 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:4px 10px}}
 <pre>{html.escape(json.dumps(metrics.get('training', {}), indent=2))}</pre></body></html>"""
     (out / "index.html").write_text(page)
     return out / "index.html"
+
+
+def write_reports(model_folders: list[str | Path], out: str | Path) -> Path:
+    """One report per model in `out/<folder name>/`, and `out/index.html` comparing them."""
+    out = Path(out)
+    if len(model_folders) == 1:
+        return write_report(model_folders[0], out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for folder in model_folders:
+        name = Path(folder).name
+        write_report(folder, out / name)
+        m = ckpt.read_json(out / name / "metrics.json", "metrics")
+        cells = []
+        for split in ("train", "val"):
+            r = m.get("splits", {}).get(split, {})
+            cells.append(f"{r['armse']:.4f}" if "armse" in r else "—")
+        val = m.get("splits", {}).get("val", {})
+        cells.append(f"{val['armse_warped']:.4f}" if "armse_warped" in val else "—")
+        cells.append(f"{val['rate_bits']:.2f}" if "rate_bits" in val else "—")
+        fam = ckpt.read_config(Path(folder))["family"]
+        rows.append(f"<tr><td><a href='{html.escape(name)}/index.html'>{html.escape(name)}</a></td>"
+                    f"<td>{html.escape(fam)}</td>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+        ckpt.atomic_write_json(out / f"{name}.metrics.json", m)
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>demospace reports</title>
+<style>body{{font-family:sans-serif;max-width:900px;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:4px 10px}}</style></head><body><h1>demospace reports</h1>
+<table><tr><th>model</th><th>family</th><th>train A-RMSE</th><th>val A-RMSE</th><th>val A-RMSE warped</th>
+<th>val rate (bits)</th></tr>{"".join(rows)}</table>
+<p>A-RMSE in each model's normalised units (the same for models trained on the same data).</p></body></html>"""
+    (out / "index.html").write_text(page)
+    return out / "index.html"

@@ -177,7 +177,8 @@ def read_sweep_json(folder: Path) -> dict[str, Any]:
         raise DemospaceError(f"{path}: not valid JSON ({exc}); re-run the sweep to rewrite it.") from None
 
 
-def _row(plan: Plan, trial: Trial, state: Mapping[str, Any] | None, metrics: Mapping[str, Any] | None) -> dict:
+def _row(plan: Plan, trial: Trial, state: Mapping[str, Any] | None,
+         metrics: Mapping[str, Any] | None) -> dict[str, Any]:
     folder = plan.folder(trial)
     return trial_row(trial.id, trial.params, trial.seed, str(folder.relative_to(plan.spec.out)), state, metrics)
 
