@@ -48,11 +48,11 @@ PAPER = {  # Table 3.1 test A-RMSE, for reference
 
 
 def run_config(variant: str, beta: float, seed: int, minutes: float, val_fraction: float,
-               eval_every: int) -> dict:
+               eval_every: int, epochs: int) -> dict:
     return {"data": {"source": str(FORK), "options": {"key": "train"}, "val_fraction": val_fraction,
                      "split_seed": 0},
             "model": {**VARIANTS[variant], "latent_dim": 3, "beta": beta},
-            "train": {"epochs": 100_000, "batch_size": 64, "lr": 1e-4, "seed": seed, "timing_noise": 0.1,
+            "train": {"epochs": epochs, "batch_size": 64, "lr": 1e-4, "seed": seed, "timing_noise": 0.1,
                       "max_minutes": minutes, "eval_every": eval_every if val_fraction else 0,
                       "checkpoint_every": 2000, "progress": False, "tensorboard": False, "threads": 1}}
 
@@ -121,7 +121,8 @@ def main() -> None:
                     choices=list(VARIANTS))
     ap.add_argument("--betas", nargs="+", type=float, default=[0.01, 0.1])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    ap.add_argument("--minutes", type=float, default=20.0, help="wall-time budget per run")
+    ap.add_argument("--minutes", type=float, default=20.0, help="wall-time cap per run")
+    ap.add_argument("--epochs", type=int, default=100_000, help="epoch budget per run (the cap still applies)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--eval-every", type=int, default=300)
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "fork_table")
@@ -137,7 +138,7 @@ def main() -> None:
         for b in args.betas:
             for s in args.seeds:
                 jobs[(v, b, s)] = (base / f"{v}_b{b}_s{s}",
-                                   run_config(v, b, s, args.minutes, val_fraction, args.eval_every))
+                                   run_config(v, b, s, args.minutes, val_fraction, args.eval_every, args.epochs))
     t0 = time.perf_counter()
     with ThreadPoolExecutor(args.workers) as pool:
         futures = {k: pool.submit(train_one, *job) for k, job in jobs.items()}
@@ -170,7 +171,8 @@ def main() -> None:
 
 Latent dimension 3, Adam lr 1e-4, batch 64, timing noise η = 0.1, λ = 0.05; trained on 180 of the 240
 fork demonstrations, scored on the other 60 (split seed 0); {len(args.seeds)} seeds (±3σ across seeds);
-{args.minutes:g} minutes of wall time per run, {args.workers} runs in parallel, 1 torch thread each.
+at most {args.epochs} epochs and {args.minutes:g} minutes of wall time per run, {args.workers} runs in parallel,
+1 torch thread each.
 A-RMSE in the dataset's normalised units (0.233 ≈ 8 mm), canonical reconstruction aligned by the
 A-RMSE's DTW (as the reference code scored Table 3.1); "warped" uses the model's own timing.
 Rate: true bits (KL / ln 2), KL in nats, and log2 of the KL in nats (what Table 3.1's "Rate" shows).
@@ -184,7 +186,7 @@ Time to accuracy (validation A-RMSE against wall time, every run): `docs/fork_ti
 
 - machine: {platform.machine()}, {os.cpu_count()} CPUs ({platform.system()} {platform.release()}),
   Python {platform.python_version()}; total wall time {wall / 60:.1f} min.
-- command: `.venv/bin/python benchmarks/fork_table.py --minutes {args.minutes:g} --seeds {seeds}
+- command: `.venv/bin/python benchmarks/fork_table.py --epochs {args.epochs} --minutes {args.minutes:g} --seeds {seeds}
   --betas {betas} --variants {variants} --workers {args.workers}`;
   date: {time.strftime('%Y-%m-%d')}.
 """
