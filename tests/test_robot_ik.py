@@ -16,7 +16,6 @@ from demospace.robot.kinematics import angle_between, quat_to_mat  # noqa: E402
 from demospace.robot.model import RobotModel  # noqa: E402
 from demospace.robot.placement import DEFAULT_CENTER, Placement, smooth_poses  # noqa: E402
 
-
 FORK = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "fork_yarn" / "train.npz"
 
 

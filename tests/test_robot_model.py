@@ -131,3 +131,14 @@ def test_rotation_helpers_round_trip() -> None:
         kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
         rot = np.eye(3) + np.sin(ang) * kx + (1 - np.cos(ang)) * kx @ kx
         np.testing.assert_allclose(rot @ a, b, atol=1e-9)
+
+
+def test_lazy_package_and_missing_dependency_message() -> None:
+    import demospace.robot as robot_pkg
+    from demospace.robot.errors import require
+
+    assert robot_pkg.RobotModel is RobotModel
+    with pytest.raises(AttributeError):
+        _ = robot_pkg.no_such_name
+    with pytest.raises(RobotError, match=r"pip install 'demospace\[robot\]'"):
+        require("no_such_module_for_demospace")

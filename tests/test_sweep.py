@@ -171,7 +171,11 @@ def test_grid_x_seeds_gives_one_row_per_trial(grid_sweep) -> None:
     # the seed reaches the trainer: different seeds, different models
     by_seed = {r["seed"]: r["train_armse"] for r in rows if r["model.beta"] == 0.01 and r["model.latent_dim"] == 2}
     assert by_seed[0] != by_seed[1]
-    assert (result.folder / "results.parquet").exists()
+    try:
+        import pyarrow.parquet as pq
+    except ImportError:  # parquet is written only with pyarrow (demospace[formats])
+        return
+    assert pq.read_table(result.folder / "results.parquet").num_rows == 8
 
 
 def test_rerun_skips_finished_trials(grid_sweep) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from demospace.data import Trajectories, load
-from demospace.evaluate import evaluate_trained
+from demospace.scoring import evaluate_trained
 from demospace.train.run import RunConfig, load_run_config, parse_run_config, train_run
 from demospace.trained import TrainedModel, load_model
 

@@ -81,7 +81,7 @@ def evaluate(
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the scores here.")] = None,
 ) -> None:
     """A-RMSE and rate of MODEL on DATA (train/validation splits when DATA is the training set)."""
-    from demospace.evaluate import evaluate_trained
+    from demospace.scoring import evaluate_trained
     from demospace.train.run import DataConfig, split_data
     from demospace.trained import load_model
 

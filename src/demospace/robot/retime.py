@@ -242,17 +242,13 @@ def _collect(constraints: list[Any]) -> tuple[np.ndarray | None, JointTorqueLimi
 
 
 def _r_interval(a_term: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
-    """Feasible r >= 0 with lo <= a_term r + c <= hi for all entries (r = 1/k^2 style scalings)."""
-    r_lo, r_hi = 0.0, math.inf
-    if np.any(c < lo - 1e-12) or np.any(c > hi + 1e-12):
-        pass  # a static torque outside the limits: only motion could help; handled below
+    """The interval of r >= 0 with lo <= a_term r + c <= hi for all entries (r scales the
+    motion-dependent part, e.g. r = 1 / T^2 for uniform scaling); r_hi < r_lo when empty."""
     with np.errstate(divide="ignore", invalid="ignore"):
         up = np.where(a_term > 0, (hi - c) / a_term, np.where(a_term < 0, (lo - c) / a_term, np.inf))
         down = np.where(a_term > 0, (lo - c) / a_term, np.where(a_term < 0, (hi - c) / a_term, -np.inf))
-    r_hi = min(r_hi, float(np.min(up)))
-    r_lo = max(r_lo, float(np.max(down)))
-    zero = a_term == 0
-    if np.any(zero & ((c < lo) | (c > hi))):
+    r_hi, r_lo = float(np.min(up)), max(0.0, float(np.max(down)))
+    if np.any((a_term == 0) & ((c < lo) | (c > hi))):
         r_hi = -1.0
     return r_lo, r_hi
 

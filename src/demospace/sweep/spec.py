@@ -55,7 +55,9 @@ class RandomSearch:
 
 @dataclass
 class Resources:
-    """What one trial reserves on a Ray cluster (the local backend uses `workers` instead)."""
+    """What one trial reserves on a Ray cluster (the local backend uses `workers` instead).
+
+    Torch in a trial uses `train.threads` threads (default 1): raise it with `cpus`."""
 
     cpus: float = 1.0
     gpus: float = 0.0
@@ -268,33 +270,38 @@ def load_sweep(source: str | Path | Mapping[str, Any], out: str | Path | None = 
         search = None if sf.random is None else from_mapping(RandomSearch, sf.random, "random")
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
-    if isinstance(sf.base, str):
-        base = _read_yaml(Path(sf.base), "base config (key `base`)") or {}
-    elif isinstance(sf.base, Mapping):
-        base = copy.deepcopy(dict(sf.base))
-    else:
-        raise ConfigError(f"{where}: base must be a run config path or mapping, got {sf.base!r}.")
-    if not isinstance(base, dict) or not set(base) <= {*SECTIONS, "out"}:
-        raise ConfigError(f"{where}: base {sf.base if isinstance(sf.base, str) else ''} must be a run "
-                          f"config with sections {', '.join(SECTIONS)}.")
-    base.pop("out", None)
-    for key, value in {**sf.set, **parse_overrides(overrides)}.items():
-        _check_key(key, "set")
-        set_dotted(base, key, value)
-    seed_keys = [sf.seed_keys] if isinstance(sf.seed_keys, str) else list(sf.seed_keys)
-    for key in seed_keys:
-        _check_key(key, "seed_keys")
-    for key, values in sf.grid.items():
-        _check_key(key, "grid", values)
-    rand = search.params if search else {}
-    for key, dist in rand.items():
-        _check_key(key, "random.params", dist)
-        if key in sf.grid:
-            raise ConfigError(f"{where}: {key} is in both grid and random.params; keep it in one.")
-    for key in seed_keys:
-        if key in sf.grid or key in rand:
-            raise ConfigError(f"{where}: {key} is set by `seeds`; do not sweep it in grid/random "
-                              "(use seeds: [..] instead).")
+    try:
+        if isinstance(sf.base, str):
+            base = _read_yaml(Path(sf.base), "base config (key `base`)") or {}
+        elif isinstance(sf.base, Mapping):
+            base = copy.deepcopy(dict(sf.base))
+        else:
+            raise ConfigError(f"base must be a run config path or mapping, got {sf.base!r}.")
+        if not isinstance(base, dict) or not set(base) <= {*SECTIONS, "out"}:
+            raise ConfigError(f"base {sf.base if isinstance(sf.base, str) else ''} must be a run "
+                              f"config with sections {', '.join(SECTIONS)}.")
+        base.pop("out", None)
+        for key, value in {**sf.set, **parse_overrides(overrides)}.items():
+            _check_key(key, "set")
+            set_dotted(base, key, value)
+        seed_keys = [sf.seed_keys] if isinstance(sf.seed_keys, str) else list(sf.seed_keys)
+        for key in seed_keys:
+            _check_key(key, "seed_keys")
+        for key, values in sf.grid.items():
+            _check_key(key, "grid", values)
+            if not values:
+                raise ConfigError(f"grid.{key}: the list of values is empty; give at least one value.")
+        rand = search.params if search else {}
+        for key, dist in rand.items():
+            _check_key(key, "random.params", dist)
+            if key in sf.grid:
+                raise ConfigError(f"{key} is in both grid and random.params; keep it in one.")
+        for key in seed_keys:
+            if key in sf.grid or key in rand:
+                raise ConfigError(f"{key} is set by `seeds`; do not sweep it in grid/random "
+                                  "(use seeds: [..] instead).")
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
     name = sf.name or (Path(source).stem if not isinstance(source, Mapping) else "sweep")
     folder = Path(out or sf.out or Path("runs") / "sweeps" / name).resolve()
     seeds = list(range(sf.seeds)) if isinstance(sf.seeds, int) else list(sf.seeds)

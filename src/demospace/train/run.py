@@ -161,7 +161,7 @@ def write_model_config(folder: Path, run: RunConfig, model: LatentModel, data: T
 
 def train_run(run: RunConfig, resume: bool = False, out: str | Path | None = None) -> Path:
     """Train the model described by `run` and return its model folder."""
-    from demospace.evaluate import evaluate_folder_model, latent_stats, score_model
+    from demospace.scoring import evaluate_folder_model, latent_stats, score_model
     from demospace.trained import load_model
 
     folder = Path(out or run.out)
