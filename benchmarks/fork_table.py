@@ -62,7 +62,7 @@ def train_one(out: Path, cfg: dict) -> dict:
     out.parent.mkdir(parents=True, exist_ok=True)
     if (out / "metrics.json").exists():
         return json.loads((out / "metrics.json").read_text())
-    cfg_path = out.with_suffix(".json")
+    cfg_path = out.parent / f"{out.name}.config.json"
     cfg_path.write_text(json.dumps({**cfg, "out": str(out)}))
     resume = ["--resume"] if (out / "checkpoint").exists() else []
     env = {**os.environ, "DEMOSPACE_THREADS": "1", "OMP_NUM_THREADS": "1"}

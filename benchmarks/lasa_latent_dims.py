@@ -49,7 +49,7 @@ def run(out: Path, cfg: dict) -> dict:
     if (out / "metrics.json").exists():
         return json.loads((out / "metrics.json").read_text())
     out.parent.mkdir(parents=True, exist_ok=True)
-    path = out.with_suffix(".json")
+    path = out.parent / f"{out.name}.config.json"
     path.write_text(json.dumps({**cfg, "out": str(out)}))
     resume = ["--resume"] if (out / "checkpoint").exists() else []
     env = {**os.environ, "DEMOSPACE_THREADS": "1", "OMP_NUM_THREADS": "1"}
