@@ -167,3 +167,29 @@ def test_dtw_variant_loss_equals_squared_aligned_rmse() -> None:
     assert y.grad is not None and torch.isfinite(y.grad).all()
     m = build_model("timewarp_vae", {"n_channels": 2, "latent_dim": 2, "warper": "dtw"})
     assert m.temporal is None and set(m.loss({"x": torch.randn(3, 200, 2)})) == {"loss", "recon", "kl"}
+
+
+def test_trained_timewarp_model_round_trips_through_its_folder(tmp_path, wavy_npz) -> None:
+    """`demospace train` with a TimewarpVAE config, then the folder reloads to identical outputs."""
+    import subprocess
+    import sys
+
+    from demospace.trained import load_model
+
+    cfg = tmp_path / "tw.yaml"
+    cfg.write_text(f"""
+data: {{source: {wavy_npz}, val_fraction: 0.25}}
+model: {{family: timewarp_vae, latent_dim: 2, g_grid: 64}}
+train: {{steps: 6, batch_size: 8, lr: 1.0e-3, timing_noise: 0.1, progress: false, tensorboard: false}}
+out: {tmp_path / 'tw'}
+""")
+    proc = subprocess.run([sys.executable, "-m", "demospace", "train", str(cfg)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "A-RMSE warped" in proc.stdout
+    a, b = load_model(tmp_path / "tw"), load_model(tmp_path / "tw")
+    z = np.random.default_rng(0).normal(size=(3, 2))
+    assert np.array_equal(a.decode(z), b.decode(z))
+    x = a.normalize(np.load(wavy_npz)["test"])
+    with torch.no_grad():
+        assert torch.equal(a.model.reconstruct_warped(x), b.model.reconstruct_warped(x))
+        assert torch.equal(a.model.timing(x), b.model.timing(x))

@@ -269,7 +269,7 @@ def data(
 
 
 #: modules that add commands to the app through a `register(app)` function
-EXTENSIONS: tuple[str, ...] = ("demospace.sweep.commands",)
+EXTENSIONS: tuple[str, ...] = ("demospace.sweep.commands", "demospace.robot.commands")
 
 
 def _register_extensions() -> None:

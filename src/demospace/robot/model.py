@@ -227,7 +227,7 @@ class RobotModel:
         self._set(q)
         self._mujoco.mj_forward(self.mj, self.data)
         out = np.zeros((self.nq, self.nq))
-        self._mujoco.mj_fullM(self.mj, self.data, out)
+        full_mass_matrix(self._mujoco, self.mj, self.data, out)
         return out
 
     def bias(self, q: Any, qd: Any) -> np.ndarray:
@@ -249,6 +249,14 @@ class RobotModel:
             self._mujoco.mj_inverse(self.mj, self.data)
             out[i] = self.data.qfrc_inverse
         return out
+
+
+def full_mass_matrix(mujoco: Any, m: Any, d: Any, out: np.ndarray) -> None:
+    """Dense mass matrix into `out` (MuJoCo 4 takes (m, d, dst); MuJoCo 3 took (m, dst, d.qM))."""
+    try:
+        mujoco.mj_fullM(m, d, out)
+    except TypeError:
+        mujoco.mj_fullM(m, out, d.qM)
 
 
 def check_quaternions(quat: np.ndarray, where: str) -> np.ndarray:

@@ -12,17 +12,21 @@ ds/dt squared is linear in s (constant path acceleration u_k), as in TOPP-RA, so
   joint torque    tau_min <= a(s_i) u_k + b(s_i) y_i^2 + c(s_i) <= tau_max  for i = k, k + 1
 
 with a = M q', b = M q'' + C(q, q') q', c = g(q) from MuJoCo inverse dynamics along the
-spline of the joint path. The time-warping budget (A.23-A.24),
+spline of the joint path. Each segment's torque is bounded at both of its ends with its own
+acceleration (TOPP-RA's "interpolation" discretisation; bounding it at one end only lets the
+torque swing far past the limit between grid points where ds/dt jumps), and by default both
+limits are also imposed at segment midpoints (the collocation points of A.11.2), where
+(ds/dt)^2 is the mean of its ends. The time-warping budget (A.23-A.24),
 (1/T) int_0^T (T phi'(t) - 1) log(T phi'(t)) dt <= C_warp with phi' = ds/dt, is evaluated
 *at grid points* (trapezoid in time, like A.32), so ds/dt cannot zig-zag between grid points
 to break it. A rest end (ds/dt = 0) would make the integrand infinite at that grid point;
 there the end segment's exact integral under its constant acceleration is used instead.
 
 Special cases: C_warp = 0 is uniform time scaling, solved in closed form; C_warp = inf drops
-the budget (the classic time-optimal problem, which TOPP-RA solves exactly on the same grid:
-the tests use `toppra` as the oracle). Otherwise CasADi builds the problem and IPOPT (with
-MUMPS, shipped with casadi) solves it with exact derivatives, from the feasible uniform
-solution.
+the budget (the classic time-optimal problem, which TOPP-RA solves on the same grid without
+the midpoints: the tests and benchmarks/retime_ratio.py use `toppra` as the oracle).
+Otherwise CasADi builds the problem (once per grid shape, then cached) and IPOPT (with MUMPS,
+shipped with casadi) solves it with exact derivatives, from the feasible uniform solution.
 
 The solution is checked on a grid `check_factor` times finer; limits are scaled by
 (1 - safety) for the solve and, should the fine check still find a limit exceeded, the whole

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from demospace.robot.errors import RobotError, require
+from demospace.robot.model import full_mass_matrix
 
 if TYPE_CHECKING:
     from demospace.robot.plan import Plan
@@ -114,7 +115,7 @@ def simulate(plan: Plan, rate: float = 500.0, substeps: int = 4, feedforward: Fe
             integral += e * dt
             if gains == "inertia":
                 mujoco.mj_forward(m, d)  # mass matrix at the sampled state (the state is unchanged)
-                mujoco.mj_fullM(m, d, full)
+                full_mass_matrix(mujoco, m, d, full)
                 gain = full
             else:
                 gain = diag
