@@ -54,7 +54,7 @@ def run_config(variant: str, beta: float, seed: int, minutes: float, val_fractio
             "model": {**VARIANTS[variant], "latent_dim": 3, "beta": beta},
             "train": {"epochs": epochs, "batch_size": 64, "lr": 1e-4, "seed": seed, "timing_noise": 0.1,
                       "max_minutes": minutes, "eval_every": eval_every if val_fraction else 0,
-                      "checkpoint_every": 2000, "progress": False, "tensorboard": False, "threads": 1}}
+                      "checkpoint_every": 500, "progress": False, "tensorboard": False, "threads": 1}}
 
 
 def train_one(out: Path, cfg: dict) -> dict:
