@@ -29,6 +29,7 @@ from collections.abc import Callable
 
 import numba
 import numpy as np
+from _doc import write_section  # noqa: E402
 
 from demospace.metrics import aligned_rmse
 
@@ -38,9 +39,6 @@ INNER = 3
 SEED = 0
 TARGET = 20.0
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "BENCHMARKS.md"
-BEGIN = "<!-- BEGIN dtw_speed (written by benchmarks/dtw_speed.py; edits are overwritten) -->"
-END = "<!-- END dtw_speed -->"
 
 
 def make_data() -> tuple[np.ndarray, np.ndarray]:
@@ -113,20 +111,6 @@ def cold_compile_seconds() -> float:
         out = subprocess.run([sys.executable, "-c", code], env=env, check=True,
                              capture_output=True, text=True)
     return float(out.stdout.strip().splitlines()[-1])
-
-
-def write_section(section: str) -> None:
-    """Replace (or append) our delimited section of docs/BENCHMARKS.md."""
-    DOC.parent.mkdir(parents=True, exist_ok=True)
-    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    block = f"{BEGIN}\n{section.rstrip()}\n{END}"
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        _, tail = rest.split(END, 1)
-        text = head + block + tail
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    DOC.write_text(text)
 
 
 def main() -> None:
@@ -214,8 +198,8 @@ def main() -> None:
     ]
     section = "\n".join(lines)
     print(section)
-    write_section(section)
-    print(f"\nwrote {DOC.relative_to(ROOT)}")
+    write_section("dtw_speed", section)
+    print("\nwrote docs/BENCHMARKS.md")
 
 
 if __name__ == "__main__":

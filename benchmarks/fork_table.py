@@ -26,11 +26,10 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from _doc import write_section  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 FORK = ROOT.parent / "shared" / "data" / "fork_yarn" / "train.npz"
-DOC = ROOT / "docs" / "BENCHMARKS.md"
-BEGIN = "<!-- BEGIN fork_table (written by benchmarks/fork_table.py; edits are overwritten) -->"
-END = "<!-- END fork_table -->"
 
 #: name -> model config (all share latent 3 and the training settings below)
 VARIANTS: dict[str, dict] = {
@@ -105,16 +104,6 @@ def curves_png(folders: dict[tuple[str, float], list[Path]], path: Path) -> None
     plt.close(fig)
 
 
-def write_section(text: str) -> None:
-    doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    block = f"{BEGIN}\n{text}\n{END}"
-    if BEGIN in doc:
-        doc = doc[:doc.index(BEGIN)] + block + doc[doc.index(END) + len(END):]
-    else:
-        doc = doc.rstrip() + "\n\n" + block + "\n"
-    DOC.write_text(doc)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--variants", nargs="+", default=["TimewarpVAE", "RateInvariant", "beta-VAE", "NoTimewarp"],
@@ -170,7 +159,8 @@ def main() -> None:
     text = f"""## Table 3.1 on the fork data (validation split)
 
 Latent dimension 3, Adam lr 1e-4, batch 64, timing noise η = 0.1, λ = 0.05; trained on 180 of the 240
-fork demonstrations, scored on the other 60 (split seed 0); {len(args.seeds)} seeds (±3σ across seeds);
+fork demonstrations, scored on the other 60 (split seed 0); {len(args.seeds)} seeds (± 3 SD: three sample
+standard deviations across seeds);
 at most {args.epochs} epochs and {args.minutes:g} minutes of wall time per run, {args.workers} runs in parallel,
 1 torch thread each.
 A-RMSE in the dataset's normalised units (0.233 ≈ 8 mm), canonical reconstruction aligned by the
@@ -178,7 +168,7 @@ A-RMSE's DTW (as the reference code scored Table 3.1); "warped" uses the model's
 Rate: true bits (KL / ln 2), KL in nats, and log2 of the KL in nats (what Table 3.1's "Rate" shows).
 The dissertation's column is its *test* A-RMSE after 10,000-20,000 GPU epochs, for reference only.
 
-| model | β | rate (bits) | KL (nats) | log2 KL | train A-RMSE | val A-RMSE | val A-RMSE warped | dissertation test | epochs | time/step |
+| model | β | rate (bits) | KL (nats) | log2 KL | train A-RMSE (± 3 SD) | val A-RMSE (± 3 SD) | val A-RMSE warped | dissertation test | epochs | time/step |
 | --- | ---: | ---: | ---: | ---: | --- | --- | --- | ---: | ---: | ---: |
 {chr(10).join(rows)}
 
@@ -192,7 +182,7 @@ Time to accuracy (validation A-RMSE against wall time, every run): `docs/fork_ti
 """
     print(text)
     if not args.no_write:
-        write_section(text)
+        write_section("fork_table", text)
 
 
 if __name__ == "__main__":

@@ -21,11 +21,10 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from _doc import write_section  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "BENCHMARKS.md"
 PNG = ROOT / "docs" / "lasa_latent_dims.png"
-BEGIN = "<!-- BEGIN lasa_latent_dims (written by benchmarks/lasa_latent_dims.py; edits are overwritten) -->"
-END = "<!-- END lasa_latent_dims -->"
 
 MODELS = {
     "TimewarpVAE": {"family": "timewarp_vae", "g_grid": 512},
@@ -81,16 +80,6 @@ def plot(results: dict, dims: list[int]) -> None:
     plt.close(fig)
 
 
-def write_section(text: str) -> None:
-    doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    block = f"{BEGIN}\n{text}\n{END}"
-    if BEGIN in doc:
-        doc = doc[:doc.index(BEGIN)] + block + doc[doc.index(END) + len(END):]
-    else:
-        doc = doc.rstrip() + "\n\n" + block + "\n"
-    DOC.write_text(doc)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dims", nargs="+", type=int, default=[1, 2, 3, 4, 5, 6, 7, 8])
@@ -127,7 +116,7 @@ closed form. A-RMSE in normalised units (E[x² + y²] = 2 on the training split)
 - command: `.venv/bin/python benchmarks/lasa_latent_dims.py --dims {' '.join(map(str, args.dims))} --minutes {args.minutes:g} --workers {args.workers}`; date: {time.strftime('%Y-%m-%d')}.
 """
     print(text)
-    write_section(text)
+    write_section("lasa_latent_dims", text)
 
 
 if __name__ == "__main__":

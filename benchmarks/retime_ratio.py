@@ -21,20 +21,17 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import platform
 import statistics
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from _doc import machine, write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 FORK = ROOT.parent / "shared" / "data" / "fork_yarn" / "train.npz"
-DOC = ROOT / "docs" / "BENCHMARKS.md"
-BEGIN = "<!-- BEGIN retime_ratio (written by benchmarks/retime_ratio.py; edits are overwritten) -->"
-END = "<!-- END retime_ratio -->"
 
 
 def toppra_solve(robot, path, grid: int) -> tuple[float, float]:
@@ -52,25 +49,6 @@ def toppra_solve(robot, path, grid: int) -> tuple[float, float]:
     gp = np.linspace(0.0, 1.0, grid)
     sd = ta.TOPPRA(cons, _ToppraPath(path), gridpoints=gp, solver_wrapper="seidel").compute_parameterization(0, 0)[1]
     return float(np.sum(2 * np.diff(gp) / (sd[1:] + sd[:-1]))), time.perf_counter() - t0
-
-
-def machine() -> str:
-    import casadi
-    import mujoco
-
-    return (f"{platform.machine()}, {os.cpu_count()} CPUs ({platform.system()} {platform.release()}), "
-            f"Python {platform.python_version()}, numpy {np.__version__}, mujoco {mujoco.__version__}, "
-            f"casadi {casadi.__version__} (IPOPT + MUMPS)")
-
-
-def write_section(text: str) -> None:
-    doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    block = f"{BEGIN}\n{text}\n{END}"
-    if BEGIN in doc:
-        doc = doc[:doc.index(BEGIN)] + block + doc[doc.index(END) + len(END):]
-    else:
-        doc = doc.rstrip() + "\n\n" + block + "\n"
-    DOC.write_text(doc)
 
 
 def main() -> None:
@@ -183,7 +161,7 @@ margin, checked on a {10 * (args.grid - 1) + 1}-point grid. Times are medians of
     text += f"; date: {time.strftime('%Y-%m-%d')}.\n"
     print(text)
     if not args.no_write:
-        write_section(text)
+        write_section("retime_ratio", text)
 
 
 if __name__ == "__main__":

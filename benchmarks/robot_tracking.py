@@ -20,23 +20,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _doc import write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 FORK = ROOT.parent / "shared" / "data" / "fork_yarn" / "train.npz"
-DOC = ROOT / "docs" / "BENCHMARKS.md"
-BEGIN = "<!-- BEGIN robot_tracking (written by benchmarks/robot_tracking.py; edits are overwritten) -->"
-END = "<!-- END robot_tracking -->"
 MODES = (("inverse_dynamics", "inertia"), ("gravity", "inertia"), ("none", "inertia"), ("inverse_dynamics", "diagonal"))
-
-
-def write_section(text: str) -> None:
-    doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    block = f"{BEGIN}\n{text}\n{END}"
-    if BEGIN in doc:
-        doc = doc[:doc.index(BEGIN)] + block + doc[doc.index(END) + len(END):]
-    else:
-        doc = doc.rstrip() + "\n\n" + block + "\n"
-    DOC.write_text(doc)
 
 
 def main() -> None:
@@ -102,7 +90,7 @@ waypoints, max {max(dev):.2f} mm here).
 """
     print(text)
     if not args.no_write:
-        write_section(text)
+        write_section("robot_tracking", text)
 
 
 if __name__ == "__main__":

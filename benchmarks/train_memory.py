@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -22,11 +20,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from _doc import machine, write_section  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 FORK = ROOT.parent / "shared" / "data" / "fork_yarn" / "train.npz"
-DOC = ROOT / "docs" / "BENCHMARKS.md"
-BEGIN = "<!-- BEGIN train_memory (written by benchmarks/train_memory.py; edits are overwritten) -->"
-END = "<!-- END train_memory -->"
 
 CHILD = """
 import json, resource, sys, time
@@ -34,6 +31,7 @@ mode, data, out, steps = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
 t0 = time.perf_counter()
 import torch, demospace
 from demospace.data import load
+
 traj = load(data)
 if mode == "train":
     from demospace.api import train
@@ -52,23 +50,6 @@ def child(mode: str, steps: int) -> dict:
         proc = subprocess.run([sys.executable, "-c", CHILD, mode, str(FORK), f"{tmp}/m", str(steps)],
                               capture_output=True, text=True, check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
-
-
-def machine() -> str:
-    import torch
-
-    return (f"{platform.machine()}, {os.cpu_count()} CPUs ({platform.system()} {platform.release()}), "
-            f"Python {platform.python_version()}, torch {torch.__version__}")
-
-
-def write_section(text: str) -> None:
-    doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    block = f"{BEGIN}\n{text}\n{END}"
-    if BEGIN in doc:
-        doc = doc[:doc.index(BEGIN)] + block + doc[doc.index(END) + len(END):]
-    else:
-        doc = doc.rstrip() + "\n\n" + block + "\n"
-    DOC.write_text(doc)
 
 
 def main() -> None:
@@ -98,7 +79,7 @@ process, max RSS from `getrusage`; medians of {args.repeats}.
   date: {time.strftime('%Y-%m-%d')}.
 """
     print(text)
-    write_section(text)
+    write_section("train_memory", text)
 
 
 if __name__ == "__main__":

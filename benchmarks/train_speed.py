@@ -12,18 +12,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from _doc import machine, write_section  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "BENCHMARKS.md"
-BEGIN = "<!-- BEGIN train_speed (written by benchmarks/train_speed.py; edits are overwritten) -->"
-END = "<!-- END train_speed -->"
 
 CHILD = """
 import json, sys, time, torch
@@ -32,6 +29,7 @@ torch.set_num_threads(threads)
 torch.manual_seed(0)
 from demospace.models import build_model
 from demospace.data import timing_noise
+
 m = build_model(family, {"n_channels": 7, "latent_dim": 3})
 opt = torch.optim.Adam(m.parameters(), lr=1e-4)
 x = torch.randn(64, 200, 7)
@@ -51,23 +49,6 @@ def child(family: str, threads: int) -> float:
     out = subprocess.run([sys.executable, "-c", CHILD, family, str(threads)], capture_output=True,
                          text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])["ms"]
-
-
-def machine() -> str:
-    import torch
-
-    return (f"{platform.machine()}, {os.cpu_count()} CPUs ({platform.system()} {platform.release()}), "
-            f"Python {platform.python_version()}, torch {torch.__version__}")
-
-
-def write_section(text: str) -> None:
-    doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    block = f"{BEGIN}\n{text}\n{END}"
-    if BEGIN in doc:
-        doc = doc[:doc.index(BEGIN)] + block + doc[doc.index(END) + len(END):]
-    else:
-        doc = doc.rstrip() + "\n\n" + block + "\n"
-    DOC.write_text(doc)
 
 
 def main() -> None:
@@ -100,7 +81,7 @@ mean of 50 steps after 10 warm-up steps, each setting in a fresh process, median
   date: {time.strftime('%Y-%m-%d')}.
 """
     print(text)
-    write_section(text)
+    write_section("train_speed", text)
 
 
 if __name__ == "__main__":

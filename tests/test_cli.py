@@ -43,8 +43,9 @@ def test_end_to_end(tmp_path: Path, config: Path, wavy_npz: Path) -> None:
     assert result["splits"]["val"]["armse"] > 0 and "rate_bits" in result["splits"]["val"]
     assert "log2 KL" in ev.stdout
 
-    test = cli("evaluate", str(model), str(wavy_npz), "--key", "test")
-    assert '"data"' in test.stdout and "n/a" not in test.stdout
+    cli("evaluate", str(model), str(wavy_npz), "--key", "test", "--json", str(tmp_path / "test.json"))
+    scored = json.loads((tmp_path / "test.json").read_text())
+    assert set(scored["splits"]) == {"data"} and scored["splits"]["data"]["n"] == 8  # all test demos
 
     cli("sample", str(model), "--z", "0,0", "--z", "1,-1", "--out", str(tmp_path / "s.csv"))
     rows = (tmp_path / "s.csv").read_text().splitlines()
@@ -94,3 +95,5 @@ def test_bad_config_key_and_bad_latent(tmp_path: Path, config: Path) -> None:
     cli("train", str(config))
     proc = cli("sample", str(tmp_path / "model"), "--z", "1,2,3", check=False)
     assert proc.returncode == 2 and "2 latent dimensions" in proc.stderr
+    proc = cli("sample", str(tmp_path / "model"), "--out", str(tmp_path / "no" / "such" / "dir.csv"), check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and "dir.csv" in proc.stderr

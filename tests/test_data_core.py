@@ -85,8 +85,13 @@ def test_split_is_seeded_and_disjoint() -> None:
 def test_infer_roles() -> None:
     assert infer_roles(["x", "y", "z", "rw", "rx", "ry", "rz"]) == ["position"] * 3 + ["quaternion"] * 4
     assert infer_roles(["x", "y"]) == ["position", "position"]
-    assert infer_roles(["gripper", "eef_pos_x"]) == ["other", "position"]
+    assert infer_roles(["gripper", "eef_pos_x", "tip.y"]) == ["other", "position", "position"]
     assert infer_roles(["qw", "qx", "qy", "qz"]) == ["quaternion"] * 4
+    assert infer_roles(["qx", "qy", "qz", "qw"]) == ["quaternion"] * 4  # scalar-last (ROS) order
+    eef = [f"robot0_eef_pos[{i}]" for i in range(3)] + [f"robot0_eef_quat[{i}]" for i in range(4)]
+    assert infer_roles(eef) == ["position"] * 3 + ["quaternion"] * 4
+    # velocities, forces and joint angles are not positions
+    assert infer_roles(["vel_x", "force_z", "qpos_0", "robot0_joint_pos[0]"]) == ["other"] * 4
 
 
 def _random_poses(rng: np.random.Generator, n: int, t: int) -> np.ndarray:

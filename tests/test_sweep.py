@@ -280,7 +280,7 @@ def test_report_tables_and_plots(grid_sweep, tmp_path) -> None:
     text = page.read_text()
     for m in METRICS:
         assert f"## {m}" in text
-    assert "| model.beta | model.latent_dim | count | mean | std | SE | mean ± 3σ |" in text
+    assert "| model.beta | model.latent_dim | count | mean | std | SE | mean ± 3 SE |" in text
     assert text.count("| 0.01 | 3 | 2 |") == 4  # one row per group in each metric's table
     pngs = {p.name for p in (tmp_path / "rep").glob("*.png")}
     assert pngs == {"vs_model.beta.png", "vs_model.latent_dim.png", "train_vs_val_armse.png",

@@ -193,3 +193,27 @@ out: {tmp_path / 'tw'}
     with torch.no_grad():
         assert torch.equal(a.model.reconstruct_warped(x), b.model.reconstruct_warped(x))
         assert torch.equal(a.model.timing(x), b.model.timing(x))
+
+
+def test_saved_weights_reproduce_the_in_memory_model(tmp_path) -> None:
+    """The folder written by the trainer decodes exactly like the model it trained."""
+    from demospace.data import Normalizer
+    from demospace.train import checkpoint as ckpt
+    from demospace.train.trainer import TrainConfig, Trainer
+    from demospace.trained import TrainedModel
+
+    torch.manual_seed(0)
+    model = build_model("timewarp_vae", {"n_channels": 2, "latent_dim": 2, "g_grid": 64})
+    x = torch.randn(8, 200, 2)
+    Trainer(model, x, TrainConfig(steps=4, batch_size=4, progress=False, tensorboard=False), tmp_path).fit()
+    fresh = build_model("timewarp_vae", {"n_channels": 2, "latent_dim": 2, "g_grid": 64})
+    ckpt.load_weights(fresh, tmp_path / "weights.safetensors")
+    model.eval()
+    fresh.eval()
+    with torch.no_grad():
+        z = torch.randn(3, 2)
+        assert torch.equal(model.decode(z), fresh.decode(z))
+        assert torch.equal(model.reconstruct_warped(x), fresh.reconstruct_warped(x))
+    norm = Normalizer().fit(np.random.default_rng(0).normal(size=(4, 200, 2)), ["x", "y"])
+    trained = TrainedModel(fresh, norm, {"family": "timewarp_vae"})
+    assert np.allclose(trained.decode(z.numpy()), norm.inverse_transform(model.decode(z).detach().numpy()))

@@ -170,3 +170,7 @@ def test_checkpoint_swap_survives_a_crash_between_renames(tmp_path) -> None:
     (tmp_path / "checkpoint").rename(tmp_path / ".checkpoint.old")  # crash mid-swap
     found = ckpt.find_checkpoint(tmp_path)
     assert found is not None and ckpt.load_checkpoint(found, model, None)["step"] == 3
+    # the next save first promotes the surviving copy, then swaps: one intact checkpoint remains
+    ckpt.save_checkpoint(tmp_path, model, None, {"step": 4})
+    assert not (tmp_path / ".checkpoint.old").exists()
+    assert ckpt.load_checkpoint(ckpt.find_checkpoint(tmp_path), model, None)["step"] == 4

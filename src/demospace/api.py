@@ -7,8 +7,9 @@ from pathlib import Path
 from typing import Any
 
 from demospace.data import Trajectories, load
+from demospace.errors import ConfigError
 from demospace.scoring import evaluate_trained
-from demospace.train.run import RunConfig, load_run_config, parse_run_config, train_run
+from demospace.train.run import RunConfig, apply_overrides, load_run_config, parse_run_config, train_run
 from demospace.trained import TrainedModel, load_model
 
 
@@ -16,9 +17,11 @@ def train(config: RunConfig | Mapping[str, Any] | str | Path, resume: bool = Fal
           out: str | Path | None = None, overrides: tuple[str, ...] = ()) -> Path:
     """Train from a RunConfig, a config mapping, or a YAML/JSON path; return the model folder."""
     if isinstance(config, RunConfig):
+        if overrides:
+            raise ConfigError("overrides apply to a config mapping or file, not to a parsed RunConfig.")
         run = config
     elif isinstance(config, Mapping):
-        run = parse_run_config(config)
+        run = parse_run_config(apply_overrides(config, overrides))
     else:
         run = load_run_config(config, overrides)
     return train_run(run, resume=resume, out=out)

@@ -25,6 +25,11 @@ def _user_errors() -> Iterator[None]:
     except DemospaceError as exc:
         typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
         raise typer.Exit(2) from None
+    except OSError as exc:  # unwritable output path, a file where a folder should be, ...
+        where = f" ({exc.filename})" if exc.filename else ""
+        typer.secho(f"error: {exc.strerror or exc}{where}. Check the path and its permissions.",
+                    fg=typer.colors.RED, err=True)
+        raise typer.Exit(2) from None
 
 
 def _echo_json(obj: Any) -> None:
@@ -91,9 +96,7 @@ def evaluate(
         trained = load_model(model)
         traj, splits = _load_for_model(trained, data, key, format, units)
         dcfg = trained.config.get("data", {})
-        same = (str(data) == str(dcfg.get("source")) and (key is None or key == dcfg.get(
-            "options", {}).get("key", key)) and dcfg.get("val_fraction", 0) > 0)
-        if same and splits is None:
+        if splits is None and dcfg.get("val_fraction", 0) > 0 and _same_source(data, key, dcfg):
             tr, va = split_data(DataConfig(source=str(data), val_fraction=dcfg["val_fraction"],
                                            split_seed=dcfg.get("split_seed", 0)), traj)
             splits = {"train": tr, "val": va}
@@ -105,6 +108,19 @@ def evaluate(
         typer.echo(json.dumps(result))
         if json_out is not None:
             json_out.write_text(json.dumps(result, indent=2))
+
+
+def _same_source(data: str, key: str | None, dcfg: dict[str, Any]) -> bool:
+    """Whether DATA (with --key) is the very dataset the model was trained on."""
+    source = str(dcfg.get("source", ""))
+    if source.lower().startswith("lasa:") or str(data).lower().startswith("lasa:"):
+        return str(data).lower() == source.lower()
+    try:
+        same_file = Path(data).resolve() == Path(source).resolve()
+    except OSError:
+        return False
+    trained_key = dcfg.get("options", {}).get("key", "train")
+    return same_file and (key or "train") == trained_key
 
 
 def _load_for_model(trained: Any, data: str, key: str | None, fmt: str | None,
@@ -289,7 +305,11 @@ def main() -> None:
 
     import torch
 
-    torch.set_num_threads(int(os.environ.get("DEMOSPACE_THREADS", "1")))
+    threads = os.environ.get("DEMOSPACE_THREADS", "1")
+    if not threads.isdigit() or int(threads) < 1:
+        typer.secho(f"error: DEMOSPACE_THREADS={threads!r} must be a positive integer.", fg=typer.colors.RED, err=True)
+        raise SystemExit(2)
+    torch.set_num_threads(int(threads))
     app()
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 
@@ -22,4 +24,119 @@ def timewarp_penalty(theta: torch.Tensor) -> torch.Tensor:
     The integral of (phi' - 1) log phi' for a piecewise-linear warp with slopes
     Theta; zero only for the identity warp, and equal for phi and phi^-1 (A.6).
     """
-    return ((theta - 1.0) * torch.log(theta)).mean(dim=1)
+    # a slope that underflowed to 0 would give 0 * log 0 = nan; (Theta - 1) log Theta -> +large, finite
+    return ((theta - 1.0) * torch.log(theta.clamp_min(torch.finfo(theta.dtype).tiny))).mean(dim=1)
+
+
+# --- curvature (CurvVAE, dissertation 2.3.1) -------------------------------------------
+
+#: epsilon of eq. 2.1 (keeps the normalisations finite when two outputs coincide)
+CURVATURE_EPS = 1e-10
+
+
+def shell_directions(n: int, dim: int, radius: float | torch.Tensor,
+                     generator: torch.Generator | None = None, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """`n` random vectors uniform on the sphere of `radius` in R^dim, shape (n, dim).
+
+    A (rare) all-zero normal draw would have no direction; it is replaced by a unit vector.
+    """
+    h = torch.randn(n, dim, generator=generator, dtype=dtype)
+    norm = h.norm(dim=1, keepdim=True)
+    bad = norm.squeeze(1) == 0
+    if bad.any():
+        h[bad] = 0.0
+        h[bad, 0] = 1.0
+        norm = h.norm(dim=1, keepdim=True)
+    return h / norm * radius
+
+
+def latent_spread(z: torch.Tensor) -> torch.Tensor:
+    """sqrt(trace(covariance)) of latent points (N, k): the scale of a point cloud, detached."""
+    z = z.detach()
+    if z.shape[0] < 2:
+        return z.new_tensor(1.0)
+    return z.var(dim=0, unbiased=True).sum().sqrt()
+
+
+def gaussian_latent_points(z: torch.Tensor, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """`n` points from the Gaussian fitted (mean, full covariance) to latent points z (N, k),
+    detached: the reference code's way of choosing where to measure curvature (it spreads
+    the estimate over the region the embeddings occupy, not only onto them)."""
+    z = z.detach().double()
+    k = z.shape[1]
+    mean = z.mean(dim=0)
+    cov = torch.cov(z.T).reshape(k, k) if z.shape[0] > 1 else torch.zeros(k, k, dtype=z.dtype)
+    cov = cov + 1e-8 * torch.eye(k, dtype=z.dtype)
+    chol = torch.linalg.cholesky(cov)
+    eps = torch.randn(n, k, generator=generator, dtype=z.dtype)
+    return (mean + eps @ chol.T).float()
+
+
+def curvature_penalty(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor,
+                      radius: float | torch.Tensor = 1e-2, *, eps: float = CURVATURE_EPS,
+                      average_denominator: bool = False, detach_z: bool = True,
+                      detach_lengths: bool = True, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Finite-difference extrinsic curvature of `decoder` along random lines through z
+    (eq. 2.1), per point, shape (N,): the squared norm of
+
+        (u+ - u-) / (||g(z+h) - g(z)|| + eps),   u± = normalised forward / backward differences,
+
+    with h uniform on the sphere of `radius` around each z. It is 1/R^2 for a decoder that
+    maps lines onto circles of radius R and 0 for an affine decoder.
+
+    - `decoder` maps latents (N, k) to outputs of any shape (N, ...) (flattened here); it is
+      called three times, on z - h, z and z + h. For a decoder with a time input pass a
+      closure with the times fixed, e.g. ``lambda zz: g(zz, t)``: only z is perturbed
+      (section 2.4.2).
+    - `average_denominator`: divide by the mean of the forward and backward lengths instead
+      of the forward one (the lower-noise variant suggested in 2.3.1).
+    - `detach_z` (default, as in the reference code): the penalty trains the decoder only, not
+      the encoder that produced z. `detach_lengths` (default, as in the reference code): the
+      lengths that normalise the differences are constants in the gradient; the value is
+      the same either way.
+    - In float32 the estimate has a noise floor of roughly (1e-7 |g| / (radius |g'|))^2 /
+      (radius |g'|)^2, so very small radii (1e-3 with |g| ~ 1) read a linear decoder as
+      curved by ~0.1; 1e-2 (the default) brings that floor below 1e-5.
+    """
+    if detach_z:
+        z = z.detach()
+    h = shell_directions(z.shape[0], z.shape[1], radius, generator, z.dtype)
+    n = z.shape[0]
+    g_minus, g_0, g_plus = (decoder(p).reshape(n, -1) for p in (z - h, z, z + h))
+    fwd, bwd = g_plus - g_0, g_0 - g_minus
+    fwd_len, bwd_len = fwd.norm(dim=1, keepdim=True), bwd.norm(dim=1, keepdim=True)
+    if detach_lengths:
+        fwd_len, bwd_len = fwd_len.detach(), bwd_len.detach()
+    denom = 0.5 * (fwd_len + bwd_len) if average_denominator else fwd_len
+    curv = (fwd / (fwd_len + eps) - bwd / (bwd_len + eps)) / (denom + eps)
+    return curv.pow(2).sum(dim=1)
+
+
+#: where the curvature is measured: at the batch's noisy embeddings (the text of 2.3.1) or
+#: at points drawn from a Gaussian fitted to them (the reference code)
+CURVATURE_POINTS = ("embeddings", "gaussian")
+
+
+def curvature_loss(decoder: Callable[[torch.Tensor, torch.Tensor | None], torch.Tensor], z: torch.Tensor,
+                   t: torch.Tensor | None = None, *, radius: float = 1e-2, relative: bool = False,
+                   points: str = "embeddings", n_points: int = 512, average_denominator: bool = False,
+                   generator: torch.Generator | None = None) -> torch.Tensor:
+    """The CurvVAE term for a batch: mean of `curvature_penalty` over the curvature points.
+
+    `decoder(zz, tt)` maps latents (N, k) and times (N,) (None when `t` is None: a decoder
+    without a time input) to outputs (N, ...). The times are held fixed while z is perturbed.
+    `points`: "embeddings" measures at the noisy embeddings z (with their times t);
+    "gaussian" at `n_points` draws from a Gaussian fitted to z, each with a time uniform in
+    [0, 1]. `relative`: the shell radius is `radius` times the spread of z
+    (sqrt of the trace of its covariance), as in the reference notebooks.
+    """
+    if points not in CURVATURE_POINTS:
+        raise ValueError(f"points must be one of {CURVATURE_POINTS}, got {points!r}")
+    if points == "gaussian":
+        pts = gaussian_latent_points(z, n_points, generator)
+        times = None if t is None else torch.rand(n_points, generator=generator, dtype=z.dtype)
+    else:
+        pts, times = z, (None if t is None else t.detach())
+    r = radius * latent_spread(z) if relative else radius
+    return curvature_penalty(lambda zz: decoder(zz, times), pts, r, average_denominator=average_denominator,
+                             generator=generator).mean()

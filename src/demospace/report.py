@@ -105,9 +105,12 @@ def write_reports(model_folders: list[str | Path], out: str | Path) -> Path:
     if len(model_folders) == 1:
         return write_report(model_folders[0], out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = []
+    rows, used = [], set()
     for folder in model_folders:
         name = Path(folder).name
+        while name in used:  # two folders with one basename get distinct sub-reports
+            name = f"{name}_{len(used)}"
+        used.add(name)
         write_report(folder, out / name)
         m = ckpt.read_json(out / name / "metrics.json", "metrics")
         cells = []

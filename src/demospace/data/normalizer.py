@@ -24,8 +24,13 @@ from demospace.errors import CheckpointError, DataError
 
 POSITION, QUATERNION, OTHER = "position", "quaternion", "other"
 ROLES = (POSITION, QUATERNION, OTHER)
-_QUAT_SETS = [("rw", "rx", "ry", "rz"), ("qw", "qx", "qy", "qz"), ("w", "x", "y", "z")]
-_POS_RE = re.compile(r"(^|[_.\-\[])(x|y|z|px|py|pz)\]?$|pos", re.IGNORECASE)
+#: suffixes of four quaternion channels, scalar-first (wxyz) or scalar-last (xyzw, ROS / scipy order)
+_QUAT_SETS = [("rw", "rx", "ry", "rz"), ("qw", "qx", "qy", "qz"), ("rx", "ry", "rz", "rw"), ("qx", "qy", "qz", "qw")]
+_QUAT_NAMED_SETS = [("w", "x", "y", "z"), ("x", "y", "z", "w")]
+#: plain x/y/z, or an end-effector / tip position like eef_pos_x, tip.y, robot0_eef_pos[2]
+_POS_RE = re.compile(r"^(p?[xyz])$|(eef|ee|tip|tcp|end_?effector|cartesian|position|pos)[_.\-]?(\[?[012]\]?|[xyz])$",
+                     re.IGNORECASE)
+_NOT_POS_RE = re.compile(r"(joint|qpos|vel|force|torque|acc|ang)", re.IGNORECASE)
 _QUAT_RE = re.compile(r"(quat|orient|rot)", re.IGNORECASE)
 
 
@@ -33,9 +38,11 @@ def infer_roles(channels: Sequence[str]) -> list[str]:
     """Guess each channel's role from its name.
 
     Four consecutive channels named like ``rw, rx, ry, rz`` / ``qw .. qz`` (any
-    prefix), or named ``*quat*[0..3]``, form a quaternion; ``x``, ``y``, ``z``,
-    ``*_x``, ``*pos*`` are positions; anything else is "other". Pass roles
-    explicitly when the names do not say it.
+    prefix; scalar-first or scalar-last order), or named ``*quat*[0..3]``, form a
+    quaternion; ``x``, ``y``, ``z`` and end-effector positions such as
+    ``eef_pos_x`` or ``robot0_eef_pos[2]`` are positions; joint angles,
+    velocities, forces and anything else are "other". Pass roles explicitly when
+    the names do not say it.
     """
     names = [str(c).lower() for c in channels]
     roles = [OTHER] * len(names)
@@ -44,7 +51,7 @@ def infer_roles(channels: Sequence[str]) -> list[str]:
         group = names[i:i + 4]
         suffixes = tuple(n.split("_")[-1].split(".")[-1] for n in group)
         quat_named = all(_QUAT_RE.search(n) for n in group) and len(set(group)) == 4
-        if suffixes in _QUAT_SETS[:2] or (suffixes == _QUAT_SETS[2] and quat_named) or (
+        if suffixes in _QUAT_SETS or (suffixes in _QUAT_NAMED_SETS and quat_named) or (
             quat_named and all(re.search(rf"\[?{k}\]?$", n) for k, n in enumerate(group))
         ):
             roles[i:i + 4] = [QUATERNION] * 4
@@ -52,7 +59,7 @@ def infer_roles(channels: Sequence[str]) -> list[str]:
             continue
         i += 1
     for j, n in enumerate(names):
-        if roles[j] == OTHER and not _QUAT_RE.search(n) and _POS_RE.search(n):
+        if roles[j] == OTHER and not _QUAT_RE.search(n) and not _NOT_POS_RE.search(n) and _POS_RE.search(n):
             roles[j] = POSITION
     return roles
 
@@ -241,7 +248,7 @@ class Normalizer:
             norm.factor_ = float(d["factor"])
             norm.quat_groups_ = [list(map(int, g)) for g in d["quat_groups"]]
             norm.quat_reference_ = [list(map(float, r)) for r in d["quat_reference"]]
-        except (KeyError, TypeError, AttributeError) as exc:
+        except (KeyError, TypeError, AttributeError, ValueError, DataError) as exc:
             raise CheckpointError(f"{where}: not a demospace normaliser (missing or bad {exc}). "
                                   "Re-create the model folder with `demospace train`.") from None
         return norm

@@ -51,15 +51,8 @@ class FactorizedDecoder(nn.Module):
         init_time_layer(self.g[0], init_gain, init_margin)
 
     def time_features(self, s: torch.Tensor) -> torch.Tensor:
-        """g(s): (..., M) canonical times -> (..., M, m)."""
-        if self.g_grid is None:
-            return self.g(s.unsqueeze(-1))
-        n = self.g_grid
-        knots = self.g(torch.linspace(0.0, 1.0, n, dtype=s.dtype, device=s.device).unsqueeze(-1))
-        pos = s.clamp(0.0, 1.0) * (n - 1)
-        i0 = pos.detach().floor().clamp(max=n - 2).long()
-        w = (pos - i0.to(pos.dtype)).unsqueeze(-1)
-        return knots[i0] * (1 - w) + knots[i0 + 1] * w
+        """g(s), exact: (..., M) canonical times -> (..., M, m)."""
+        return self.g(s.unsqueeze(-1))
 
     def matrix(self, z: torch.Tensor) -> torch.Tensor:
         """T(z): (B, l) -> (B, n, m)."""

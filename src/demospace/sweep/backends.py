@@ -142,7 +142,9 @@ class RayBackend(Backend):
                 if address:
                     ray.init(address=address, include_dashboard=False)
                 else:
-                    ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False)
+                    # a Ray we start ourselves listens on loopback only (its services are unauthenticated)
+                    ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
+                             _node_ip_address="127.0.0.1")
             except Exception as exc:
                 where = f"the Ray cluster at {address}" if address else "a local Ray instance"
                 raise DemospaceError(f"could not start or reach {where} ({describe(exc)}); check "

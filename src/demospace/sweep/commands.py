@@ -90,7 +90,7 @@ def sweep_report(
     out: Annotated[Path | None, typer.Option(help="Report folder (default SWEEP_DIR/report).")] = None,
     plots: Annotated[bool, typer.Option(help="Also draw the PNG plots.")] = True,
 ) -> None:
-    """Aggregated Markdown table (mean, std, SE, ±3σ, count) and plots of a sweep's results."""
+    """Aggregated Markdown table (mean, std, SE, mean ± 3 SE, count) and plots of a sweep's results."""
     from demospace.sweep.report import write_sweep_report
 
     with _user_errors():

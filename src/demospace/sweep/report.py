@@ -2,7 +2,8 @@
 as Markdown tables, plus plots: each metric against each swept key with standard-error bands
 (Fig. 3.11 style) and train against validation scatter per trial (Fig. 2.2 style).
 
-"±3σ" follows Table 3.1: three standard errors of the mean, σ = std / √count (std with ddof=1).
+"± 3 SE" is three standard errors of the mean, SE = std / √count (std with ddof=1). Table 3.1's
+"±3σ" does not say which σ it means, so both std and SE are shown.
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def _f(v: float) -> str:
 def markdown_table(groups: Sequence[Mapping[str, Any]], by: Sequence[str]) -> str:
     """A Markdown table of `aggregate` output (a `failed` column only when some trial failed)."""
     failed = any(g["failed"] for g in groups)
-    head = [*by, "count", "mean", "std", "SE", "mean ± 3σ", *(["failed"] if failed else [])]
+    head = [*by, "count", "mean", "std", "SE", "mean ± 3 SE", *(["failed"] if failed else [])]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(by) + ["---:"] * (len(head) - len(by))) + "|"]
     for g in groups:
         pm = f"{_f(g['mean'])} ± {_f(g['pm3'])}" if _is_num(g["pm3"]) else _f(g["mean"])
@@ -189,7 +190,7 @@ def write_sweep_report(folder: str | Path, by: Sequence[str] | None = None, metr
     text = [f"# Sweep {info.get('name', folder.name)}", "",
             f"{len(rows)} trials: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) + ".",
             f"Grouped by {', '.join(by) or 'nothing (all trials)'}; over seeds {info.get('seeds', '?')}. "
-            "σ is the standard error of the mean (std / √count); ±3σ as in Table 3.1.", ""]
+            "SE is the standard error of the mean (std / √count); the ± 3 SE column is mean ± 3·SE.", ""]
     for m in metrics:
         text += [f"## {m}", "", markdown_table(aggregate(rows, by, m), by), ""]
     if plots and metrics and any(r.get("status") == "finished" for r in rows):

@@ -68,6 +68,8 @@ def save_tensors(path: Path, tensors: Mapping[str, torch.Tensor], meta: Mapping[
     try:
         save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, tmp,
                   metadata=dict(meta or {}))
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -164,6 +166,8 @@ def save_checkpoint(folder: Path, model: torch.nn.Module, opt: torch.optim.Optim
     save_tensors(tmp / "optimizer.safetensors", tensors)
     atomic_write_json(tmp / "state.json", {**state, "optimizer": extra})
     current = folder / CHECKPOINT
+    if not current.exists() and old.exists():
+        os.replace(old, current)  # a crash mid-swap left the only intact copy in .old: promote it first
     shutil.rmtree(old, ignore_errors=True)
     if current.exists():
         os.replace(current, old)

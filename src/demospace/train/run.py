@@ -104,13 +104,18 @@ def load_run_config(path: str | Path | None, overrides: Sequence[str] = ()) -> R
             raw = yaml.safe_load(p.read_text()) or {}
         except yaml.YAMLError as exc:
             raise ConfigError(f"{p}: not valid YAML ({exc}).") from None
-    raw = copy.deepcopy(raw)
+    return parse_run_config(apply_overrides(raw, overrides), str(path or "config"))
+
+
+def apply_overrides(raw: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """A copy of `raw` with `key.path=value` overrides applied (values parsed as YAML)."""
+    out = copy.deepcopy(dict(raw))
     for item in overrides:
         if "=" not in item:
             raise ConfigError(f"override {item!r}: write it as key.path=value, e.g. model.beta=0.1.")
         key, value = item.split("=", 1)
-        _set_path(raw, key.strip(), yaml.safe_load(value))
-    return parse_run_config(raw, str(path or "config"))
+        _set_path(out, key.strip(), yaml.safe_load(value))
+    return out
 
 
 def load_data(cfg: DataConfig) -> Trajectories:

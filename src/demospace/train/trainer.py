@@ -48,7 +48,7 @@ class TrainConfig:
     eval_every: int = 0
     #: torch intra-op threads (1 is fastest for these small models on a laptop CPU)
     threads: int | None = 1
-    #: stop (and checkpoint) after this much wall time
+    #: stop (and checkpoint) after this much wall time in one invocation (--resume continues)
     max_minutes: float | None = None
     tensorboard: bool = True
     progress: bool = True
@@ -128,7 +128,8 @@ class Trainer:
         step = start
         try:
             while step < self.total:
-                if cfg.max_minutes is not None and time.perf_counter() - t0 + resumed_time > 60 * cfg.max_minutes:
+                # the budget is per invocation, so a run stopped by it continues when resumed
+                if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
                     status = "stopped: time budget"
                     break
                 last = self._step(step)
