@@ -23,6 +23,7 @@ demo: $(STAMP)
 	@echo "open report/index.html"
 
 test: $(STAMP)
+	sh scripts/install_browser.sh   # Debian chromium + chromedriver for the explorer's browser test
 	$(PY) -m pytest -q
 
 lint: $(STAMP)

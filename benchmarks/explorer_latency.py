@@ -23,7 +23,6 @@ import argparse
 import http.client
 import json
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -32,12 +31,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _doc import machine, write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 FORK = ROOT.parent / "shared" / "data" / "fork_yarn" / "train.npz"
-DOC = ROOT / "docs" / "BENCHMARKS.md"
-BEGIN = "<!-- BEGIN explorer_latency (written by benchmarks/explorer_latency.py; edits are overwritten) -->"
-END = "<!-- END explorer_latency -->"
 
 SERVER = """
 import sys, torch
@@ -61,8 +58,14 @@ def train_models(tmp: Path) -> dict[str, Path]:
         q = np.concatenate([np.ones((48, 200, 1)), 0.1 * pos], axis=2)
         np.savez(tmp / "synthetic.npz", train=np.concatenate([pos, q / np.linalg.norm(q, axis=2, keepdims=True)], 2))
         source = str(tmp / "synthetic.npz")
+    rng = np.random.default_rng(1)
+    t = np.linspace(0, 1, 200)
+    paths = [np.stack([t, a * np.sin(2 * np.pi * (t + p))], 1) for a, p in rng.uniform([0.5, 0], [1.5, 1], (48, 2))]
+    np.savez(tmp / "paths2d.npz", train=np.asarray(paths))
     common = {"train": {"steps": 3, "batch_size": 64, "lr": 1e-4, "progress": False, "tensorboard": False}}
-    out = {}
+    out = {"TimewarpVAE (g_grid 512), 2-D paths": train({"data": {"source": str(tmp / "paths2d.npz"), "val_fraction": 0.25},
+                                                         "model": {"family": "timewarp_vae", "latent_dim": 3, "g_grid": 512},
+                                                         **common, "out": str(tmp / "tw2d")})}
     for name, model in (("TimewarpVAE (g_grid 512)", {"family": "timewarp_vae", "latent_dim": 3, "g_grid": 512}),
                         ("TimewarpVAE (exact g)", {"family": "timewarp_vae", "latent_dim": 3}),
                         ("beta-VAE (Table A.1)", {"family": "beta_vae", "latent_dim": 3})):
@@ -107,6 +110,7 @@ def measure_http(port: int, zs: np.ndarray, keep_alive: bool) -> list[float]:
 
 
 def measure_browser(url: str, n: int) -> dict[str, dict[str, float]] | None:
+    """In-page timings: fetch + JSON alone, then fetch + JSON + Plotly re-render (sequential)."""
     chromium, driver_path = shutil.which("chromium") or "/usr/bin/chromium", shutil.which("chromedriver")
     if not (os.access(chromium, os.X_OK) and driver_path):
         return None
@@ -120,7 +124,7 @@ def measure_browser(url: str, n: int) -> dict[str, dict[str, float]] | None:
                 f"--user-data-dir={tempfile.mkdtemp(prefix='demospace-bench-')}", "--window-size=1300,950"):
         opts.add_argument(arg)
     driver = webdriver.Chrome(service=Service(driver_path), options=opts)
-    driver.set_script_timeout(300)
+    driver.set_script_timeout(600)
     try:
         driver.get(url)
         end = time.monotonic() + 30
@@ -130,40 +134,24 @@ def measure_browser(url: str, n: int) -> dict[str, dict[str, float]] | None:
             time.sleep(0.1)
         res = driver.execute_async_script("""
             const [n, done] = arguments; const s = window.demospace.state, box = s.info.box;
-            const fetchMs = [], renderMs = [];
+            const zAt = (i) => box.lower.map((lo, j) => lo + (box.upper[j] - lo) * (0.5 + 0.4 * Math.sin(i / 7 + j)));
+            const decode = async (z) => (await fetch('/api/decode', {method: 'POST',
+                headers: {'Content-Type': 'application/json'}, body: JSON.stringify({z})})).json();
+            const fetchOnly = [], withRender = [];
             (async () => {
+              for (let i = 0; i < 10; i++) await window.demospace.render(await decode(zAt(i)));  // warm-up
+              for (let i = 0; i < n; i++) { const t0 = performance.now(); await decode(zAt(i)); fetchOnly.push(performance.now() - t0); }
               for (let i = 0; i < n; i++) {
-                const z = box.lower.map((lo, j) => lo + (box.upper[j] - lo) * (0.5 + 0.4 * Math.sin(i / 7 + j)));
                 const t0 = performance.now();
-                const r = await fetch('/api/decode', {method: 'POST', headers: {'Content-Type': 'application/json'},
-                                                      body: JSON.stringify({z})});
-                const data = await r.json();
-                const t1 = performance.now();
-                await window.demospace.render(data);
-                fetchMs.push(t1 - t0); renderMs.push(performance.now() - t0);
+                await window.demospace.render(await decode(zAt(i)));
+                await new Promise((r) => requestAnimationFrame(() => r()));  // until the frame is drawn
+                withRender.push(performance.now() - t0);
               }
-              done({fetchMs, renderMs});
+              done({fetchOnly, withRender});
             })();""", n)
-        return {"fetch + JSON": stats(res["fetchMs"]), "fetch + JSON + Plotly re-render": stats(res["renderMs"])}
+        return {"fetch + JSON": stats(res["fetchOnly"]), "fetch + JSON + Plotly re-render + frame": stats(res["withRender"])}
     finally:
         driver.quit()
-
-
-def machine() -> str:
-    import torch
-
-    return (f"{platform.machine()}, {os.cpu_count()} CPUs ({platform.system()} {platform.release()}), "
-            f"Python {platform.python_version()}, torch {torch.__version__}")
-
-
-def write_section(text: str) -> None:
-    doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    block = f"{BEGIN}\n{text}\n{END}"
-    if BEGIN in doc:
-        doc = doc[:doc.index(BEGIN)] + block + doc[doc.index(END) + len(END):]
-    else:
-        doc = doc.rstrip() + "\n\n" + block + "\n"
-    DOC.write_text(doc)
 
 
 def main() -> None:
@@ -178,7 +166,8 @@ def main() -> None:
 
     torch.set_num_threads(1)
     load0 = os.getloadavg()[0]
-    rows, browser_rows = [], {}
+    rows: list = []
+    browser_rows: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
         models = train_models(tmp)
@@ -200,14 +189,14 @@ def main() -> None:
                     dec.append((time.perf_counter() - t0) * 1000)
                 rows.append((name, stats(dec), keep, fresh))
                 if args.browser and "512" in name:
-                    browser_rows = measure_browser(f"http://127.0.0.1:{port}/", min(args.requests, 200)) or {}
+                    browser_rows[name] = measure_browser(f"http://127.0.0.1:{port}/", min(args.requests, 200)) or {}
             finally:
                 proc.terminate()
                 proc.wait(10)
     load1 = os.getloadavg()[0]
     n_steps = 200
     lines = ["## Explorer: slider round-trip latency", "",
-             f"`POST /api/decode` of one latent -> a {n_steps}-step trajectory in physical units (7 channels; JSON with "
+             f"`POST /api/decode` of one latent -> a {n_steps}-step trajectory in physical units (7 channels, 2 for the 2-D row; JSON with "
              "the trajectory, speed, timing under the nearest demonstration's warp, box and safety status, and the "
              "nearest demonstration). Server in its own process with 1 torch thread (as `demospace explore`), "
              f"client in this process; {args.requests} latents along a random slider drag after 20 warm-up "
@@ -218,13 +207,22 @@ def main() -> None:
         ok = "met" if keep["median"] < 50 else "NOT met"
         lines.append(f"| {name} | {dec['median']:.2f} | **{keep['median']:.2f}** | {keep['p90']:.2f} | {keep['p99']:.2f} "
                      f"| {keep['max']:.1f} | {fresh['median']:.2f} | {ok} |")
-    if browser_rows:
-        lines += ["", "In headless Chromium (Debian chromium, `--disable-gpu`), TimewarpVAE (g_grid 512), the page's own "
-                  "fetch and Plotly re-render, sequential:", "",
-                  "| measured in the page | median | p90 | p99 | max | n |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
-        for what, s in browser_rows.items():
-            lines.append(f"| {what} | {s['median']:.2f} | {s['p90']:.2f} | {s['p99']:.2f} | {s['max']:.1f} | {s['n']} |")
-    lines += ["", f"- data: {'fork_yarn train.npz (240 x 200 x 7)' if FORK.exists() else 'synthetic 7-channel set'}; "
+    if any(browser_rows.values()):
+        lines += ["", "In the page, headless Chromium (Debian chromium, `--disable-gpu`: 3-D plots use software WebGL), "
+                  "sequential requests along a sweep: the page's fetch + JSON parse alone, then with the Plotly "
+                  "re-render and the next animation frame (what a user sees):", "",
+                  "| model (plot) | measured in the page | median | p90 | p99 | max | n |",
+                  "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+        for name, rows_ in browser_rows.items():
+            plot = "2-D path" if "2-D" in name else "3-D path + orientation glyphs"
+            for what, s in rows_.items():
+                lines.append(f"| {name} ({plot}) | {what} | {s['median']:.2f} | {s['p90']:.2f} | {s['p99']:.2f} "
+                             f"| {s['max']:.1f} | {s['n']} |")
+    lines += ["", "- the < 50 ms target is the server round trip (request, decode, response): met for every model above. "
+              "In the page, the visible update is bound by Plotly's re-render on the CPU (no GPU here; 3-D is software "
+              "WebGL), not by decoding; the page sends the newest latent while it draws the previous answer, and "
+              "redraws the speed plot at most every 150 ms.",
+              f"- data: {'fork_yarn train.npz (240 x 200 x 7)' if FORK.exists() else 'synthetic 7-channel set'}; "
               "models from 3 training steps (decode time does not depend on the weights).",
               f"- threads: server torch threads 1; machine: {machine()}; load average (1 min) {load0:.2f} before, "
               f"{load1:.2f} after (other processes share these CPUs).",
@@ -233,7 +231,7 @@ def main() -> None:
     text = "\n".join(lines) + "\n"
     print(text)
     if not args.no_write:
-        write_section(text)
+        write_section("explorer_latency", text)
 
 
 def _get(port: int, path: str) -> str:

@@ -160,9 +160,10 @@ def _parse_z(text: str, dim: int) -> list[float]:
 
 @app.command()
 def sample(
-    model: Annotated[Path, typer.Argument(help="Model folder.")],
+    model: Annotated[str, typer.Argument(help="Model folder, library entry folder or entry name.")],
     z: Annotated[list[str] | None, typer.Option(help="Latent as comma-separated numbers; repeat for several.")] = None,
-    random: Annotated[int, typer.Option(help="Also draw this many latents from N(0, I).")] = 0,
+    random: Annotated[int, typer.Option(
+        help="Also draw this many latents (uniform in a validated box, else N(0, I)).")] = 0,
     seed: Annotated[int, typer.Option(help="Seed for --random.")] = 0,
     steps: Annotated[int | None, typer.Option(help="Timesteps to output (default: the model's).")] = None,
     out: Annotated[Path, typer.Option(help="Output .csv or .npz.")] = Path("sample.csv"),
@@ -173,12 +174,21 @@ def sample(
     from demospace.trained import load_model
 
     with _user_errors():
-        trained = load_model(model)
+        from demospace.library import check_latent, open_source
+
+        src = open_source(model)  # a model folder, a library entry folder or an entry name
+        trained = load_model(src.model_folder)
         zs = [_parse_z(t, trained.latent_dim) for t in (z or [])]
         if random:
-            zs += np.random.default_rng(seed).standard_normal((random, trained.latent_dim)).tolist()
+            rng = np.random.default_rng(seed)
+            if src.validated:  # draw inside the validated box, where every latent may be used
+                lo, hi = np.asarray(src.box.lower, dtype=float), np.asarray(src.box.upper, dtype=float)
+                zs += rng.uniform(lo, hi, (random, trained.latent_dim)).tolist()
+            else:
+                zs += rng.standard_normal((random, trained.latent_dim)).tolist()
         if not zs:
             zs = [[0.0] * trained.latent_dim]
+        check_latent(src, np.asarray(zs), trained=trained)  # refuses latents outside a validated box
         if steps is not None and steps < 2:
             raise DemospaceError(f"--steps {steps}: need at least 2 timesteps.")
         times = np.linspace(0, 1, steps or trained.n_steps)
@@ -285,7 +295,8 @@ def data(
 
 
 #: modules that add commands to the app through a `register(app)` function
-EXTENSIONS: tuple[str, ...] = ("demospace.sweep.commands", "demospace.robot.commands")
+EXTENSIONS: tuple[str, ...] = ("demospace.sweep.commands", "demospace.robot.commands", "demospace.explore.commands",
+                               "demospace.library.commands")
 
 
 def _register_extensions() -> None:

@@ -1,0 +1,252 @@
+"""`Explorer`: what the explorer's web page asks the server for, without the HTTP.
+
+Decodes latents through `demospace.trained.TrainedModel` (the one implementation
+of normalisation and decoding), finds the nearest training demonstration, the
+timing of TimewarpVAE models, checks the latent box and the safety limits, and
+writes exports.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import math
+import re
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from demospace.explore.errors import ExplorerError, RequestError
+from demospace.library.registry import DEMOS, Library, ModelSource, load_training_demos, open_source
+from demospace.library.safety import POSITION, QUATERNION, path_speed, quaternion_order, trajectory_failures
+
+
+def _finite_list(arr: np.ndarray, digits: int = 9) -> list:
+    return np.round(np.asarray(arr, dtype=float), digits).tolist()
+
+
+class Explorer:
+    """A model (folder or library entry) opened for interactive decoding."""
+
+    def __init__(self, source: str | Path | ModelSource, library: str | Path | Library | None = None,
+                 export_dir: str | Path = "exports", duration: float | None = None, demos: bool = True) -> None:
+        from demospace.trained import load_model
+
+        self.source = open_source(source, library)
+        self.trained = load_model(self.source.model_folder)
+        self.box = self.source.box
+        self.limits = self.source.limits
+        self.roles = list(getattr(self.trained.normalizer, "roles_", []) or ["other"] * len(self.trained.channels))
+        self.export_dir = Path(export_dir)
+        lim_dur = self.limits.duration if self.limits is not None else None
+        self.duration = duration if duration is not None else lim_dur
+        if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
+            raise ExplorerError(f"--duration {self.duration}: must be a positive number of seconds.")
+        self.grid = np.linspace(0.0, 1.0, self.trained.n_steps)
+        self._lock = threading.Lock()
+        self._counter = itertools.count(1)
+        self.demo_values: np.ndarray | None = None
+        self.demo_latents: np.ndarray | None = None
+        self.demo_labels: list[str] = []
+        self.demo_note = "demonstrations not loaded"
+        self.demo_theta: np.ndarray | None = None
+        if demos:
+            self._load_demos()
+
+    # --- set-up ------------------------------------------------------------------------
+    def _load_demos(self) -> None:
+        entry = self.source.entry
+        if entry is not None and (entry.path / DEMOS).is_file():
+            with np.load(entry.path / DEMOS, allow_pickle=False) as f:
+                self.demo_values = f["trajectories"].astype(np.float64)
+                self.demo_latents = f["latents"].astype(np.float64)
+                self.demo_labels = [str(s) for s in f["labels"]]
+            self.demo_note = f"{len(self.demo_labels)} training demonstrations (stored in the library entry)"
+        else:
+            loaded = load_training_demos(self.trained)
+            if loaded is None:
+                self.demo_note = ("training demonstrations not found (the data named in the model's config "
+                                  "cannot be loaded); nearest-demonstration features are off")
+                return
+            self.demo_values, self.demo_labels = loaded
+            self.demo_latents = self.trained.encode(self.demo_values)[0].astype(np.float64)
+            self.demo_note = f"{len(self.demo_labels)} training demonstrations (from the model's data source)"
+        if self.has_timing:
+            import torch
+
+            with torch.no_grad():
+                theta = self.trained.model.timing(self.trained.normalize(self.demo_values))
+            self.demo_theta = theta.numpy()
+
+    @property
+    def has_timing(self) -> bool:
+        """TimewarpVAE with a learned warper: timing comes from a demonstration's warp."""
+        return bool(getattr(self.trained.model, "has_warper", False))
+
+    @property
+    def kind(self) -> str:
+        """How the page plots: 'path2d', 'pose3d', 'path3d' or 'series'."""
+        pos = [j for j, r in enumerate(self.roles) if r == POSITION]
+        if len(pos) == 3 and self.roles.count(QUATERNION) >= 4:
+            return "pose3d"
+        if len(pos) == 3:
+            return "path3d"
+        if len(pos) == 2 or len(self.roles) == 2:
+            return "path2d"
+        return "series"
+
+    def info(self) -> dict[str, Any]:
+        """Everything the page needs once: model facts, box, limits, demonstration latents."""
+        t = self.trained
+        return {"model_id": self.source.model_id, "family": t.family, "latent_dim": t.latent_dim,
+                "channels": t.channels, "roles": self.roles, "n_steps": t.n_steps, "kind": self.kind,
+                "box": self.box.to_dict(), "box_note": self.source.box_note, "validated": self.source.validated,
+                "limits": None if self.limits is None else self.limits.to_dict(),
+                "task": self.source.entry.task if self.source.entry else "",
+                "duration": self.duration, "has_timing": self.has_timing,
+                "position_index": [j for j, r in enumerate(self.roles) if r == POSITION],
+                "quaternion_index": quaternion_order(t.channels, self.roles) or [],
+                "centre": _finite_list(self.box.centre),
+                "demos": {"note": self.demo_note, "labels": self.demo_labels,
+                          "latents": [] if self.demo_latents is None else _finite_list(self.demo_latents, 6)}}
+
+    # --- requests ------------------------------------------------------------------------
+    def parse_z(self, payload: Any) -> np.ndarray:
+        """The latent of a request body ``{"z": [...]}``; RequestError 400/422 when malformed."""
+        if not isinstance(payload, dict) or "z" not in payload:
+            raise RequestError(400, 'expected a JSON object {"z": [numbers]}.')
+        z = payload["z"]
+        d = self.trained.latent_dim
+        if not isinstance(z, list) or len(z) != d:
+            raise RequestError(400, f"z must be a list of {d} numbers (this model has {d} latent dimensions); "
+                                    f"got {json.dumps(z)[:80]}.")
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in z):
+            raise RequestError(400, f"z must hold numbers only; got {json.dumps(z)[:80]}.")
+        arr = np.asarray(z, dtype=float)
+        if not np.isfinite(arr).all():
+            raise RequestError(400, "z contains NaN or infinity.")
+        # far outside the box is a client error; slightly outside is decoded (and flagged)
+        span = np.maximum(self.box.widths, 1e-9)
+        if ((arr < self.box.lo - 10 * span) | (arr > self.box.hi + 10 * span)).any():
+            raise RequestError(422, f"z is far outside the latent box ({self.box.describe()}).")
+        return arr
+
+    def decode(self, z: np.ndarray) -> dict[str, Any]:
+        """The trajectory of one latent (physical units) with its speed, timing, box and
+        safety status and the nearest training demonstration."""
+        with self._lock:
+            traj = self.trained.decode(z[None])[0]
+        out: dict[str, Any] = {"z": _finite_list(z), "times": _finite_list(self.grid, 6),
+                               "trajectory": _finite_list(traj), "inside_box": bool(self.box.contains(z)[0]),
+                               "box_violations": self.box.violations(z)}
+        duration = self.duration or 1.0
+        if POSITION in self.roles:
+            out["speed"] = _finite_list(path_speed(traj, self.roles, duration), 6)
+            out["speed_unit"] = "units/s" if self.duration else "units per unit time"
+        out["safety"] = self._safety(traj)
+        nearest = self.nearest(z)
+        out["nearest"] = nearest
+        if nearest is not None and self.demo_theta is not None:
+            out["timing"] = self._timing(traj, nearest["index"], duration)
+        return out
+
+    def _safety(self, traj: np.ndarray) -> dict[str, Any]:
+        if self.limits is None:
+            return {"checked": False, "ok": None, "reasons": []}
+        reasons = trajectory_failures(traj, self.trained.channels, self.roles, self.limits)
+        return {"checked": True, "ok": not reasons, "reasons": reasons}
+
+    def nearest(self, z: np.ndarray) -> dict[str, Any] | None:
+        """The training demonstration whose latent is nearest to z (Euclidean)."""
+        if self.demo_latents is None or len(self.demo_latents) == 0:
+            return None
+        dist = np.linalg.norm(self.demo_latents - z, axis=1)
+        i = int(dist.argmin())
+        assert self.demo_values is not None
+        return {"index": i, "label": self.demo_labels[i], "distance": float(dist[i]),
+                "latent": _finite_list(self.demo_latents[i], 6), "trajectory": _finite_list(self.demo_values[i], 6)}
+
+    def _timing(self, traj: np.ndarray, index: int, duration: float) -> dict[str, Any]:
+        """Real times at which the canonical path's points are reached under the nearest
+        demonstration's learned warp, and the speed along the path with that timing."""
+        import torch
+
+        from demospace.nn.timewarp import invert_warp
+
+        assert self.demo_theta is not None
+        theta = torch.as_tensor(self.demo_theta[index:index + 1])
+        real = invert_warp(torch.as_tensor(self.grid), theta)[0].numpy().astype(float)
+        real = np.maximum.accumulate(np.clip(real, 0.0, 1.0))
+        pos = traj[:, [j for j, r in enumerate(self.roles) if r == POSITION]]
+        dt = np.maximum(np.diff(real) * duration, 1e-9)
+        speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) / dt if pos.shape[1] else np.zeros(len(dt))
+        return {"demo": index, "real_time": _finite_list(real * duration, 6), "speed": _finite_list(speed, 6)}
+
+    # --- export ---------------------------------------------------------------------------
+    def export(self, z: np.ndarray, formats: Any = ("csv", "json")) -> dict[str, Any]:
+        """Write the trajectory of z as CSV and/or JSON into the export folder; refused
+        (RequestError 403, with the reason) outside the latent box or when a limit fails."""
+        if isinstance(formats, str):
+            formats = [formats]
+        if not isinstance(formats, list | tuple) or not formats or not set(formats) <= {"csv", "json"}:
+            raise RequestError(400, 'formats must be a list drawn from "csv" and "json".')
+        bad = self.box.violations(z)
+        which = "validated box" if self.source.validated else "explorer's latent box (not validated)"
+        if bad:
+            raise RequestError(403, f"export refused: the latent lies outside the {which}: {'; '.join(bad)}.")
+        with self._lock:
+            traj = self.trained.decode(z[None])[0]
+        safety = self._safety(traj)
+        if safety["checked"] and not safety["ok"]:
+            raise RequestError(403, f"export refused: the trajectory {'; '.join(safety['reasons'])}.")
+        doc = self.export_document(z, traj, safety)
+        self.export_dir.mkdir(parents=True, exist_ok=True)
+        stem = re.sub(r"[^A-Za-z0-9._-]+", "_", (self.source.entry.name if self.source.entry
+                                                  else self.source.model_folder.name))[:40] or "model"
+        stem = f"{stem}_{time.strftime('%Y%m%d-%H%M%S')}_{next(self._counter):03d}"
+        files: dict[str, str] = {}
+        result: dict[str, Any] = {"ok": True, "validated": self.source.validated}
+        if "json" in formats:
+            path = self.export_dir / f"{stem}.json"
+            path.write_text(json.dumps(doc, indent=1))
+            files["json"] = str(path)
+            result["json"] = doc
+        if "csv" in formats:
+            text = self.export_csv(doc)
+            path = self.export_dir / f"{stem}.csv"
+            path.write_text(text)
+            files["csv"] = str(path)
+            result["csv"] = text
+        result["files"] = files
+        return result
+
+    def export_document(self, z: np.ndarray, traj: np.ndarray, safety: dict[str, Any]) -> dict[str, Any]:
+        doc: dict[str, Any] = {
+            "kind": "demospace-trajectory", "version": 1, "model_id": self.source.model_id,
+            "model_folder": str(self.source.model_folder), "family": self.trained.family,
+            "task": self.source.entry.task if self.source.entry else "",
+            "latent": _finite_list(z, 12), "channels": self.trained.channels,
+            "validated": self.source.validated, "latent_box": self.box.to_dict(), "box_note": self.source.box_note,
+            "limits": None if self.limits is None else self.limits.to_dict(), "safety": safety,
+            "time": _finite_list(self.grid, 9), "time_unit": "normalised [0, 1] (canonical time)",
+            "trajectory": _finite_list(traj, 12), "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+        if self.duration:
+            doc["time_s"] = _finite_list(self.grid * self.duration, 9)
+        return doc
+
+    @staticmethod
+    def export_csv(doc: dict[str, Any]) -> str:
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        zs = [f"z{i + 1}" for i in range(len(doc["latent"]))]
+        secs = "time_s" in doc
+        w.writerow(["time", *(["time_s"] if secs else []), *doc["channels"], *zs, "model_id"])
+        for i, (t, row) in enumerate(zip(doc["time"], doc["trajectory"], strict=True)):
+            w.writerow([f"{t:.9g}", *([f"{doc['time_s'][i]:.9g}"] if secs else []),
+                        *(f"{v:.12g}" for v in row), *(f"{v:.12g}" for v in doc["latent"]), doc["model_id"]])
+        return buf.getvalue()

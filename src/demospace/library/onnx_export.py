@@ -1,0 +1,161 @@
+"""`export_onnx`: the decoder as an ONNX file, normalisation folded in.
+
+Inputs ``z`` (B, latent_dim) float32 and ``t`` (M,) float32 normalised times in
+[0, 1] (the model's own grid is ``linspace(0, 1, n_steps)``); output
+``trajectory`` (B, M, D) float32 in physical units. For TimewarpVAE, t is
+canonical time (the decoder f(s, z); no warper), as in `TrainedModel.decode`.
+Decoders that produce a fixed grid (beta-VAE, PCA, RIVAE) are interpolated
+linearly at t, as `TrainedModel.decode` does. The metadata carries the latent
+box (validated or the default +-3 sigma, and which), the channels, the limits
+and the model id, so a robot computer can generate motions with onnxruntime
+only and still honour the box.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from demospace.library.errors import ExportError
+from demospace.library.registry import Library, ModelSource, open_source
+
+#: families whose decoder takes arbitrary times itself
+_TIME_DECODERS = {"timewarp_vae"}
+#: families whose decoder is not a torch computation
+_NOT_TORCH = {"parametric_dmp"}
+
+
+class PhysicalDecoder(nn.Module):
+    """z (B, d), t (M,) -> trajectories (B, M, D) in physical units (float32)."""
+
+    def __init__(self, trained: Any) -> None:
+        super().__init__()
+        if trained.family in _NOT_TORCH:
+            raise ExportError(f"{trained.family} decodes with numpy (DMP rollouts), not torch, so it cannot be "
+                              "exported to ONNX; export a VAE or PCA model instead.")
+        self.model = trained.model
+        self.family = trained.family
+        self.n_steps = trained.n_steps
+        norm = trained.normalizer
+        self.register_buffer("scale", torch.as_tensor(1.0 / np.asarray(norm.scale_), dtype=torch.float32))
+        self.register_buffer("mean", torch.as_tensor(np.asarray(norm.mean_), dtype=torch.float32))
+
+    def forward(self, z: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        if self.family in _TIME_DECODERS:
+            y = self.model.decode(z, t)
+        else:
+            y = _uniform_interp(self.model.decode(z), t)
+        return y * self.scale + self.mean
+
+
+def _uniform_interp(y: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """Values of grid outputs y (B, N, D) (grid linspace(0, 1, N)) at times t (M,),
+    linear between grid points; equal to `demospace.models.base.at_times` on a uniform grid
+    but written with floor/gather so that it exports to ONNX."""
+    n = y.shape[1]
+    pos = t.clamp(0.0, 1.0) * (n - 1)
+    i0 = pos.floor().clamp(0, n - 2).long()
+    w = (pos - i0.to(pos.dtype)).reshape(1, -1, 1)
+    return y.index_select(1, i0) * (1 - w) + y.index_select(1, i0 + 1) * w
+
+
+def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
+                library: str | Path | Library | None = None, opset: int | None = None,
+                check: bool = True) -> Path:
+    """Write the physical-units decoder of a model folder or library entry as ONNX.
+
+    With `check` (default), runs the file with onnxruntime when it is installed and
+    refuses it unless the result equals PyTorch's within 1e-5."""
+    from demospace.trained import load_model
+
+    src = open_source(source, library)
+    trained = load_model(src.model_folder)
+    out = Path(out) if out is not None else Path(f"{src.entry.name if src.entry else src.model_folder.name}.onnx")
+    if out.suffix != ".onnx":
+        raise ExportError(f"--out {out}: use a file name ending in .onnx.")
+    try:
+        import onnx  # noqa: F401
+        import onnxscript  # noqa: F401
+    except ImportError:
+        raise ExportError("ONNX export needs the onnx and onnxscript packages: pip install "
+                          "'demospace[explore]' (or pip install onnx onnxscript).") from None
+    module = PhysicalDecoder(trained).eval()
+    z0 = torch.as_tensor(np.tile(src.box.centre, (2, 1)), dtype=torch.float32)
+    t0 = torch.linspace(0.0, 1.0, trained.n_steps)
+    batch, steps = torch.export.Dim("batch", min=1), torch.export.Dim("steps", min=2)
+    quiet = logging.getLogger("torch.onnx")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)  # e.g. "torchvision is not installed. Skipping ..."
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            program = torch.onnx.export(module, (z0, t0), dynamo=True, input_names=["z", "t"],
+                                        output_names=["trajectory"], opset_version=opset,
+                                        dynamic_shapes={"z": {0: batch}, "t": {0: steps}}, verbose=False)
+    except Exception as exc:  # the exporter's own errors are long; say what failed and for which model
+        raise ExportError(f"torch.onnx could not export the {trained.family} decoder of {src.model_folder}: "
+                          f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}") from exc
+    finally:
+        quiet.setLevel(level)
+    if program is None:
+        raise ExportError("torch.onnx.export returned no program; this torch build may lack the dynamo exporter.")
+    meta = metadata(src, trained)
+    proto = program.model_proto
+    for k, v in meta.items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = k, v
+    proto.doc_string = ("demospace decoder: z (batch, latent_dim) and t (steps,) normalised times in [0, 1] -> "
+                        "trajectory (batch, steps, channels) in physical units. Only latents inside "
+                        "demospace.latent_box are safe.")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    import onnx
+
+    onnx.save_model(proto, str(out))
+    if check:
+        verify(out, trained, src)
+    return out
+
+
+def metadata(src: ModelSource, trained: Any) -> dict[str, str]:
+    """The ``demospace.*`` metadata properties written into the ONNX file."""
+    return {"demospace.model_id": src.model_id, "demospace.family": trained.family,
+            "demospace.latent_dim": str(trained.latent_dim), "demospace.n_steps": str(trained.n_steps),
+            "demospace.channels": json.dumps(trained.channels),
+            "demospace.latent_box": json.dumps(src.box.to_dict()),
+            "demospace.latent_box_validated": json.dumps(src.validated),
+            "demospace.latent_box_note": src.box_note,
+            "demospace.limits": json.dumps(None if src.limits is None else src.limits.to_dict()),
+            "demospace.task": src.entry.task if src.entry else "",
+            "demospace.time_input": "t: normalised time in [0, 1]" + (
+                " (canonical time of the TimewarpVAE decoder)" if trained.family in _TIME_DECODERS else ""),
+            "demospace.exported": time.strftime("%Y-%m-%dT%H:%M:%S")}
+
+
+def verify(path: str | Path, trained: Any, src: ModelSource, n: int = 64, tol: float = 1e-5) -> float:
+    """Max |onnxruntime - PyTorch| on latents in the box and two time grids; raises
+    `ExportError` above `tol`. Returns the difference (nan when onnxruntime is absent)."""
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        return float("nan")
+    rng = np.random.default_rng(0)
+    z = rng.uniform(src.box.lo, src.box.hi, size=(n, src.box.dim)).astype(np.float32)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    worst = 0.0
+    for t in (np.linspace(0, 1, trained.n_steps), np.sort(rng.uniform(0, 1, 37))):
+        t = t.astype(np.float32)
+        got = sess.run(["trajectory"], {"z": z, "t": t})[0]
+        want = trained.decode(z, t)
+        worst = max(worst, float(np.abs(got - want).max()))
+    if not worst <= tol:
+        raise ExportError(f"{path}: onnxruntime differs from PyTorch by {worst:.3g} (> {tol:g}); the export is "
+                          "not faithful, please report this with the model's family.")
+    return worst

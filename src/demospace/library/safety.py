@@ -1,0 +1,252 @@
+"""Safety limits in physical units and the checks of decoded trajectories (section 5.4).
+
+Limits: a workspace box on the position channels, a maximum speed and
+acceleration along the path when the trajectory is executed uniformly in time
+over ``duration`` seconds, and an optional orientation cone (the tool axis,
+rotated by the trajectory's quaternion, must stay within ``cone_angle`` degrees
+of ``cone_axis``). Quaternions are normalised before use; their scalar part is
+found by name (see `quaternion_order`), so wxyz and xyzw layouts both work.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from demospace.library.errors import LimitsError
+
+#: names of the limits, in report order
+LIMITS = ("workspace", "speed", "acceleration", "orientation")
+POSITION, QUATERNION = "position", "quaternion"
+
+
+def _vec3(value: Any, name: str) -> tuple[float, float, float]:
+    try:
+        v = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise LimitsError(f"{name}: expected three numbers, got {value!r}.") from None
+    if v.shape != (3,) or not np.isfinite(v).all() or np.linalg.norm(v) == 0:
+        raise LimitsError(f"{name}: expected a non-zero direction of three finite numbers, got {value!r}.")
+    v = v / np.linalg.norm(v)
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _positive(value: Any, name: str) -> float | None:
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise LimitsError(f"{name}: expected a number, got {value!r}.") from None
+    if not (math.isfinite(v) and v > 0):
+        raise LimitsError(f"{name}: must be a positive finite number, got {value!r}.")
+    return v
+
+
+@dataclass
+class SafetyLimits:
+    """Limits a decoded trajectory must meet (physical units of the data; speeds per second)."""
+
+    #: channel name -> (min, max), for position channels
+    workspace: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: maximum speed of the position channels along the path (units/s)
+    max_speed: float | None = None
+    #: maximum acceleration magnitude (units/s^2)
+    max_accel: float | None = None
+    #: execution duration (s) used for speed and acceleration; required with them
+    duration: float | None = None
+    #: orientation cone: world direction and half-angle (degrees)
+    cone_axis: tuple[float, float, float] | None = None
+    cone_angle: float | None = None
+    #: the tool axis, in the tool frame, that must stay in the cone
+    tool_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        ws: dict[str, tuple[float, float]] = {}
+        if not isinstance(self.workspace, Mapping):
+            raise LimitsError("workspace: expected a mapping channel -> [min, max], e.g. {x: [0.2, 0.6]}.")
+        for ch, rng in self.workspace.items():
+            try:
+                lo, hi = (float(v) for v in rng)
+            except (TypeError, ValueError):
+                raise LimitsError(f"workspace.{ch}: expected [min, max], got {rng!r}.") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise LimitsError(f"workspace.{ch}: need finite min < max, got [{lo}, {hi}].")
+            ws[str(ch)] = (lo, hi)
+        self.workspace = ws
+        self.max_speed = _positive(self.max_speed, "max_speed")
+        self.max_accel = _positive(self.max_accel, "max_accel")
+        self.duration = _positive(self.duration, "duration")
+        if (self.max_speed or self.max_accel) and self.duration is None:
+            raise LimitsError("max_speed / max_accel need duration: the execution time in seconds "
+                              "over which the trajectory is played (e.g. duration: 5).")
+        if (self.cone_axis is None) != (self.cone_angle is None):
+            raise LimitsError("orientation cone: give both cone_axis (e.g. [0, 0, -1]) and cone_angle (degrees).")
+        if self.cone_axis is not None:
+            self.cone_axis = _vec3(self.cone_axis, "cone_axis")
+            angle = _positive(self.cone_angle, "cone_angle")
+            if angle is None or angle > 180:
+                raise LimitsError(f"cone_angle: must be in (0, 180] degrees, got {self.cone_angle!r}.")
+            self.cone_angle = angle
+        self.tool_axis = _vec3(self.tool_axis, "tool_axis")
+
+    @property
+    def active(self) -> list[str]:
+        """Names of the limits that are set."""
+        on = {"workspace": bool(self.workspace), "speed": self.max_speed is not None,
+              "acceleration": self.max_accel is not None, "orientation": self.cone_axis is not None}
+        return [k for k in LIMITS if on[k]]
+
+    # --- fitting to a model ---------------------------------------------------------
+    def check_channels(self, channels: Sequence[str], roles: Sequence[str]) -> None:
+        """Refuse limits that name unknown channels or need channels the model lacks."""
+        chans = list(channels)
+        for ch in self.workspace:
+            if ch not in chans:
+                raise LimitsError(f"workspace.{ch}: the model has no channel {ch!r}; channels are {chans}.")
+        if (self.max_speed or self.max_accel) and POSITION not in roles:
+            raise LimitsError(f"max_speed / max_accel need position channels; the model's channels {chans} "
+                              f"have roles {list(roles)}.")
+        if self.cone_axis is not None and QUATERNION not in roles:
+            raise LimitsError(f"orientation cone needs quaternion channels; the model's channels {chans} "
+                              "have none.")
+
+    # --- persistence ----------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return {"workspace": {k: list(v) for k, v in self.workspace.items()}, "max_speed": self.max_speed,
+                "max_accel": self.max_accel, "duration": self.duration,
+                "cone_axis": None if self.cone_axis is None else list(self.cone_axis),
+                "cone_angle": self.cone_angle, "tool_axis": list(self.tool_axis)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], where: str = "limits") -> SafetyLimits:
+        if not isinstance(d, Mapping):
+            raise LimitsError(f"{where}: expected a mapping of limits, got {type(d).__name__}.")
+        known = {"workspace", "max_speed", "max_accel", "duration", "cone_axis", "cone_angle", "tool_axis"}
+        unknown = set(d) - known
+        if unknown:
+            raise LimitsError(f"{where}: unknown key(s) {sorted(unknown)}; known keys: {sorted(known)}.")
+        kw = dict(d)
+        if kw.get("workspace") is None:
+            kw.pop("workspace", None)
+        if kw.get("tool_axis") is None:
+            kw.pop("tool_axis", None)
+        try:
+            return cls(**kw)
+        except LimitsError as exc:
+            raise LimitsError(f"{where}: {exc}") from None
+
+    @classmethod
+    def load(cls, path: str | Path) -> SafetyLimits:
+        """Read limits from a YAML or JSON file."""
+        p = Path(path)
+        if not p.is_file():
+            raise LimitsError(f"{p}: limits file not found.")
+        try:
+            raw = yaml.safe_load(p.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise LimitsError(f"{p}: not valid YAML/JSON ({exc}).") from None
+        return cls.from_dict(raw, where=str(p))
+
+    def __str__(self) -> str:
+        return json.dumps(self.to_dict())
+
+
+def rotate(q: np.ndarray, v: Sequence[float]) -> np.ndarray:
+    """Rotate vector v by unit quaternions q (..., 4) in (w, x, y, z) order."""
+    w, u = q[..., :1], q[..., 1:]
+    v = np.broadcast_to(np.asarray(v, dtype=float), u.shape)
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def quaternion_order(channels: Sequence[str], roles: Sequence[str]) -> list[int] | None:
+    """Channel indices (w, x, y, z) of the first quaternion group, or None.
+
+    The scalar part is the channel whose name ends in ``w`` (``rw``, ``qw``, ``quat_w``), so
+    scalar-first and scalar-last (ROS / scipy) layouts both work; x, y, z follow their names
+    when they say it, else their order. Groups that name no ``w`` (``quat[0..3]``) are read
+    scalar-first."""
+    idx = [j for j, r in enumerate(roles) if r == QUATERNION][:4]
+    if len(idx) < 4:
+        return None
+    names = [str(channels[j]).lower().rstrip("]").split("_")[-1].split(".")[-1].split("[")[-1] for j in idx]
+    suffix = [n[-1:] for n in names]
+    if "w" not in suffix:
+        return idx
+    w = idx[suffix.index("w")]
+    rest = [j for j, sfx in zip(idx, suffix, strict=True) if sfx != "w"]
+    if sorted(suffix[k] for k in range(4) if suffix[k] != "w") == ["x", "y", "z"]:
+        rest = sorted(rest, key=lambda j: suffix[idx.index(j)])
+    return [w, *rest]
+
+
+def unit_quaternions(traj: np.ndarray, channels: Sequence[str], roles: Sequence[str]) -> np.ndarray | None:
+    """The first quaternion group of (N, T, D) trajectories as unit (w, x, y, z), or None."""
+    order = quaternion_order(channels, roles)
+    if order is None:
+        return None
+    q = traj[..., order]
+    return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
+
+
+def path_speed(traj: np.ndarray, roles: Sequence[str], duration: float) -> np.ndarray:
+    """Speed (N, T-1) of the position channels when (N, T, D) is played over `duration` s."""
+    pos = traj[..., [j for j, r in enumerate(roles) if r == POSITION]]
+    dt = duration / (traj.shape[-2] - 1)
+    return np.linalg.norm(np.diff(pos, axis=-2), axis=-1) / dt
+
+
+def path_accel(traj: np.ndarray, roles: Sequence[str], duration: float) -> np.ndarray:
+    """Acceleration magnitude (N, T-2) of the position channels (second differences)."""
+    pos = traj[..., [j for j, r in enumerate(roles) if r == POSITION]]
+    dt = duration / (traj.shape[-2] - 1)
+    return np.linalg.norm(np.diff(pos, n=2, axis=-2), axis=-1) / dt ** 2
+
+
+def evaluate_limits(traj: np.ndarray, channels: Sequence[str], roles: Sequence[str],
+                    limits: SafetyLimits) -> dict[str, np.ndarray]:
+    """For each active limit, the worst excess ratio (N,) of each trajectory (N, T, D):
+    value / limit for speed and acceleration, distance outside the workspace relative
+    to its size, angle / cone angle; a trajectory fails a limit where the ratio is > 1."""
+    traj = np.asarray(traj, dtype=float)
+    if traj.ndim == 2:
+        traj = traj[None]
+    chans = list(channels)
+    out: dict[str, np.ndarray] = {}
+    if limits.workspace:
+        worst = np.zeros(traj.shape[0])
+        for ch, (lo, hi) in limits.workspace.items():
+            v = traj[..., chans.index(ch)]
+            excess = np.maximum(lo - v, v - hi).max(axis=-1) / (hi - lo)
+            worst = np.maximum(worst, excess)
+        out["workspace"] = 1.0 + worst  # > 1 exactly when some point lies outside
+    if limits.max_speed is not None and limits.duration is not None:
+        out["speed"] = path_speed(traj, roles, limits.duration).max(axis=-1) / limits.max_speed
+    if limits.max_accel is not None and limits.duration is not None:
+        out["acceleration"] = path_accel(traj, roles, limits.duration).max(axis=-1) / limits.max_accel
+    if limits.cone_axis is not None and limits.cone_angle is not None:
+        q = unit_quaternions(traj, chans, roles)
+        assert q is not None  # check_channels guarantees a quaternion group
+        axis = rotate(q, limits.tool_axis)
+        cos = np.clip(axis @ np.asarray(limits.cone_axis), -1.0, 1.0)
+        out["orientation"] = np.degrees(np.arccos(cos)).max(axis=-1) / limits.cone_angle
+    return out
+
+
+def trajectory_failures(traj: np.ndarray, channels: Sequence[str], roles: Sequence[str],
+                        limits: SafetyLimits) -> list[str]:
+    """Readable reasons one trajectory (T, D) breaks the limits (empty when it meets them)."""
+    ratios = evaluate_limits(traj, channels, roles, limits)
+    words = {"workspace": "leaves the workspace", "speed": f"exceeds max_speed {limits.max_speed:g}"
+             if limits.max_speed else "", "acceleration": f"exceeds max_accel {limits.max_accel:g}"
+             if limits.max_accel else "", "orientation": f"leaves the {limits.cone_angle:g} deg orientation cone"
+             if limits.cone_angle else ""}
+    return [f"{words[k]} ({k} ratio {float(r[0]):.3g} > 1)" for k, r in ratios.items() if r[0] > 1]

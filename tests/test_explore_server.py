@@ -1,0 +1,264 @@
+"""Explorer server: decoding matches the model, bad requests get 4xx and the server survives
+a burst of them, loopback-only binding, export refused outside the (validated) box."""
+
+from __future__ import annotations
+
+import csv
+import http.client
+import json
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import wavy
+
+from demospace.api import train
+from demospace.explore import Explorer, ExplorerError, make_server, start_in_thread
+from demospace.library import Library, SafetyLimits
+from demospace.trained import load_model
+
+pytest.importorskip("plotly")
+
+SMALL = {"g_hidden": [32, 32], "t_hidden": [16], "m": 8, "k": 10, "enc_channels": [8, 8, 8, 8],
+         "temporal_channels": [8, 8, 8, 8, 8, 8]}
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("explore_model")
+    np.savez(root / "wavy.npz", train=wavy().values)
+    return train({"data": {"source": str(root / "wavy.npz"), "val_fraction": 0.25},
+                  "model": {"family": "timewarp_vae", "latent_dim": 2, **SMALL},
+                  "train": {"steps": 10, "batch_size": 8, "lr": 1e-3, "progress": False, "tensorboard": False},
+                  "out": str(root / "tw")})
+
+
+@pytest.fixture(scope="module")
+def server(model: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator:
+    srv = make_server(Explorer(model, export_dir=tmp_path_factory.mktemp("exports")), port=0)
+    start_in_thread(srv)
+    yield srv
+    srv.shutdown()
+    srv.server_close()
+
+
+def request(srv, method: str, path: str, body: bytes | str | None = None,
+            headers: dict[str, str] | None = None) -> tuple[int, dict]:
+    host, port = srv.server_address[:2]
+    conn = http.client.HTTPConnection(host, port, timeout=10)
+    try:
+        hdrs = {"Content-Type": "application/json", **(headers or {})}
+        conn.request(method, path, body=body.encode() if isinstance(body, str) else body, headers=hdrs)
+        res = conn.getresponse()
+        raw = res.read()
+        ctype = res.getheader("Content-Type", "")
+        return res.status, json.loads(raw) if "json" in ctype and raw else {"raw": raw}
+    finally:
+        conn.close()
+
+
+def post(srv, path: str, obj) -> tuple[int, dict]:
+    return request(srv, "POST", path, json.dumps(obj))
+
+
+def test_info_page_and_assets_are_served_locally(server) -> None:
+    status, info = request(server, "GET", "/api/info")
+    assert status == 200 and info["latent_dim"] == 2 and info["kind"] == "path2d" and info["has_timing"]
+    assert len(info["demos"]["latents"]) == 18 and not info["validated"]
+    status, page = request(server, "GET", "/")
+    html = page["raw"].decode()
+    assert status == 200 and "/static/plotly.min.js" in html and "http" not in html.replace("http-equiv", "")
+    for name in ("plotly.min.js", "explorer.js", "explorer.css"):
+        status, body = request(server, "GET", f"/static/{name}")
+        assert status == 200 and len(body["raw"]) > 1000
+
+
+def test_decode_matches_the_trained_model(server, model: Path) -> None:
+    trained = load_model(model)
+    _, info = request(server, "GET", "/api/info")
+    z = np.asarray(info["box"]["lower"]) * 0.3 + np.asarray(info["box"]["upper"]) * 0.7
+    status, res = post(server, "/api/decode", {"z": z.tolist()})
+    assert status == 200
+    np.testing.assert_allclose(res["trajectory"], trained.decode(z[None])[0], atol=1e-8)
+    assert res["inside_box"] and len(res["speed"]) == trained.n_steps - 1
+    assert res["nearest"]["label"] and len(res["timing"]["real_time"]) == trained.n_steps
+    assert np.all(np.diff(res["timing"]["real_time"]) >= 0)
+
+
+BAD = [
+    ("POST", "/api/decode", "{not json", 400),
+    ("POST", "/api/decode", '{"z": [NaN, 0]}', 400),
+    ("POST", "/api/decode", '{"z": [Infinity, 0]}', 400),
+    ("POST", "/api/decode", '{"z": [0.1]}', 400),
+    ("POST", "/api/decode", '{"z": [0.1, 0.2, 0.3]}', 400),
+    ("POST", "/api/decode", '{"z": ["a", 0]}', 400),
+    ("POST", "/api/decode", '{"z": [true, 0]}', 400),
+    ("POST", "/api/decode", '{"z": 3}', 400),
+    ("POST", "/api/decode", "[1, 2]", 400),
+    ("POST", "/api/decode", '{"w": [0, 0]}', 400),
+    ("POST", "/api/decode", '{"z": [1e300, 0]}', 422),
+    ("POST", "/api/decode", "\xff\xfe", 400),
+    ("POST", "/api/export", '{"z": [0, 0], "formats": ["exe"]}', 400),
+    ("POST", "/api/nothing", "{}", 404),
+    ("GET", "/etc/passwd", None, 404),
+    ("GET", "/static/../../secret", None, 404),
+    ("GET", "/api/decode", None, 404),
+    ("DELETE", "/api/info", None, 405),
+    ("PUT", "/api/decode", "{}", 405),
+]
+
+
+@pytest.mark.parametrize(("method", "path", "body", "code"), BAD)
+def test_bad_requests_get_4xx_with_a_message(server, method: str, path: str, body: str | None, code: int) -> None:
+    status, res = request(server, method, path, body)
+    assert status == code and res["error"]
+
+
+def test_wrong_headers_and_oversized_bodies(server) -> None:
+    assert request(server, "POST", "/api/decode", '{"z": [0, 0]}', {"Content-Type": "text/plain"})[0] == 415
+    assert request(server, "POST", "/api/decode", '{"z": [0, 0]}', {"Origin": "http://evil.example"})[0] == 403
+    assert request(server, "POST", "/api/decode", "x" * 70_000)[0] == 413
+    host, port = server.server_address[:2]
+    for raw in (b"GARBAGE\r\n\r\n", b"GET / HTTP/9.9\r\n\r\n", b"FOO /api/info HTTP/1.1\r\nHost: x\r\n\r\n",
+                b"POST /api/decode HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n\r\n",
+                b"POST /api/decode HTTP/1.1\r\nContent-Type: application/json\r\nContent-Length: zz\r\n\r\n"):
+        with socket.create_connection((host, port), timeout=5) as s:
+            s.sendall(raw)
+            head = s.recv(200).decode("latin-1")
+        assert head.split()[1].startswith("4"), (raw, head)
+
+
+def test_survives_a_burst_of_malformed_requests(server) -> None:
+    host, port = server.server_address[:2]
+    errors: list[object] = []
+
+    def attack(k: int) -> None:
+        try:
+            for i in range(10):
+                kind = (k + i) % 4
+                if kind == 0:
+                    status, _ = request(server, "POST", "/api/decode", '{"z": [NaN]}')
+                elif kind == 1:
+                    status, _ = request(server, "POST", "/api/decode", "{" * 5000)
+                elif kind == 2:
+                    status, _ = request(server, "GET", f"/{'x' * 300}")
+                else:  # half a request, then hang up
+                    with socket.create_connection((host, port), timeout=5) as s:
+                        s.sendall(b"POST /api/decode HTTP/1.1\r\nContent-Length: 100\r\n")
+                    continue
+                if not 400 <= status < 500:
+                    errors.append(status)
+        except Exception as exc:  # noqa: BLE001 - collected and reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=attack, args=(k,)) for k in range(20)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert errors == []
+    _, info = request(server, "GET", "/api/info")
+    status, res = post(server, "/api/decode", {"z": info["centre"]})
+    assert status == 200 and len(res["trajectory"]) == 200
+
+
+def test_refuses_non_loopback_addresses_unless_told(model: Path, tmp_path: Path) -> None:
+    ex = Explorer(model, export_dir=tmp_path, demos=False)
+    for host in ("0.0.0.0", "192.168.1.20", "example.com", "::"):
+        with pytest.raises(ExplorerError, match="not a loopback address"):
+            make_server(ex, host=host, port=0)
+    with pytest.raises(ExplorerError, match="port"):
+        make_server(ex, port=70000)
+    srv = make_server(ex, host="0.0.0.0", port=0, allow_remote=True)
+    try:
+        assert srv.server_address[0] == "0.0.0.0"
+    finally:
+        srv.server_close()
+    srv = make_server(ex, host="127.0.0.1", port=0)
+    busy = srv.server_address[1]
+    try:
+        with pytest.raises(ExplorerError, match="cannot listen"):
+            make_server(ex, host="127.0.0.1", port=busy)
+    finally:
+        srv.server_close()
+
+
+def test_export_writes_csv_and_json_and_refuses_outside_the_box(server, model: Path) -> None:
+    trained = load_model(model)
+    _, info = request(server, "GET", "/api/info")
+    z = info["centre"]
+    status, res = post(server, "/api/export", {"z": z})
+    assert status == 200 and set(res["files"]) == {"csv", "json"}
+    doc = json.loads(Path(res["files"]["json"]).read_text())
+    np.testing.assert_allclose(doc["trajectory"], trained.decode(np.asarray(z)[None])[0], atol=1e-9)
+    assert doc["latent"] == pytest.approx(z) and doc["model_id"] == str(model) and doc["validated"] is False
+    rows = list(csv.DictReader(Path(res["files"]["csv"]).open()))
+    assert len(rows) == 200 and float(rows[-1]["y"]) == pytest.approx(doc["trajectory"][-1][1])
+    outside = [info["box"]["upper"][0] + 1e-3, z[1]]
+    status, res = post(server, "/api/export", {"z": outside})
+    assert status == 403 and "outside" in res["error"] and "z1=" in res["error"]
+
+
+def test_export_refused_outside_a_validated_box(model: Path, tmp_path: Path) -> None:
+    lib = Library(tmp_path / "lib")
+    lib.add(model, task="draw a wave", name="wave")
+    trained = load_model(model)
+    cand = lib.get("wave").box()
+    z = np.random.default_rng(1).uniform(cand.lo, cand.hi, size=(2000, 2))
+    xmax = trained.decode(z)[:, :, 0].max(axis=1)
+    limits = SafetyLimits(workspace={"x": (-10.0, float(np.quantile(xmax, 0.6)))})
+    entry, _ = lib.validate("wave", limits, n_samples=10_000)
+    box = entry.box()
+    ex = Explorer("wave", library=lib, export_dir=tmp_path / "exports")
+    assert ex.info()["validated"] and ex.info()["box"] == box.to_dict()
+    srv = make_server(ex, port=0)
+    start_in_thread(srv)
+    try:
+        assert post(srv, "/api/export", {"z": box.centre.tolist()})[0] == 200
+        removed = z[~box.contains(z)]
+        status, res = post(srv, "/api/export", {"z": removed[0].tolist()})
+        assert status == 403 and "validated box" in res["error"]
+        status, res = post(srv, "/api/decode", {"z": removed[0].tolist()})
+        assert status == 200 and not res["inside_box"] and res["safety"]["checked"]
+    finally:
+        srv.shutdown()
+        srv.server_close()
+    assert len(list((tmp_path / "exports").glob("*.json"))) == 1
+
+
+CLI = """
+import sys, typer
+from demospace.explore.commands import register
+app = typer.Typer()
+register(app)
+@app.command()
+def _unused() -> None:
+    pass
+app(sys.argv[1:])
+"""
+
+
+def test_explore_command_prints_the_url_and_refuses_remote_hosts(model: Path, tmp_path: Path) -> None:
+    refused = subprocess.run([sys.executable, "-c", CLI, "explore", str(model), "--host", "0.0.0.0"],
+                             capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2 and "not a loopback address" in refused.stderr and "--allow-remote" in refused.stderr
+    proc = subprocess.Popen([sys.executable, "-c", CLI, "explore", str(model), "--port", "0", "--export-dir",
+                             str(tmp_path / "ex")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        lines = [proc.stdout.readline(), proc.stdout.readline()]
+        url = re.search(r"http://127\.0\.0\.1:\d+/", lines[1])
+        assert url, lines
+        info = json.loads(urllib.request.urlopen(url.group(0) + "api/info", timeout=10).read())
+        assert info["latent_dim"] == 2 and "not validated" in lines[0]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(20)
+    assert proc.returncode == 0
