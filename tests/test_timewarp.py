@@ -217,3 +217,16 @@ def test_saved_weights_reproduce_the_in_memory_model(tmp_path) -> None:
     norm = Normalizer().fit(np.random.default_rng(0).normal(size=(4, 200, 2)), ["x", "y"])
     trained = TrainedModel(fresh, norm, {"family": "timewarp_vae"})
     assert np.allclose(trained.decode(z.numpy()), norm.inverse_transform(model.decode(z).detach().numpy()))
+
+
+def test_knot_cache_follows_weight_updates() -> None:
+    torch.manual_seed(0)
+    dec = FactorizedDecoder(2, 2, g_grid=32)
+    s, z = torch.rand(10), torch.randn(3, 2)
+    with torch.no_grad():
+        before = dec(s, z)
+        assert torch.equal(dec(s, z), before)  # cached
+        dec.g[0].bias.add_(0.5)  # an in-place update, like an optimiser step
+        after = dec(s, z)
+    assert not torch.allclose(after, before)
+    assert torch.allclose(after, dec(s, z).detach())  # grad-enabled path agrees with the cache

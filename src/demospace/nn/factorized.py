@@ -46,6 +46,7 @@ class FactorizedDecoder(nn.Module):
                  init_gain: float = 10.0, init_margin: float = 0.1, g_grid: int | None = None) -> None:
         super().__init__()
         self.n, self.m, self.g_grid = n_channels, m, g_grid
+        self._knot_cache: tuple[tuple[int, ...], torch.Tensor] | None = None
         self.g = mlp([1, *g_hidden, m])
         self.T = mlp([latent_dim, *t_hidden, n_channels * m])
         init_time_layer(self.g[0], init_gain, init_margin)
@@ -73,7 +74,7 @@ class FactorizedDecoder(nn.Module):
         # the poses T(z) g(knot): project once onto the knots (B, N, n), then gather.
         # Same values as interpolating g, without a (B, M, m) intermediate.
         n_k = self.g_grid
-        knots = self.g(torch.linspace(0.0, 1.0, n_k, dtype=z.dtype, device=z.device).unsqueeze(-1))
+        knots = self._knots(z)
         poses = torch.einsum("bnm,km->bkn", self.matrix(z), knots)
         b = z.shape[0]
         s = s.expand(b, -1) if s.dim() == 1 else s
@@ -82,3 +83,16 @@ class FactorizedDecoder(nn.Module):
         w = (pos - i0.to(pos.dtype)).unsqueeze(-1)
         idx = i0.unsqueeze(-1).expand(-1, -1, self.n)
         return poses.gather(1, idx) * (1 - w) + poses.gather(1, idx + 1) * w
+
+    def _knots(self, z: torch.Tensor) -> torch.Tensor:
+        """g at the knots; cached for inference (no grad), keyed on the parameters' versions
+        so that an optimiser step or a weight load invalidates it."""
+        def compute() -> torch.Tensor:
+            return self.g(torch.linspace(0.0, 1.0, self.g_grid, dtype=z.dtype, device=z.device).unsqueeze(-1))
+
+        if torch.is_grad_enabled():
+            return compute()
+        key = tuple(p._version for p in self.g.parameters()) + (id(z.dtype),)
+        if self._knot_cache is None or self._knot_cache[0] != key:
+            self._knot_cache = (key, compute())
+        return self._knot_cache[1]
