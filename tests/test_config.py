@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from demospace.errors import ConfigError
-from demospace.train.run import load_run_config, parse_run_config
+from demospace.training.run import load_run_config, parse_run_config
 
 BASE = {"data": {"source": "x.npz"}, "model": {"family": "beta_vae"}, "train": {"steps": 3}}
 
@@ -49,3 +49,11 @@ def test_overrides(tmp_path) -> None:
     (tmp_path / "bad.yaml").write_text("data: [unclosed")
     with pytest.raises(ConfigError, match="YAML"):
         load_run_config(tmp_path / "bad.yaml")
+
+
+def test_package_level_train_stays_the_function_after_importing_the_training_package() -> None:
+    import demospace
+    import demospace.training  # noqa: F401 - the import that used to shadow demospace.train
+
+    assert callable(demospace.train) and demospace.train.__module__ == "demospace.api"
+    assert callable(demospace.evaluate) and demospace.evaluate.__module__ == "demospace.api"

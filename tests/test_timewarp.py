@@ -198,9 +198,9 @@ out: {tmp_path / 'tw'}
 def test_saved_weights_reproduce_the_in_memory_model(tmp_path) -> None:
     """The folder written by the trainer decodes exactly like the model it trained."""
     from demospace.data import Normalizer
-    from demospace.train import checkpoint as ckpt
-    from demospace.train.trainer import TrainConfig, Trainer
     from demospace.trained import TrainedModel
+    from demospace.training import checkpoint as ckpt
+    from demospace.training.trainer import TrainConfig, Trainer
 
     torch.manual_seed(0)
     model = build_model("timewarp_vae", {"n_channels": 2, "latent_dim": 2, "g_grid": 64})

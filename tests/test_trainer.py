@@ -15,10 +15,10 @@ from safetensors.torch import load_file
 from demospace.api import train
 from demospace.errors import CheckpointError, TrainingError
 from demospace.models import build_model
-from demospace.train import checkpoint as ckpt
-from demospace.train.run import parse_run_config
-from demospace.train.trainer import TrainConfig, Trainer, batch_indices
 from demospace.trained import load_model
+from demospace.training import checkpoint as ckpt
+from demospace.training.run import parse_run_config
+from demospace.training.trainer import TrainConfig, Trainer, batch_indices
 
 
 def _config(data: Path, out: Path, **train_kw) -> dict:
@@ -32,7 +32,7 @@ def _config(data: Path, out: Path, **train_kw) -> dict:
 
 RUNNER = textwrap.dedent("""
     import json, os, signal, sys
-    from demospace.train.trainer import Trainer
+    from demospace.training.trainer import Trainer
     cfg, kill_at, resume = json.loads(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "1"
     if kill_at > 0:
         original = Trainer._step

@@ -9,8 +9,8 @@ from typing import Any
 from demospace.data import Trajectories, load
 from demospace.errors import ConfigError
 from demospace.scoring import evaluate_trained
-from demospace.train.run import RunConfig, apply_overrides, load_run_config, parse_run_config, train_run
 from demospace.trained import TrainedModel, load_model
+from demospace.training.run import RunConfig, apply_overrides, load_run_config, parse_run_config, train_run
 
 
 def train(config: RunConfig | Mapping[str, Any] | str | Path, resume: bool = False,

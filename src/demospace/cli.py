@@ -87,8 +87,8 @@ def evaluate(
 ) -> None:
     """A-RMSE and rate of MODEL on DATA (train/validation splits when DATA is the training set)."""
     from demospace.scoring import evaluate_trained
-    from demospace.train.run import DataConfig, split_data
     from demospace.trained import load_model
+    from demospace.training.run import DataConfig, split_data
 
     with _user_errors():
         if units not in ("auto", "physical", "normalized"):
@@ -234,8 +234,8 @@ def info(
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """What a model folder holds: family, latent size, data, training, scores."""
-    from demospace.train import checkpoint as ckpt
     from demospace.trained import load_model
+    from demospace.training import checkpoint as ckpt
 
     with _user_errors():
         trained = load_model(model)
@@ -296,7 +296,7 @@ def data(
 
 #: modules that add commands to the app through a `register(app)` function
 EXTENSIONS: tuple[str, ...] = ("demospace.sweep.commands", "demospace.robot.commands", "demospace.explore.commands",
-                               "demospace.library.commands")
+                               "demospace.library.commands", "demospace.search.commands")
 
 
 def _register_extensions() -> None:

@@ -8,8 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from demospace.data import Trajectories
-from demospace.train import checkpoint as ckpt
-from demospace.train.sinks import read_log
+from demospace.training import checkpoint as ckpt
+from demospace.training.sinks import read_log
 
 
 def _plot_curve(folder: Path, out: Path) -> Path | None:
@@ -47,8 +47,8 @@ def write_report(model_folder: str | Path, out: str | Path,
                  data: Trajectories | None = None) -> Path:
     """Write metrics.json, latent_sweeps.png, reconstructions.png, training.png and
     index.html into `out`; returns the HTML path."""
-    from demospace.train.run import DataConfig, load_data, split_data
     from demospace.trained import load_model
+    from demospace.training.run import DataConfig, load_data, split_data
     from demospace.viz import plot_interpolation, plot_latent_sweeps, plot_reconstructions, plot_warps
 
     folder, out = Path(model_folder), Path(out)

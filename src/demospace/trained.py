@@ -17,7 +17,7 @@ from demospace.data import Normalizer, Trajectories
 from demospace.errors import CheckpointError, DataError
 from demospace.models import build_model
 from demospace.models.base import LatentModel
-from demospace.train import checkpoint as ckpt
+from demospace.training import checkpoint as ckpt
 
 
 class TrainedModel:

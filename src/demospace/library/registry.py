@@ -30,7 +30,7 @@ import numpy as np
 from demospace.library.box import LatentBox, check_latent_values, default_box
 from demospace.library.errors import LibraryError, SafetyError
 from demospace.library.safety import SafetyLimits, trajectory_failures
-from demospace.train import checkpoint as ckpt
+from demospace.training import checkpoint as ckpt
 
 ENTRY_JSON, MODEL_DIR, DEMOS, VALIDATION_DIR = "entry.json", "model", "demos.npz", "validation"
 _NAME = re.compile(r"^[a-z0-9][a-z0-9._-]{0,63}$")
@@ -269,7 +269,7 @@ def load_training_demos(trained: Any) -> tuple[np.ndarray, list[str]] | None:
     data named in its config cannot be loaded."""
     from demospace.config import from_mapping
     from demospace.errors import DemospaceError
-    from demospace.train.run import DataConfig, load_data, split_data
+    from demospace.training.run import DataConfig, load_data, split_data
 
     raw = dict(trained.config.get("data") or {})
     fields = set(DataConfig.__dataclass_fields__)

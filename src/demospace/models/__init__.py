@@ -20,6 +20,8 @@ REGISTRY: dict[str, str] = {
     "timewarp_vae": "demospace.models.timewarp_vae:TimewarpVAE",
     "rate_invariant_vae": "demospace.models.rate_invariant:RateInvariantVAE",
     "parametric_dmp": "demospace.models.parametric_dmp:ParametricDMP",
+    "pose_vae": "demospace.models.pose_vae:PoseVAE",
+    "curv_vae": "demospace.models.curv_trajectory:CurvTrajectoryVAE",
 }
 
 __all__ = ["REGISTRY", "LatentModel", "ModelConfig", "build_model", "families", "model_class"]

@@ -26,7 +26,7 @@ from demospace.models.base import LatentModel, ModelConfig, grid
 from demospace.nn.conv import ConvEncoder
 from demospace.nn.factorized import FactorizedDecoder
 from demospace.nn.timewarp import TemporalEncoder, warp
-from demospace.regularizers import gaussian_reconstruction, kl_divergence, timewarp_penalty
+from demospace.regularizers import curvature_loss, gaussian_reconstruction, kl_divergence, timewarp_penalty
 
 
 @dataclass
@@ -58,6 +58,14 @@ class TimewarpVAEConfig(ModelConfig):
     recon_timesteps: int | None = None
     #: evaluate g(s) at this many knots and interpolate (see FactorizedDecoder); null = exact
     g_grid: int | None = None
+    #: gamma, weight of a CurvVAE penalty on f(s, z) as a function of z at fixed canonical
+    #: times s (sections 2.4.2 and 3.7; 0 = off); its settings as in the pose CurvVAE
+    gamma: float = 0.0
+    curv_radius: float = 0.01
+    curv_relative: bool = False
+    curv_points: Literal["embeddings", "gaussian"] = "embeddings"
+    curv_n_points: int = 512
+    curv_average_denominator: bool = False
 
     def check(self) -> None:
         super().check()
@@ -69,6 +77,9 @@ class TimewarpVAEConfig(ModelConfig):
         require(self.recon_timesteps is None or self.recon_timesteps >= 1, "recon_timesteps",
                 "must be >= 1 or null.")
         require(self.g_grid is None or self.g_grid >= 2, "g_grid", "must be >= 2 or null.")
+        require(self.gamma >= 0, "gamma", f"must be >= 0, got {self.gamma}.")
+        require(self.curv_radius > 0, "curv_radius", f"must be > 0, got {self.curv_radius}.")
+        require(self.curv_n_points >= 1, "curv_n_points", f"must be >= 1, got {self.curv_n_points}.")
 
 
 class TimewarpVAE(LatentModel):
@@ -76,7 +87,7 @@ class TimewarpVAE(LatentModel):
 
     family = "timewarp_vae"
     config_class = TimewarpVAEConfig
-    annealable = ("beta", "lambda_warp")
+    annealable = ("beta", "lambda_warp", "gamma")
 
     def __init__(self, config: TimewarpVAEConfig) -> None:
         super().__init__(config)
@@ -105,7 +116,8 @@ class TimewarpVAE(LatentModel):
         kl = kl_divergence(mu, logvar).mean()
         if self.config.warper == "dtw":
             recon = dtw_reconstruction(x, self.decode(z), self.config.sigma2)
-            return {"loss": recon + self.weight("beta", weights) * kl, "recon": recon, "kl": kl}
+            return self._with_curvature({"loss": recon + self.weight("beta", weights) * kl, "recon": recon,
+                                         "kl": kl}, z, weights)
         if self.config.recon_timesteps is None or self.config.recon_timesteps >= n_t:
             t = grid(n_t).expand(b, n_t)
             target = x
@@ -124,7 +136,20 @@ class TimewarpVAE(LatentModel):
         loss = recon + self.weight("beta", weights) * kl
         if "warp" in terms:
             loss = loss + self.weight("lambda_warp", weights) * terms["warp"]
-        return {"loss": loss, "recon": recon, "kl": kl, **terms}
+        return self._with_curvature({"loss": loss, "recon": recon, "kl": kl, **terms}, z, weights)
+
+    def _with_curvature(self, terms: dict[str, torch.Tensor], z: torch.Tensor,
+                        weights: Mapping[str, float] | None) -> dict[str, torch.Tensor]:
+        """Add gamma * curvature of the pose f(s, z) as z moves, s held fixed (one canonical
+        time per noisy embedding, uniform in [0, 1]), when gamma > 0."""
+        c = self.config
+        gamma = self.weight("gamma", weights)
+        if c.gamma <= 0 and gamma <= 0:
+            return terms
+        curv = curvature_loss(lambda zz, ss: self.decoder(ss.reshape(-1, 1), zz), z, torch.rand(z.shape[0]),
+                              radius=c.curv_radius, relative=c.curv_relative, points=c.curv_points,
+                              n_points=c.curv_n_points, average_denominator=c.curv_average_denominator)
+        return {**terms, "loss": terms["loss"] + gamma * curv, "curv": curv}
 
     # --- timing -----------------------------------------------------------------------
     def timing(self, x: torch.Tensor) -> torch.Tensor:

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from demospace.errors import DemospaceError
-from demospace.train import checkpoint as ckpt
+from demospace.training import checkpoint as ckpt
 
 RESULTS = "results.csv"
 PARQUET = "results.parquet"

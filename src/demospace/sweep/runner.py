@@ -30,7 +30,7 @@ from demospace.sweep.trial import (
     record_failure,
     write_state,
 )
-from demospace.train import checkpoint as ckpt
+from demospace.training import checkpoint as ckpt
 
 SWEEP_JSON = "sweep.json"
 LOCK = ".sweep.lock"
@@ -94,7 +94,7 @@ def task_for(trial: Trial, folder: Path) -> dict[str, Any]:
 
 def plan_sweep(spec: SweepSpec, retry_failed: bool = False) -> Plan:
     """Decide, from the sweep folder on disk, what each trial needs; writes nothing."""
-    from demospace.train.run import parse_run_config
+    from demospace.training.run import parse_run_config
 
     plan = Plan(spec)
     trials = spec.trials()

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from demospace.errors import DemospaceError
-from demospace.train import checkpoint as ckpt
+from demospace.training import checkpoint as ckpt
 
 STATE = "trial.json"
 ERROR_LOG = "error.txt"
@@ -88,7 +88,7 @@ def execute_trial(task: Mapping[str, Any]) -> dict[str, Any]:
 
     Returns the trial's final state (as written to trial.json) with the metrics added, so
     a backend whose workers do not share the sweep folder can still stream results back."""
-    from demospace.train.run import parse_run_config, train_run
+    from demospace.training.run import parse_run_config, train_run
 
     folder = Path(task["folder"])
     folder.mkdir(parents=True, exist_ok=True)

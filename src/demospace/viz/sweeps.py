@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from demospace.data import Trajectories  # noqa: E402
-from demospace.train import checkpoint as ckpt  # noqa: E402
+from demospace.training import checkpoint as ckpt  # noqa: E402
 
 
 def latent_range(trained: Any, n_sigma: float = 2.0) -> tuple[np.ndarray, np.ndarray]:

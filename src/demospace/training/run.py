@@ -27,8 +27,8 @@ from demospace.data import Normalizer, Trajectories, load
 from demospace.errors import ConfigError
 from demospace.models import build_model, model_class
 from demospace.models.base import LatentModel
-from demospace.train import checkpoint as ckpt
-from demospace.train.trainer import TrainConfig, Trainer
+from demospace.training import checkpoint as ckpt
+from demospace.training.trainer import TrainConfig, Trainer
 
 
 @dataclass

@@ -1,5 +1,5 @@
 """Training: the trainer, schedules, model-folder I/O and the config-driven pipeline."""
 
-from demospace.train.trainer import TrainConfig, Trainer
+from demospace.training.trainer import TrainConfig, Trainer
 
 __all__ = ["TrainConfig", "Trainer"]

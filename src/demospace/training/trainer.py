@@ -22,9 +22,9 @@ from demospace.config import require
 from demospace.data.augment import timing_noise
 from demospace.errors import TrainingError
 from demospace.models.base import LatentModel
-from demospace.train import checkpoint as ckpt
-from demospace.train.schedules import annealed_weights
-from demospace.train.sinks import JsonlLog, TensorBoardLog
+from demospace.training import checkpoint as ckpt
+from demospace.training.schedules import annealed_weights
+from demospace.training.sinks import JsonlLog, TensorBoardLog
 
 
 @dataclass

@@ -1,0 +1,115 @@
+"""`demospace search`, added to the CLI by `register(app)`."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from demospace.errors import DemospaceError
+
+
+@contextlib.contextmanager
+def _user_errors() -> Iterator[None]:
+    """Print user errors as one line (no traceback) and exit with code 2."""
+    try:
+        yield
+    except DemospaceError as exc:
+        typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
+        raise typer.Exit(2) from None
+
+
+def _floats(text: str, n: int, what: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.replace(" ", "").split(",") if v]
+    except ValueError:
+        vals = []
+    if len(vals) != n:
+        raise DemospaceError(f"{what} {text!r}: give {n} comma-separated numbers.")
+    return vals
+
+
+def search(
+    model: Annotated[Path, typer.Argument(help="Model folder.")],
+    start_tilt: Annotated[float | None, typer.Option(help="Target start-pose tilt, degrees off vertical.")] = None,
+    start_pos: Annotated[str | None, typer.Option(help="Target start position x,y,z (metres).")] = None,
+    end_pos: Annotated[str | None, typer.Option(help="Target end position x,y,z (metres).")] = None,
+    axis: Annotated[str, typer.Option(help="Body axis whose tilt is measured (fork_yarn: the fork is body y).")]
+    = "0,1,0",
+    pos_weight: Annotated[float, typer.Option(help="Weight of squared position errors (per m^2) against "
+                                                   "squared tilt errors (per degree^2): 1e4 = 1 cm ~ 1 degree.")]
+    = 1e4,
+    box: Annotated[str | None, typer.Option(help="Latent box LO,HI or lo1,hi1,lo2,hi2,... "
+                                                 "(default: training latents' mean ± n-sigma std).")] = None,
+    n_sigma: Annotated[float, typer.Option(help="Half-width of the default box in training-latent std.")] = 2.0,
+    restarts: Annotated[int, typer.Option(help="Random restarts (one is the box centre).")] = 16,
+    steps: Annotated[int, typer.Option(help="Adam steps per restart.")] = 300,
+    lr: Annotated[float, typer.Option(help="Adam step, as a fraction of the box width.")] = 0.05,
+    seed: Annotated[int, typer.Option(help="Seed of the random restarts.")] = 0,
+    out: Annotated[Path | None, typer.Option(help="Write the found trajectory (.csv or .npz, physical units).")]
+    = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the result as JSON.")] = None,
+) -> None:
+    """Find a latent inside a box whose trajectory meets start-tilt / start / end targets."""
+    import numpy as np
+    import torch
+
+    from demospace.search import LatentBox, objectives, search_latent
+    from demospace.trained import load_model
+
+    with _user_errors():
+        trained = load_model(model)
+        ch = trained.channels
+        terms: list[tuple[float, objectives.Objective]] = []
+        if start_tilt is not None:
+            if not 0 <= start_tilt <= 90:
+                raise DemospaceError(f"--start-tilt {start_tilt}: give degrees off vertical in [0, 90].")
+            terms.append((1.0, objectives.start_tilt(start_tilt, ch, _floats(axis, 3, "--axis"))))
+        if start_pos is not None:
+            terms.append((pos_weight, objectives.start_position(_floats(start_pos, 3, "--start-pos"), ch)))
+        if end_pos is not None:
+            terms.append((pos_weight, objectives.end_position(_floats(end_pos, 3, "--end-pos"), ch)))
+        if not terms:
+            raise DemospaceError("give at least one target: --start-tilt, --start-pos or --end-pos.")
+        latent_box = LatentBox.parse(box, trained.latent_dim) if box else LatentBox.from_model(trained, n_sigma)
+        res = search_latent(trained, objectives.combine(*terms), latent_box, restarts=restarts, steps=steps,
+                            lr=lr, seed=seed)
+        x = torch.as_tensor(res.trajectory[None])
+        facts = {**res.summary(), "model": str(model)}
+        if objectives.quaternion_channels_present(ch):
+            q = x[0, 0, objectives.quaternion_channels(ch)]
+            facts["start_tilt_deg"] = float(objectives.tilt_degrees(q, _floats(axis, 3, "--axis")))
+        if objectives.position_channels_present(ch):
+            pi = objectives.position_channels(ch)
+            facts["start_position"] = res.trajectory[0, pi].tolist()
+            facts["end_position"] = res.trajectory[-1, pi].tolist()
+        typer.echo(f"z = {np.array2string(res.z, precision=4, separator=', ')}   objective = {res.value:.6g}")
+        for key in ("start_tilt_deg", "start_position", "end_position"):
+            if key in facts:
+                val = facts[key]
+                shown = f"{val:.3f}" if isinstance(val, float) else ", ".join(f"{v:.4f}" for v in val)
+                typer.echo(f"{key}: {shown}")
+        typer.echo(f"box: lo {np.round(latent_box.lo, 4).tolist()}  hi {np.round(latent_box.hi, 4).tolist()}")
+        if out is not None:
+            times = np.linspace(0, 1, len(res.trajectory))
+            if out.suffix == ".npz":
+                np.savez(out, trajectory=res.trajectory, times=times, z=res.z, channels=np.asarray(ch))
+            elif out.suffix == ".csv":
+                with out.open("w") as f:
+                    f.write(",".join(["time", *ch]) + "\n")
+                    for t, row in zip(times, res.trajectory, strict=True):
+                        f.write(f"{t:.6f}," + ",".join(f"{v:.8g}" for v in row) + "\n")
+            else:
+                raise DemospaceError(f"--out {out}: use a .csv or .npz file name.")
+            typer.echo(f"wrote {out}")
+        if json_out is not None:
+            json_out.write_text(json.dumps(facts, indent=2))
+
+
+def register(app: typer.Typer) -> None:
+    """Add `demospace search` to the CLI."""
+    app.command("search")(search)

@@ -1,0 +1,162 @@
+"""Latent search (demospace.search): known optima, box handling, physical units, the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import typer
+from typer.testing import CliRunner
+
+from demospace.api import train as api_train
+from demospace.search import LatentBox, SearchError, objectives, physical_decoder, search_latent
+from demospace.search.commands import register
+from demospace.trained import load_model
+
+CHANNELS = ["x", "y", "z", "rw", "rx", "ry", "rz"]
+
+
+class ToyDecoder:
+    """z (B, 2) -> (B, 10, 7): start position A z + b moving 0.1 m in x; the fork (body y)
+    rotated about world x by phi = 20 + 15 z0 degrees, so its tilt off vertical is 90 - phi."""
+
+    latent_dim = 2
+
+    def __call__(self, z: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
+        t = torch.linspace(0, 1, 10) if t is None else t
+        a = torch.tensor([[0.1, 0.02], [0.0, 0.05], [0.03, -0.01]])
+        start = z @ a.T + torch.tensor([0.4, 0.6, 0.1])
+        pos = start[:, None, :] + 0.1 * t[None, :, None] * torch.tensor([1.0, 0.0, 0.0])
+        phi = torch.deg2rad(20 + 15 * z[:, 0])
+        quat = torch.stack([torch.cos(phi / 2), torch.sin(phi / 2), 0 * phi, 0 * phi], -1)
+        return torch.cat([pos, quat[:, None, :].expand(-1, len(t), -1)], dim=-1)
+
+
+def test_tilt_of_known_rotations() -> None:
+    for deg in (0.0, 30.0, 45.0, 60.0, 90.0):
+        h = math.radians(deg) / 2
+        q = torch.tensor([[math.cos(h), math.sin(h), 0.0, 0.0]], dtype=torch.float64)  # about world x
+        assert float(objectives.tilt_degrees(q, axis=(0, 0, 1))) == pytest.approx(deg, abs=1e-6)
+        assert float(objectives.tilt_degrees(q, axis=(0, 1, 0))) == pytest.approx(90 - deg, abs=1e-6)
+    flipped = torch.tensor([[0.0, 1.0, 0.0, 0.0]])  # 180 deg: pointing down is 0 deg off vertical as a line
+    assert float(objectives.tilt_degrees(flipped, axis=(0, 0, 1))) == pytest.approx(0, abs=1e-4)
+    assert float(objectives.tilt_degrees(flipped, axis=(0, 0, 1), line=False)) == pytest.approx(180, abs=1e-3)
+
+
+def test_search_finds_a_known_start_position() -> None:
+    dec = ToyDecoder()
+    z_true = torch.tensor([[0.7, -1.2]])
+    target = dec(z_true)[0, 0, :3].tolist()
+    res = search_latent(dec, objectives.start_position(target, CHANNELS), LatentBox([-2, -2], [2, 2]),
+                        restarts=4, steps=400, seed=0)
+    assert np.allclose(res.z, z_true.numpy()[0], atol=2e-3)
+    assert res.value < 1e-7 and res.trajectory.shape == (10, 7)
+
+
+@pytest.mark.parametrize("tilt", [30.0, 45.0, 60.0])
+def test_search_finds_a_start_tilt(tilt: float) -> None:
+    res = search_latent(ToyDecoder(), objectives.start_tilt(tilt, CHANNELS), LatentBox([-3, -1], [3, 1]),
+                        restarts=8, steps=300, seed=1)
+    assert res.z[0] == pytest.approx((90 - tilt - 20) / 15, abs=1e-3)
+    q = torch.as_tensor(res.trajectory[None, 0, 3:])
+    assert float(objectives.tilt_degrees(q)) == pytest.approx(tilt, abs=0.02)
+
+
+def test_optimum_outside_the_box_stops_at_its_boundary_and_runs_are_seeded() -> None:
+    dec = ToyDecoder()
+    goal = objectives.start_tilt(5.0, CHANNELS)  # needs z0 = 4.33, the box allows 2
+    box = LatentBox([-2, -2], [2, 2])
+    a = search_latent(dec, goal, box, restarts=5, steps=200, seed=3)
+    b = search_latent(dec, goal, box, restarts=5, steps=200, seed=3)
+    assert a.z[0] == pytest.approx(2.0, abs=1e-6)
+    assert np.array_equal(a.restart_z, b.restart_z) and a.value == b.value
+    assert a.restart_z.shape == (5, 2) and (a.restart_z >= -2).all() and (a.restart_z <= 2).all()
+    combined = objectives.combine((1.0, goal), (1e4, objectives.end_position([0.6, 0.6, 0.1], CHANNELS)))
+    assert search_latent(dec, combined, box, restarts=2, steps=5).restart_values.shape == (2,)
+
+
+def test_bad_boxes_and_objectives_are_clear_errors() -> None:
+    with pytest.raises(SearchError, match="lo < hi"):
+        LatentBox([0, 1], [1, 1])
+    with pytest.raises(SearchError, match="--box"):
+        LatentBox.parse("1,2,3", 2)
+    assert LatentBox.parse("-1,1", 3).hi.tolist() == [1, 1, 1]
+    assert LatentBox.parse("-1,1,-2,2", 2).lo.tolist() == [-1, -2]
+    with pytest.raises(SearchError, match="one value per trajectory"):
+        search_latent(ToyDecoder(), lambda x: x.sum(), LatentBox([-1, -1], [1, 1]), restarts=3, steps=1)
+    with pytest.raises(SearchError, match="3 dimensions"):
+        search_latent(ToyDecoder(), objectives.start_tilt(45, CHANNELS), LatentBox([-1] * 3, [1] * 3))
+    with pytest.raises(objectives.ObjectiveError, match="quaternion"):
+        objectives.start_tilt(45, ["x", "y"])
+
+
+def fork_like(n: int = 30, steps: int = 20, seed: int = 0) -> np.ndarray:
+    """Fork-like 7-D trajectories: start tilt 20-70 deg off vertical (body y), moving in x."""
+    rng = np.random.default_rng(seed)
+    out = []
+    t = np.linspace(0, 1, steps)
+    for _ in range(n):
+        phi = np.radians(rng.uniform(20, 70)) * (1 - 0.3 * t)
+        pos = np.stack([0.4 + 0.1 * t, 0.6 + rng.normal(0, 0.02) + 0 * t, 0.1 - 0.05 * t], -1)
+        quat = np.stack([np.cos(phi / 2), np.sin(phi / 2), 0 * t, 0 * t], -1)
+        out.append(np.concatenate([pos, quat], -1))
+    return np.asarray(out)
+
+
+@pytest.fixture(scope="module")
+def pca_fork(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("search")
+    np.savez(tmp / "fork.npz", train=fork_like())
+    return api_train({"data": {"source": str(tmp / "fork.npz"), "n_steps": 20, "val_fraction": 0.2},
+                      "model": {"family": "pca", "latent_dim": 2}, "train": {"progress": False},
+                      "out": str(tmp / "pca")})
+
+
+def test_physical_decoder_matches_trained_decode(pca_fork: Path) -> None:
+    trained = load_model(pca_fork)
+    z = np.random.default_rng(0).normal(size=(4, 2))
+    dec = physical_decoder(trained)
+    zt = torch.tensor(z, dtype=torch.float32, requires_grad=True)
+    x = dec(zt)
+    assert np.allclose(x.detach().numpy(), trained.decode(z), atol=1e-5)
+    x.sum().backward()
+    assert zt.grad is not None and torch.isfinite(zt.grad).all()
+    box = LatentBox.from_model(trained, 2.0)
+    assert box.dim == 2 and (box.hi > box.lo).all()
+
+
+def test_cli_search_start_tilt(pca_fork: Path, tmp_path: Path) -> None:
+    app = typer.Typer()
+    register(app)
+    app.command("noop")(lambda: None)  # a second command keeps `search` a subcommand
+    out, js = tmp_path / "found.csv", tmp_path / "found.json"
+    res = CliRunner().invoke(app, ["search", str(pca_fork), "--start-tilt", "45", "--restarts", "4",
+                                   "--out", str(out), "--json", str(js)])
+    assert res.exit_code == 0, res.output
+    facts = json.loads(js.read_text())
+    assert facts["start_tilt_deg"] == pytest.approx(45, abs=0.5)
+    assert out.read_text().splitlines()[0] == "time,x,y,z,rw,rx,ry,rz"
+    bad = CliRunner().invoke(app, ["search", str(pca_fork)])
+    assert bad.exit_code == 2 and "at least one target" in bad.output
+    bad = CliRunner().invoke(app, ["search", str(pca_fork), "--start-pos", "1,2"])
+    assert bad.exit_code == 2 and "3 comma-separated" in bad.output
+
+
+def test_start_pose_picture(pca_fork: Path, tmp_path: Path) -> None:
+    from demospace.viz.poses import plot_latent_poses, quat_rotate
+
+    h = math.radians(90) / 2
+    assert np.allclose(quat_rotate(np.array([math.cos(h), math.sin(h), 0, 0]), [0, 1, 0]), [0, 0, 1], atol=1e-12)
+    trained = load_model(pca_fork)
+    png = plot_latent_poses(trained, tmp_path / "poses.png", n_values=4, times=(0.0, 1.0))
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_quaternion_channel_order_is_read_from_names() -> None:
+    assert objectives.quaternion_channels(CHANNELS) == [3, 4, 5, 6]
+    assert objectives.quaternion_channels(["x", "y", "z", "qx", "qy", "qz", "qw"]) == [6, 3, 4, 5]
+    assert objectives.position_channels(["t", "x", "y", "z"]) == [1, 2, 3]
