@@ -24,13 +24,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = """
 import json, sys, time, torch
-family, threads = sys.argv[1], int(sys.argv[2])
+spec, threads = sys.argv[1], int(sys.argv[2])
+family, _, opts = spec.partition(":")  # e.g. timewarp_vae:g_grid=512
+extra = {k: int(v) for k, v in (kv.split("=") for kv in opts.split(",") if kv)}
 torch.set_num_threads(threads)
 torch.manual_seed(0)
 from demospace.models import build_model
 from demospace.data import timing_noise
 
-m = build_model(family, {"n_channels": 7, "latent_dim": 3})
+m = build_model(family, {"n_channels": 7, "latent_dim": 3, **extra})
 opt = torch.optim.Adam(m.parameters(), lr=1e-4)
 x = torch.randn(64, 200, 7)
 def step():
@@ -53,7 +55,8 @@ def child(family: str, threads: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--families", nargs="+", default=["beta_vae"])
+    ap.add_argument("--families", nargs="+", default=["beta_vae"],
+                    help="family names, optionally with integer options: timewarp_vae:g_grid=512")
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     rows = []
@@ -70,7 +73,9 @@ def main() -> None:
 
 One training step (batch 64 of 200 x 7 trajectories, A.9 timing noise, loss, backward, Adam),
 mean of 50 steps after 10 warm-up steps, each setting in a fresh process, medians of
-{args.repeats} interleaved repeats. This is why `train.threads` defaults to 1.
+{args.repeats} interleaved repeats, on an otherwise idle machine. Two threads help a single run here;
+`train.threads` still defaults to 1 because runs rarely have the machine to themselves (sweep workers,
+parallel benchmark runs, the test suite), and then two threads per run were much slower than one.
 
 | model | 1 thread | 2 threads | 2-thread / 1-thread | range (1 / 2 threads) |
 | --- | ---: | ---: | ---: | --- |

@@ -10,7 +10,7 @@ model:
   latent_dim: 3
   beta: 0.01
   lambda_warp: 0.05
-  g_grid: 512          # exact g at 512 knots, interpolated: 5.6x faster steps (docs/BENCHMARKS.md)
+  g_grid: 512          # exact g at 512 knots, interpolated: ~6x faster steps (docs/BENCHMARKS.md)
 train:
   epochs: 5000
   batch_size: 64

@@ -10,7 +10,7 @@ import torch
 
 from demospace.data import Trajectories
 
-# one intra-op thread: on 2 shared cores it is several times faster for these small models
+# one intra-op thread per test process: robust when other work shares the cores (docs/ARCHITECTURE.md)
 torch.set_num_threads(1)
 
 REPO = Path(__file__).resolve().parents[1]

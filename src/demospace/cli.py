@@ -311,7 +311,7 @@ _register_extensions()
 
 def main() -> None:
     """Console entry point. Uses one torch thread unless DEMOSPACE_THREADS says otherwise:
-    on small CPUs one thread is several times faster for these models (docs/BENCHMARKS.md)."""
+    robust when other work shares the cores (see docs/ARCHITECTURE.md, "Threads")."""
     import os
 
     import torch

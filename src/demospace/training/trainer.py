@@ -46,7 +46,7 @@ class TrainConfig:
     log_every: int = 1
     #: run the validation callback every this many steps (0 = only at the end)
     eval_every: int = 0
-    #: torch intra-op threads (1 is fastest for these small models on a laptop CPU)
+    #: torch intra-op threads; 1 is robust when other work shares the cores, 2 is ~1.4x faster on an idle 2-core CPU
     threads: int | None = 1
     #: stop (and checkpoint) after this much wall time in one invocation (--resume continues)
     max_minutes: float | None = None
