@@ -199,3 +199,13 @@ def test_timing_noise_retimes_but_keeps_the_path() -> None:
     assert torch.allclose(y[:, 0], x[:, 0]) and torch.allclose(y[:, -1], x[:, -1], atol=1e-6)
     assert not torch.allclose(timing_noise(x, 0.1), timing_noise(x, 0.1))  # fresh every call
     assert timing_noise(x, 0.0) is x
+
+
+def test_near_constant_training_data_gives_a_finite_normaliser() -> None:
+    """Found by hypothesis: a spread of 1e-38 once gave an infinite scale factor."""
+    train = np.zeros((3, 5, 2))
+    train[0, 0, 0] = 1.17549435e-38
+    norm = Normalizer().fit(train, ["x", "y"])
+    assert np.isfinite(norm.scale_).all()
+    other = np.ones((2, 5, 2))
+    assert np.allclose(norm.inverse_transform(norm.transform(other)), other)

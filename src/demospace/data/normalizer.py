@@ -64,6 +64,11 @@ def infer_roles(channels: Sequence[str]) -> list[str]:
     return roles
 
 
+#: below this mean square (units^2) a channel group is taken as constant and left unscaled,
+#: so degenerate training data cannot produce an overflowing scale factor
+_TINY = 1e-20
+
+
 def _quat_groups(roles: Sequence[str]) -> list[list[int]]:
     q = [j for j, r in enumerate(roles) if r == QUATERNION]
     return [q[k:k + 4] for k in range(0, len(q), 4)]
@@ -144,10 +149,10 @@ class Normalizer:
         quat = [j for j, r in enumerate(roles) if r == QUATERNION]
         if pos:
             msq = float(np.mean(np.sum(centred[:, pos] ** 2, axis=1)))
-            factor = np.sqrt(len(pos) / msq) if msq > 0 else 1.0
+            factor = np.sqrt(len(pos) / msq) if msq > _TINY else 1.0
         elif quat:
             msq = float(np.mean(np.sum(centred[:, quat] ** 2, axis=1))) * self.length_scale ** 2
-            factor = np.sqrt(len(quat) / msq) if msq > 0 else 1.0
+            factor = np.sqrt(len(quat) / msq) if msq > _TINY else 1.0
         else:
             factor = 1.0
         scale = np.ones(len(roles))
@@ -158,7 +163,7 @@ class Normalizer:
                 scale[j] = factor * self.length_scale
             else:
                 sd = float(centred[:, j].std())
-                scale[j] = 1.0 / sd if sd > 0 else 1.0
+                scale[j] = 1.0 / sd if sd ** 2 > _TINY else 1.0
         self.mean_ = mean
         self.scale_ = scale
         self.factor_ = float(factor)
