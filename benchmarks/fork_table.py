@@ -63,7 +63,7 @@ def train_one(out: Path, cfg: dict) -> dict:
         return json.loads((out / "metrics.json").read_text())
     cfg_path = out.parent / f"{out.name}.config.json"
     cfg_path.write_text(json.dumps({**cfg, "out": str(out)}))
-    resume = ["--resume"] if (out / "checkpoint").exists() else []
+    resume = ["--resume"] if out.exists() else []  # continues a checkpoint, or starts afresh
     env = {**os.environ, "DEMOSPACE_THREADS": "1", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run([sys.executable, "-m", "demospace", "train", str(cfg_path), *resume],
                           capture_output=True, text=True, env=env)

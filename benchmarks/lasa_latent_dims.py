@@ -50,7 +50,7 @@ def run(out: Path, cfg: dict) -> dict:
     out.parent.mkdir(parents=True, exist_ok=True)
     path = out.parent / f"{out.name}.config.json"
     path.write_text(json.dumps({**cfg, "out": str(out)}))
-    resume = ["--resume"] if (out / "checkpoint").exists() else []
+    resume = ["--resume"] if out.exists() else []  # continues a checkpoint, or starts afresh
     env = {**os.environ, "DEMOSPACE_THREADS": "1", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run([sys.executable, "-m", "demospace", "train", str(path), *resume],
                           capture_output=True, text=True, env=env)
