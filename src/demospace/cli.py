@@ -2,34 +2,21 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from demospace.cli_support import user_errors
 from demospace.errors import DemospaceError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Learn latent spaces of demonstrated trajectories and sample new ones.")
 
 
-@contextlib.contextmanager
-def _user_errors() -> Iterator[None]:
-    """Print user errors as one readable line (no traceback) and exit with code 2."""
-    try:
-        yield
-    except DemospaceError as exc:
-        typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
-        raise typer.Exit(2) from None
-    except OSError as exc:  # unwritable output path, a file where a folder should be, ...
-        where = f" ({exc.filename})" if exc.filename else ""
-        typer.secho(f"error: {exc.strerror or exc}{where}. Check the path and its permissions.",
-                    fg=typer.colors.RED, err=True)
-        raise typer.Exit(2) from None
+_user_errors = user_errors
 
 
 def _echo_json(obj: Any) -> None:

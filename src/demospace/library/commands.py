@@ -5,15 +5,13 @@ Registered by `demospace.cli` through `register(app)`.
 
 from __future__ import annotations
 
-import contextlib
 import json
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from demospace.errors import DemospaceError
+from demospace.cli_support import user_errors
 
 library_app = typer.Typer(add_completion=False, no_args_is_help=True,
                           help="A library of trained models with task descriptions and validated latent boxes.")
@@ -22,13 +20,7 @@ LibraryOpt = Annotated[Path | None, typer.Option("--library", help="Library fold
                                                  "or ~/.demospace/library).")]
 
 
-@contextlib.contextmanager
-def _user_errors() -> Iterator[None]:
-    try:
-        yield
-    except DemospaceError as exc:
-        typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
-        raise typer.Exit(2) from None
+_user_errors = user_errors
 
 
 def _echo_json(obj: Any) -> None:

@@ -2,25 +2,16 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
+from demospace.cli_support import user_errors
 from demospace.errors import DemospaceError
 
-
-@contextlib.contextmanager
-def _user_errors() -> Iterator[None]:
-    """Print user errors as one line (no traceback) and exit with code 2."""
-    try:
-        yield
-    except DemospaceError as exc:
-        typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
-        raise typer.Exit(2) from None
+_user_errors = user_errors
 
 
 def _floats(text: str, n: int, what: str) -> list[float]:

@@ -9,17 +9,16 @@ from typing import Annotated
 
 import typer
 
-from demospace.errors import ConfigError, DemospaceError
+from demospace.cli_support import user_errors
+from demospace.errors import ConfigError
 
 
 @contextlib.contextmanager
 def _user_errors() -> Iterator[None]:
     """Print user errors as one line (no traceback), exit code 2; Ctrl-C says how to continue."""
     try:
-        yield
-    except DemospaceError as exc:
-        typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
-        raise typer.Exit(2) from None
+        with user_errors():
+            yield
     except KeyboardInterrupt:
         typer.secho("interrupted: finished trials are kept and unfinished ones checkpointed; run the same "
                     "command again to continue.", fg=typer.colors.YELLOW, err=True)
