@@ -8,8 +8,7 @@ lambda_d = 50), DIP-VAE-II (lambda_od = 5, lambda_d = 5), beta-TCVAE (beta = 4) 
 drawn independently at random from the cache (`train.sampling: independent`).
 
 Budget: `--steps` batches per run, by default the JL1-VAE benchmark's (`threedots_local.py`'s
-DEFAULT_STEPS; 20,000 while that script does not define one) instead of the dissertation's
-300,000. Schedules shrink with it: the dissertation's 100,000-step ramps (a third of training)
+DEFAULT_STEPS, 1,500) instead of the dissertation's 300,000. Schedules shrink with it: the dissertation's 100,000-step ramps (a third of training)
 become steps / 3 - AnnealedVAE's capacity C (disentanglement_lib's iteration threshold) and
 JL1-VAE's beta and gamma. The other baselines are not annealed (disentanglement_lib does not;
 Fig. 4.6's beta-VAE is disentanglement_lib's).
@@ -47,14 +46,8 @@ from demospace.models.disentangle import PAPER_SETTINGS
 
 ROOT = Path(__file__).resolve().parents[1]
 
-try:  # the JL1-VAE benchmark's budget, so both benchmarks train alike
-    from threedots_local import DEFAULT_STEPS as JL1_STEPS  # type: ignore[import-not-found]
-except ImportError:
-    JL1_STEPS = 2_000  # threedots_local.py's --steps default
-try:
-    from threedots_local import DEFAULT_N_IMAGES as JL1_N_IMAGES  # type: ignore[import-not-found]
-except ImportError:
-    JL1_N_IMAGES = 100_000  # threedots_local.py's --n-images default
+from threedots_local import DEFAULT_N_IMAGES as JL1_N_IMAGES  # noqa: E402  (both benchmarks train alike)
+from threedots_local import DEFAULT_STEPS as JL1_STEPS  # noqa: E402
 
 SECTION = "threedots_baselines"
 RHO = 0.1

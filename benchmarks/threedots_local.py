@@ -27,6 +27,9 @@ from _doc import machine, write_section  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 FIG = ROOT / "docs" / "figures"
 RHOS = (0.1, 0.2, 0.3, 0.6, 1.0)
+#: the reduced budget this benchmark was run at (docs/BENCHMARKS.md); threedots_baselines.py trains alike
+DEFAULT_STEPS = 1_500
+DEFAULT_N_IMAGES = 100_000
 #: the trained JL1-VAE uses the cheapest estimator that met the 2x target (see the cost table)
 JL1 = {"gamma": 0.1, "jacobian": "sampled", "jacobian_columns": 1, "jacobian_detach": False}
 MODELS = {"beta-VAE": {"gamma": 0.0}, "JL1-VAE": JL1}
@@ -162,8 +165,8 @@ def line_plot(results: dict[str, list[dict]], path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
-    ap.add_argument("--steps", type=int, default=2000, help="training batches per model (dissertation: 300,000)")
-    ap.add_argument("--n-images", type=int, default=100_000, help="training cache size (dissertation: 500,000)")
+    ap.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="training batches per model (dissertation: 300,000)")
+    ap.add_argument("--n-images", type=int, default=DEFAULT_N_IMAGES, help="training cache size (dissertation: 500,000)")
     ap.add_argument("--n-points", type=int, default=2000, help="points per local sample (dissertation: 10,000)")
     ap.add_argument("--n-samples", type=int, default=10, help="local samples per rho (dissertation: 20)")
     ap.add_argument("--rhos", nargs="+", type=float, default=list(RHOS))

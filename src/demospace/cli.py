@@ -159,17 +159,24 @@ def sample(
         help="Also draw this many latents (uniform in a validated box, else N(0, I)).")] = 0,
     seed: Annotated[int, typer.Option(help="Seed for --random.")] = 0,
     steps: Annotated[int | None, typer.Option(help="Timesteps to output (default: the model's).")] = None,
-    out: Annotated[Path, typer.Option(help="Output .csv or .npz.")] = Path("sample.csv"),
+    out: Annotated[Path | None, typer.Option(
+        help="Output .csv or .npz (trajectory models; default sample.csv), .png grid or .npz (image models; "
+             "default sample.png).")] = None,
 ) -> None:
-    """Decode latents into trajectories in physical units (CSV or NPZ)."""
+    """Decode latents into trajectories in physical units (CSV or NPZ), or, for an image model, into images."""
     import numpy as np
 
     from demospace.trained import load_model
 
     with _user_errors():
+        from demospace.images.folder import is_image_folder
         from demospace.library import check_latent, open_source
 
         src = open_source(model)  # a model folder, a library entry folder or an entry name
+        if is_image_folder(src.model_folder):
+            _sample_images(src.model_folder, z, random, seed, out or Path("sample.png"))
+            return
+        out = out or Path("sample.csv")
         trained = load_model(src.model_folder)
         zs = [_parse_z(t, trained.latent_dim) for t in (z or [])]
         if random:
@@ -202,6 +209,23 @@ def sample(
         typer.echo(f"wrote {len(zs)} trajectories x {len(times)} steps to {out}")
 
 
+def _sample_images(folder: Path, z: list[str] | None, random: int, seed: int, out: Path) -> None:
+    """`demospace sample` for an image model: latents (given, then N(0, I) draws) -> a PNG grid or NPZ."""
+    import numpy as np
+
+    from demospace.images.folder import decode_images, write_images
+
+    dim = int(json.loads((Path(folder) / "config.json").read_text())["model"]["latent_dim"])
+    zs = [_parse_z(t, dim) for t in (z or [])]
+    if random:
+        zs += np.random.default_rng(seed).standard_normal((random, dim)).tolist()
+    zarr = np.asarray(zs or [[0.0] * dim], dtype=np.float32)
+    images = decode_images(folder, zarr)
+    write_images(images, zarr, out)
+    c, h, w = images.shape[1:]
+    typer.echo(f"wrote {len(zarr)} images ({c}x{h}x{w}) to {out}")
+
+
 @app.command("sweep-latent")
 def sweep_latent(
     model: Annotated[Path, typer.Argument(help="Model folder.")],
@@ -231,6 +255,24 @@ def info(
     from demospace.training import checkpoint as ckpt
 
     with _user_errors():
+        from demospace.images.folder import image_info, is_image_folder
+
+        if is_image_folder(model):
+            facts = image_info(model)
+            if as_json:
+                _echo_json(facts)
+                return
+            d = facts["data"] or {}
+            typer.echo(f"{facts['family']} (objective {facts['objective']})  latent_dim={facts['latent_dim']}  "
+                       f"parameters={facts['parameters']:,}")
+            typer.echo(f"data: {d.get('source')}  options {d.get('options') or {}}, images "
+                       f"{'x'.join(map(str, facts['image_shape']))} (C x H x W)")
+            tr = (facts["metrics"] or {}).get("training", {})
+            if tr:
+                typer.echo(f"training: {tr.get('steps')} steps, {tr.get('status')}, {tr.get('seconds', 0):.1f} s")
+            if facts["metrics"]:
+                _print_scores(facts["metrics"])
+            return
         trained = load_model(model)
         facts = trained.info()
         mpath = Path(model) / ckpt.METRICS
