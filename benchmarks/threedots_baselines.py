@@ -92,10 +92,10 @@ def run_config(method: str, steps: int, n_images: int) -> dict[str, Any]:
                       "threads": 1, "progress": False, "tensorboard": False}}
 
 
-def sweep_spec(method: str, args: argparse.Namespace) -> dict[str, Any]:
+def sweep_spec(method: str, args: argparse.Namespace, workers: int | None = None) -> dict[str, Any]:
     return {"name": f"{SECTION}_{slug(method)}", "base": run_config(method, args.steps, args.n_images),
             "seeds": list(args.seeds), "out": str(args.out / slug(method)), "backend": "local",
-            "workers": args.workers}
+            "workers": workers or args.workers}
 
 
 def score_model(folder: str, rho: float, n_samples: int, n_points: int, seed: int) -> dict[str, float]:
@@ -133,18 +133,27 @@ def score_model(folder: str, rho: float, n_samples: int, n_points: int, seed: in
 
 
 def train_all(methods: list[str], args: argparse.Namespace) -> dict[str, list[dict[str, Any]]]:
-    """Run (or resume) each method's sweep; return its results rows with absolute folders."""
+    """Run (or resume) each method's sweep; return its results rows with absolute folders.
+
+    With several workers the sweeps run side by side, one trial at a time each (`args.workers`
+    sweeps at once), so no worker idles while a method's odd last seed trains alone."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from demospace.sweep import run_sweep
 
-    rows = {}
-    for method in methods:
+    parallel = args.workers > 1 and len(methods) > 1
+
+    def one(method: str) -> list[dict[str, Any]]:
         t0 = time.perf_counter()
-        result = run_sweep(sweep_spec(method, args), progress=not args.quiet)
+        spec = sweep_spec(method, args, workers=1 if parallel else None)
+        result = run_sweep(spec, progress=not (args.quiet or parallel))
         print(f"{method}: {result.counts} ({(time.perf_counter() - t0) / 60:.1f} min)", flush=True)
         for row in result.rows:
             row["folder"] = str(result.folder / row["folder"])
-        rows[method] = result.rows
-    return rows
+        return result.rows
+
+    with ThreadPoolExecutor(args.workers if parallel else 1) as pool:  # threads: each sweep spawns its trials
+        return dict(zip(methods, pool.map(one, methods), strict=True))
 
 
 def plan_all(methods: list[str], args: argparse.Namespace) -> None:
@@ -215,7 +224,8 @@ def main() -> None:
     ap.add_argument("--n-points", type=int, default=10_000, help="points per local sample (dissertation: 10,000)")
     ap.add_argument("--rho", type=float, default=RHO)
     ap.add_argument("--metric-seed", type=int, default=0)
-    ap.add_argument("--workers", type=int, default=2, help="trainings (and scorings) at once, 1 thread each")
+    ap.add_argument("--workers", type=int, default=2,
+                    help="trainings (and scorings) at once, 1 thread each; methods run side by side")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / SECTION)
     ap.add_argument("--plan", action="store_true", help="validate the configs and print the plan; train nothing")
     ap.add_argument("--no-write", action="store_true", help="do not touch docs/BENCHMARKS.md")
