@@ -487,3 +487,19 @@ def test_every_objective_trains_a_few_steps_without_nan(objective: str) -> None:
             assert torch.isfinite(d["loss"]) and 0 <= d["accuracy"].item() <= 1
             d["loss"].backward()
             disc_opt.step()
+
+
+@pytest.mark.parametrize(("objective", "lambda_d"), [("dip_i", 50.0), ("dip_ii", 5.0)])
+def test_dip_diagonal_weight_defaults_per_objective(objective: str, lambda_d: float) -> None:
+    """A config that leaves dip_lambda_d out gets disentanglement_lib's lambda_d_factor * lambda_od
+    (A.13's 50 / 5), not one number for both DIP-VAEs; an explicit value still wins."""
+    from demospace.models.image_vae import ImageVAEConfig
+
+    mu, logvar, z = tensors()
+    cov = dis.dip_covariance(mu, logvar if objective == "dip_ii" else None).tolist()
+    kl = sum(hand_kl(MU, LOGVAR)) / 4
+    for kw, lam in (({}, lambda_d), ({"dip_lambda_d": 7.0}, 7.0)):
+        cfg = from_mapping(ImageVAEConfig, {"objective": objective, "latent_dim": 3, **kw}, "model")
+        model = StandIn(None, **{k: getattr(cfg, k) for k in ("objective", "dip_lambda_od", "dip_lambda_d")})
+        out = dis.regularizer_terms(model, mu=mu, logvar=logvar, z=z, weights=None)
+        assert out["reg"].item() == pytest.approx(kl + hand_dip(cov, 5.0, lam)[0], rel=1e-9)

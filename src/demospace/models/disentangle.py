@@ -41,6 +41,10 @@ OBJECTIVES = ("beta", "annealed", "factor", "dip_i", "dip_ii", "tcvae")
 #: A.13's hyperparameters per objective (the middle of disentanglement_lib's ranges), as
 #: image-VAE config values. DIP-VAE-II needs its own lambda_d (disentanglement_lib: lambda_d =
 #: lambda_d_factor * lambda_od with factor 10 for DIP-VAE-I and 1 for DIP-VAE-II).
+#: lambda_d = factor * lambda_od when `dip_lambda_d` is null (disentanglement_lib's lambda_d_factor:
+#: 10 for DIP-VAE-I, 1 for DIP-VAE-II, which gives A.13's 50 and 5 at lambda_od = 5)
+DIP_LAMBDA_D_FACTOR: dict[str, float] = {"dip_i": 10.0, "dip_ii": 1.0}
+
 PAPER_SETTINGS: dict[str, dict[str, float]] = {
     "beta": {"beta": 4.0},
     "annealed": {"capacity": 25.0, "capacity_gamma": 1000.0},
@@ -80,7 +84,7 @@ def check_config(config: Any, prefix: str = "") -> None:
     require(objective in OBJECTIVES, f"{prefix}objective",
             f"unknown objective {objective!r}; choose one of {', '.join(OBJECTIVES)}.")
     for name in ("capacity", "capacity_gamma", "factor_gamma", "dip_lambda_od", "dip_lambda_d", "tc_beta"):
-        if hasattr(config, name):
+        if getattr(config, name, None) is not None:  # dip_lambda_d may be null: the objective's default
             value = getattr(config, name)
             require(math.isfinite(value) and value >= 0, f"{prefix}{name}",
                     f"must be a finite number >= 0, got {value}.")
@@ -279,7 +283,12 @@ def regularizer_terms(model: _Model, *, mu: torch.Tensor, logvar: torch.Tensor, 
         return {"reg": kl + model.weight("factor_gamma", weights) * tc, "kl": kl, "tc": tc}
     if objective in ("dip_i", "dip_ii"):
         cov = dip_covariance(mu, logvar if objective == "dip_ii" else None)
-        terms = dip_penalty(cov, model.weight("dip_lambda_od", weights), model.weight("dip_lambda_d", weights))
+        lam_od = model.weight("dip_lambda_od", weights)
+        if getattr(model.config, "dip_lambda_d", None) is None:  # disentanglement_lib: lambda_d_factor * lambda_od
+            lam_d = DIP_LAMBDA_D_FACTOR[objective] * lam_od
+        else:
+            lam_d = model.weight("dip_lambda_d", weights)
+        terms = dip_penalty(cov, lam_od, lam_d)
         return {"reg": kl + terms["dip"], "kl": kl, **terms}
     if objective == "tcvae":
         parts = tc_decomposition(z, mu, logvar, int(model.config.dataset_size))

@@ -54,9 +54,10 @@ class ImageVAEConfig(ModelConfig):
     capacity_gamma: float = 1000.0
     #: FactorVAE total-correlation weight
     factor_gamma: float = 30.0
-    #: DIP-VAE off-diagonal and diagonal weights
+    #: DIP-VAE off-diagonal and diagonal weights; a null diagonal weight is 10 lambda_od for dip_i and
+    #: lambda_od for dip_ii (disentanglement_lib's lambda_d_factor; A.13's 50 and 5)
     dip_lambda_od: float = 5.0
-    dip_lambda_d: float = 50.0
+    dip_lambda_d: float | None = None
     #: beta-TCVAE total-correlation weight and the dataset size of its minibatch estimator
     tc_beta: float = 4.0
     dataset_size: int = 500_000
@@ -70,7 +71,8 @@ class ImageVAEConfig(ModelConfig):
         require(self.image_channels >= 1, "image_channels", f"must be >= 1, got {self.image_channels}.")
         for name in ("beta", "gamma", "capacity", "capacity_gamma", "factor_gamma", "dip_lambda_od",
                      "dip_lambda_d", "tc_beta"):
-            require(getattr(self, name) >= 0, name, f"must be >= 0, got {getattr(self, name)}.")
+            value = getattr(self, name)
+            require(value is None or value >= 0, name, f"must be >= 0, got {value}.")
         require(self.fd_eps > 0, "fd_eps", f"must be > 0, got {self.fd_eps}.")
         require(self.discriminator_lr > 0, "discriminator_lr", f"must be > 0, got {self.discriminator_lr}.")
         require(self.dataset_size >= 1, "dataset_size", f"must be >= 1, got {self.dataset_size}.")
