@@ -1,0 +1,29 @@
+# JL1-VAE on 16 x 16 natural-image patches (dissertation 4.5.1, A.14; Fig. 4.1): beta = 0.01,
+# gamma = 0.01, 10 latents, Table A.3 architecture, 100,000 batches of 128 from 100,000 crops,
+# reshuffled every epoch, Adam 1e-3, beta and gamma annealed from 0 over the first 50,000 batches.
+# The crops come from the photographs bundled with scikit-image (pip install demospace[images]),
+# whitened as Olshausen & Field's scenes were. beta-VAE: --set model.gamma=0.
+# Then: demospace image-bases --model JL1-VAE=runs/patches_jl1vae --out bases.png
+data:
+  source: images:patches
+  options: {n_patches: 100000, seed: 0}
+  val_fraction: 0.01
+model:
+  family: image_vae
+  image_size: 16
+  latent_dim: 10
+  beta: 0.01
+  gamma: 0.01
+  jacobian: sampled
+  jacobian_columns: 1
+  jacobian_detach: false
+train:
+  steps: 100000
+  batch_size: 128
+  lr: 1.0e-3
+  sampling: epoch
+  anneal: {beta: 50000, gamma: 50000}
+  checkpoint_every: 2000
+  log_every: 50
+  eval_every: 5000
+out: runs/patches_jl1vae
