@@ -21,7 +21,8 @@ Scores are cached beside each model (local_metrics_*.json), so rescoring is free
     .venv/bin/python benchmarks/threedots_baselines.py --methods beta-VAE FactorVAE --steps 2000 --n-points 1000
     .venv/bin/python benchmarks/threedots_baselines.py --plan     # validate configs, show what would run
 
-Writes the `threedots_baselines` section of docs/BENCHMARKS.md and docs/threedots_baselines.png.
+Writes the `threedots_baselines` section (or `--section NAME`) of docs/BENCHMARKS.md and
+docs/figures/NAME.png.
 
 LEAD-ADAPT marks the places that code against the image-VAE / three-dots / local-metrics API
 of issue 5 by name (written concurrently): `JL1_MODEL`, `run_config` and `score_model`.
@@ -197,12 +198,19 @@ def box_plot(scores: dict[str, dict[str, list[float]]], path: Path, rho: float) 
     plt.close(fig)
 
 
-def mean_sd(values: list[float]) -> str:
+def mean_sd(values: list[float], digits: int = 3) -> str:
     if not values:
         return "—"
     if len(values) == 1:
-        return f"{values[0]:.3f}"
-    return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
+        return f"{values[0]:.{digits}f}"
+    return f"{statistics.mean(values):.{digits}f} ± {statistics.stdev(values):.{digits}f}"
+
+
+def train_fit(folder: str) -> tuple[float, float]:
+    """(Bernoulli NLL nats/image, KL nats) of a trained model on its training images (metrics.json):
+    about 865 nats is the mean image, i.e. a model that has not yet learnt where the dots are."""
+    split = json.loads((Path(folder) / "metrics.json").read_text())["splits"]["train"]
+    return float(split["recon"]), float(split["kl_nats"])
 
 
 def welch(a: list[float], b: list[float]) -> tuple[float, float]:
@@ -227,6 +235,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2,
                     help="trainings (and scorings) at once, 1 thread each; methods run side by side")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / SECTION)
+    ap.add_argument("--section", default=SECTION, help="BENCHMARKS.md section and figure name")
     ap.add_argument("--plan", action="store_true", help="validate the configs and print the plan; train nothing")
     ap.add_argument("--no-write", action="store_true", help="do not touch docs/BENCHMARKS.md")
     ap.add_argument("--quiet", action="store_true", help="no sweep progress bars")
@@ -256,14 +265,18 @@ def main() -> None:
     scores = {m: {metric: [results[(m, s)][metric] for s in args.seeds if (m, s) in results]
                   for metric in ("local_mig", "local_modularity")} for m in methods}
     seconds = {m: [r["train_seconds"] for r in rs if r.get("train_seconds") is not None] for m, rs in rows.items()}
-    png = ROOT / "docs" / f"{SECTION}.png"
+    fits = {m: [train_fit(jobs[(m, s)]) for s in args.seeds if (m, s) in jobs] for m in methods}
+    png = ROOT / "docs" / "figures" / f"{args.section}.png"
+    png.parent.mkdir(parents=True, exist_ok=True)
     box_plot(scores, png, args.rho)
 
     table = []
     for m in methods:
         ms = statistics.mean(seconds[m]) / args.steps * 1000 if seconds[m] else math.nan
+        recon, kl = [f[0] for f in fits[m]], [f[1] for f in fits[m]]
         table.append(f"| {m} | {len(scores[m]['local_mig'])} | {mean_sd(scores[m]['local_mig'])} | "
-                     f"{mean_sd(scores[m]['local_modularity'])} | {ms:.0f} ms |")
+                     f"{mean_sd(scores[m]['local_modularity'])} | {mean_sd(recon, 0)} | {mean_sd(kl, 1)} | "
+                     f"{ms:.0f} ms |")
     tests = []
     if REFERENCE in methods:
         ref = scores[REFERENCE]
@@ -281,7 +294,9 @@ def main() -> None:
     seeds = " ".join(map(str, args.seeds))
     cmd = (f".venv/bin/python benchmarks/{SECTION}.py --methods {' '.join(methods)} --seeds {seeds} "
            f"--steps {args.steps} --n-images {args.n_images} --n-points {args.n_points} --rho {args.rho:g} "
-           f"--workers {args.workers} --out {os.path.relpath(args.out, ROOT)}")
+           f"--workers {args.workers} --out {os.path.relpath(args.out, ROOT)}"
+           + (f" --section {args.section}" if args.section != SECTION else ""))
+    trial_min = sum(sum(v) for v in seconds.values()) / 60
     t_section = ""
     if tests:
         t_section = f"""
@@ -293,7 +308,7 @@ Welch t-tests of JL1-VAE against each baseline (two-sided; difference = JL1-VAE 
 
 The dissertation finds JL1-VAE significantly higher than every baseline (p < 0.001, 10 seeds, 300,000 batches).
 """
-    text = f"""## Fig. 4.6 on three-dots: JL1-VAE against the disentanglement_lib baselines
+    text = f"""## Fig. 4.6 on three-dots: JL1-VAE against the disentanglement_lib baselines, {args.steps:,} batches
 
 Image VAE with 10 latents, batch 64, Adam lr 1e-4, {args.steps:,} batches per run drawn independently at random
 from a cache of {args.n_images:,} three-dots images (the dissertation: 300,000 batches, 500,000 images); schedules
@@ -305,19 +320,24 @@ DIP-VAE-II λ_od = 5, λ_d = 5; β-TCVAE β = 4 (minibatch-weighted sampling); J
 modularity at ρ = {args.rho:g}: {LOCAL_SAMPLES} local samples of {args.n_points:,} points each, {BINS}-bin
 histograms (mean ± sample SD across seeds).
 
-| method | seeds | local MIG | local modularity | train time / batch |
-| --- | ---: | --- | --- | ---: |
+| method | seeds | local MIG | local modularity | recon (nats/image) | KL (nats) | train time / batch |
+| --- | ---: | --- | --- | --- | --- | ---: |
 {chr(10).join(table)}
 {t_section}
-Box plot (like Fig. 4.6): `docs/{png.name}`.{' Left out (not finished): ' + '; '.join(missing) + '.' if missing else ''}
+"recon" is the Bernoulli NLL of the encoder-mean reconstruction on the training images and "KL" the
+mean KL per image (metrics.json): about 865 nats is the mean image, so a run near it has not yet learnt
+where the dots are, and its local scores describe an encoder that carries little information.
 
-- machine: {machine()}; {args.workers} runs at once, 1 torch thread each; wall time {wall / 60:.1f} min
-  ({t_train / 60:.1f} min training, the rest scoring; cached runs and scores are reused).
+Box plot (like Fig. 4.6): `docs/figures/{png.name}`.{' Left out (not finished): ' + '; '.join(missing) + '.' if missing else ''}
+
+- machine: {machine()}; {args.workers} runs at once, 1 torch thread each; {trial_min:.0f} min of training
+  in all (sum over runs; "train time / batch" includes the contention of the other run); this invocation's
+  wall time {wall / 60:.1f} min ({t_train / 60:.1f} min training; cached runs and scores are reused).
 - command: `{cmd}`; date: {time.strftime('%Y-%m-%d')}.
 """
     print(text)
     if not args.no_write:
-        write_section(SECTION, text)
+        write_section(args.section, text)
 
 
 if __name__ == "__main__":
