@@ -4,6 +4,8 @@
 # The crops come from the photographs bundled with scikit-image (pip install demospace[images]),
 # whitened as Olshausen & Field's scenes were. beta-VAE: --set model.gamma=0.
 # Then: demospace image-bases --model JL1-VAE=runs/patches_jl1vae --out bases.png
+# Not yet run to its full 100,000 batches here: a 6,000-batch run (anneal 3,000) ended with a
+# collapsed posterior (KL 0 nats; beta-VAE 1.9 nats), so the Fig. 4.1 model panel is still to be made.
 data:
   source: images:patches
   options: {n_patches: 100000, seed: 0}
