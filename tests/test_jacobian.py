@@ -139,6 +139,7 @@ def test_jacobian_picture_and_cli(tmp_path) -> None:
     assert len(drawn) == 2 and drawn[0] >= drawn[1] == pytest.approx(np.sort(norms)[-2])
 
 
+@pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")  # FastICA on a few hundred patches
 def test_image_bases_command(tmp_path) -> None:
     pytest.importorskip("skimage")
     from demospace.cli import app
