@@ -73,6 +73,12 @@ METHODS: dict[str, tuple[dict[str, Any], tuple[str, ...]]] = {
     "beta-TCVAE": ({"objective": "tcvae", **PAPER_SETTINGS["tcvae"]}, ()),
     "JL1-VAE": (JL1_MODEL, JL1_ANNEALED),
 }
+#: not in the default set: JL1-VAE with the penalty at z.detach(), the reference implementation's gradient
+#: (the penalty trains the decoder only), same estimator otherwise
+EXTRA_METHODS: dict[str, tuple[dict[str, Any], tuple[str, ...]]] = {
+    "JL1-VAE-detached": ({**JL1_MODEL, "jacobian_detach": True}, JL1_ANNEALED),
+}
+ALL_METHODS = {**METHODS, **EXTRA_METHODS}
 REFERENCE = "JL1-VAE"
 
 
@@ -82,7 +88,7 @@ def slug(method: str) -> str:
 
 def run_config(method: str, steps: int, n_images: int) -> dict[str, Any]:
     """The `demospace train` config of one method (the sweep fills in train.seed and out)."""
-    model, annealed = METHODS[method]
+    model, annealed = ALL_METHODS[method]
     ramp = max(1, round(steps * ANNEAL_FRACTION))
     # LEAD-ADAPT: data source/options and train.sampling as the image pipeline (issue 5) names them
     return {"data": {"source": "images:three_dots", "options": {"n_images": n_images, "seed": 0},
@@ -225,7 +231,10 @@ def welch(a: list[float], b: list[float]) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(ALL_METHODS),
+                    help=f"default: all but {', '.join(EXTRA_METHODS)}")
+    ap.add_argument("--reference", default=REFERENCE, choices=list(ALL_METHODS),
+                    help="the method the t-tests compare every other one with")
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     ap.add_argument("--steps", type=int, default=JL1_STEPS, help=f"batches per run (default {JL1_STEPS:,})")
     ap.add_argument("--n-images", type=int, default=JL1_N_IMAGES, help="size of the training cache")
@@ -278,10 +287,10 @@ def main() -> None:
                      f"{mean_sd(scores[m]['local_modularity'])} | {mean_sd(recon, 0)} | {mean_sd(kl, 1)} | "
                      f"{ms:.0f} ms |")
     tests = []
-    if REFERENCE in methods:
-        ref = scores[REFERENCE]
+    if args.reference in methods:
+        ref = scores[args.reference]
         for m in methods:
-            if m == REFERENCE:
+            if m == args.reference:
                 continue
             cells = []
             for metric in ("local_mig", "local_modularity"):
@@ -295,14 +304,16 @@ def main() -> None:
     cmd = (f".venv/bin/python benchmarks/{SECTION}.py --methods {' '.join(methods)} --seeds {seeds} "
            f"--steps {args.steps} --n-images {args.n_images} --n-points {args.n_points} --rho {args.rho:g} "
            f"--workers {args.workers} --out {os.path.relpath(args.out, ROOT)}"
-           + (f" --section {args.section}" if args.section != SECTION else ""))
+           + (f" --section {args.section}" if args.section != SECTION else "")
+           + (f" --reference {args.reference}" if args.reference != REFERENCE else ""))
     trial_min = sum(sum(v) for v in seconds.values()) / 60
     t_section = ""
     if tests:
         t_section = f"""
-Welch t-tests of JL1-VAE against each baseline (two-sided; difference = JL1-VAE mean − baseline mean):
+Welch t-tests of {args.reference} against each other method (two-sided; difference = {args.reference} mean −
+the other's mean):
 
-| baseline | Δ local MIG | t | p | Δ local modularity | t | p |
+| method | Δ local MIG | t | p | Δ local modularity | t | p |
 | --- | ---: | ---: | ---: | ---: | ---: | ---: |
 {chr(10).join(tests)}
 
@@ -315,7 +326,9 @@ from a cache of {args.n_images:,} three-dots images (the dissertation: 300,000 b
 scaled to the budget: AnnealedVAE's capacity and JL1-VAE's β and γ rise linearly over the first {ramp:,} batches
 (the dissertation's 100,000 of 300,000). Settings from A.13: β-VAE β = 4; AnnealedVAE c_max = 25, γ = 1000;
 FactorVAE γ = 30 (discriminator 6 × 1000 LeakyReLU, Adam lr 1e-4, betas 0.5/0.9); DIP-VAE-I λ_od = 5, λ_d = 50;
-DIP-VAE-II λ_od = 5, λ_d = 5; β-TCVAE β = 4 (minibatch-weighted sampling); JL1-VAE β = 4, γ = 0.1.
+DIP-VAE-II λ_od = 5, λ_d = 5; β-TCVAE β = 4 (minibatch-weighted sampling); JL1-VAE β = 4, γ = 0.1 with the
+JL1-VAE benchmark's estimator (one sampled Jacobian column per image, the penalty's gradient also reaching the
+encoder through z){'; JL1-VAE-detached: the same with the penalty at z.detach(), the reference implementation' + chr(39) + 's gradient (it trains the decoder only)' if 'JL1-VAE-detached' in methods else ''}.
 {len(args.seeds)} seeds per method (model initialisation and batch order; one cache). Local MIG and local
 modularity at ρ = {args.rho:g}: {LOCAL_SAMPLES} local samples of {args.n_points:,} points each, {BINS}-bin
 histograms (mean ± sample SD across seeds).
