@@ -229,12 +229,35 @@ def welch(a: list[float], b: list[float]) -> tuple[float, float]:
     return float(res.statistic), float(res.pvalue)
 
 
+def t_test_block(reference: str, methods: list[str], scores: dict[str, dict[str, list[float]]]) -> str:
+    """Markdown table of Welch t-tests of `reference` against every other method."""
+    ref, rows = scores[reference], []
+    for m in methods:
+        if m == reference:
+            continue
+        cells = []
+        for metric in ("local_mig", "local_modularity"):
+            t, p = welch(ref[metric], scores[m][metric])
+            diff = (statistics.mean(ref[metric]) - statistics.mean(scores[m][metric])
+                    if ref[metric] and scores[m][metric] else math.nan)
+            cells.append(f"{diff:+.3f} | {t:.2f} | {p:.2g}")
+        rows.append(f"| {m} | {' | '.join(cells)} |")
+    return f"""
+Welch t-tests of {reference} against each other method (two-sided; difference = {reference} mean − the other's
+mean):
+
+| method | Δ local MIG | t | p | Δ local modularity | t | p |
+| --- | ---: | ---: | ---: | ---: | ---: | ---: |
+{chr(10).join(rows)}
+"""
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(ALL_METHODS),
                     help=f"default: all but {', '.join(EXTRA_METHODS)}")
-    ap.add_argument("--reference", default=REFERENCE, choices=list(ALL_METHODS),
-                    help="the method the t-tests compare every other one with")
+    ap.add_argument("--reference", nargs="+", default=[REFERENCE], choices=list(ALL_METHODS),
+                    help="the method(s) the t-tests compare every other one with (one table each)")
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     ap.add_argument("--steps", type=int, default=JL1_STEPS, help=f"batches per run (default {JL1_STEPS:,})")
     ap.add_argument("--n-images", type=int, default=JL1_N_IMAGES, help="size of the training cache")
@@ -286,39 +309,17 @@ def main() -> None:
         table.append(f"| {m} | {len(scores[m]['local_mig'])} | {mean_sd(scores[m]['local_mig'])} | "
                      f"{mean_sd(scores[m]['local_modularity'])} | {mean_sd(recon, 0)} | {mean_sd(kl, 1)} | "
                      f"{ms:.0f} ms |")
-    tests = []
-    if args.reference in methods:
-        ref = scores[args.reference]
-        for m in methods:
-            if m == args.reference:
-                continue
-            cells = []
-            for metric in ("local_mig", "local_modularity"):
-                t, p = welch(ref[metric], scores[m][metric])
-                diff = (statistics.mean(ref[metric]) - statistics.mean(scores[m][metric])
-                        if ref[metric] and scores[m][metric] else math.nan)
-                cells.append(f"{diff:+.3f} | {t:.2f} | {p:.2g}")
-            tests.append(f"| {m} | {' | '.join(cells)} |")
+    blocks = [t_test_block(r, methods, scores) for r in args.reference if r in methods]
     ramp = max(1, round(args.steps * ANNEAL_FRACTION))
     seeds = " ".join(map(str, args.seeds))
     cmd = (f".venv/bin/python benchmarks/{SECTION}.py --methods {' '.join(methods)} --seeds {seeds} "
            f"--steps {args.steps} --n-images {args.n_images} --n-points {args.n_points} --rho {args.rho:g} "
            f"--workers {args.workers} --out {os.path.relpath(args.out, ROOT)}"
            + (f" --section {args.section}" if args.section != SECTION else "")
-           + (f" --reference {args.reference}" if args.reference != REFERENCE else ""))
+           + (f" --reference {' '.join(args.reference)}" if args.reference != [REFERENCE] else ""))
     trial_min = sum(sum(v) for v in seconds.values()) / 60
-    t_section = ""
-    if tests:
-        t_section = f"""
-Welch t-tests of {args.reference} against each other method (two-sided; difference = {args.reference} mean −
-the other's mean):
-
-| method | Δ local MIG | t | p | Δ local modularity | t | p |
-| --- | ---: | ---: | ---: | ---: | ---: | ---: |
-{chr(10).join(tests)}
-
-The dissertation finds JL1-VAE significantly higher than every baseline (p < 0.001, 10 seeds, 300,000 batches).
-"""
+    t_section = "".join(blocks) + ("\nThe dissertation finds JL1-VAE significantly higher than every baseline (p < 0.001, "
+                                   "10 seeds, 300,000 batches).\n" if blocks else "")
     text = f"""## Fig. 4.6 on three-dots: JL1-VAE against the disentanglement_lib baselines, {args.steps:,} batches
 
 Image VAE with 10 latents, batch 64, Adam lr 1e-4, {args.steps:,} batches per run drawn independently at random
@@ -350,7 +351,7 @@ Box plot (like Fig. 4.6): `docs/figures/{png.name}`.{' Left out (not finished): 
 """
     print(text)
     if not args.no_write:
-        write_section(args.section, text)
+        write_section(args.section, text, script=SECTION)
 
 
 if __name__ == "__main__":
