@@ -5,7 +5,8 @@
 # whitened as Olshausen & Field's scenes were. beta-VAE: --set model.gamma=0.
 # Then: demospace image-bases --model JL1-VAE=runs/patches_jl1vae --out bases.png
 # Not yet run to its full 100,000 batches here: a 6,000-batch run (anneal 3,000) ended with a
-# collapsed posterior (KL 0 nats; beta-VAE 1.9 nats), so the Fig. 4.1 model panel is still to be made.
+# collapsed posterior (KL 0 nats; beta-VAE 1.9 nats) with jacobian_detach: false (since changed to
+# true, see threedots_jl1vae.yaml), so the Fig. 4.1 model panel is still to be made.
 data:
   source: images:patches
   options: {n_patches: 100000, seed: 0}
@@ -18,7 +19,7 @@ model:
   gamma: 0.01
   jacobian: sampled
   jacobian_columns: 1
-  jacobian_detach: false
+  jacobian_detach: true
 train:
   steps: 100000
   batch_size: 128
