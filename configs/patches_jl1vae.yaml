@@ -5,8 +5,9 @@
 # whitened as Olshausen & Field's scenes were. beta-VAE: --set model.gamma=0.
 # Then: demospace image-bases --model JL1-VAE=runs/patches_jl1vae --out bases.png
 # Not yet run to its full 100,000 batches here: a 6,000-batch run (anneal 3,000) ended with a
-# collapsed posterior (KL 0 nats; beta-VAE 1.9 nats) with jacobian_detach: false (since changed to
-# true, see threedots_jl1vae.yaml), so the Fig. 4.1 model panel is still to be made.
+# collapsed posterior (KL 0 nats; beta-VAE 1.9 nats), with the penalty's gradient shared and also at
+# z.detach() (4,000 batches). The min-max-scaled whitened crops have a pixel SD of only 0.025, which
+# leaves the Bernoulli loss little to gain from the latents; the Fig. 4.1 model panel is still to be made.
 data:
   source: images:patches
   options: {n_patches: 100000, seed: 0}
