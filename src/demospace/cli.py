@@ -257,38 +257,29 @@ def info(
     with _user_errors():
         from demospace.images.folder import image_info, is_image_folder
 
-        if is_image_folder(model):
+        image = is_image_folder(model)
+        if image:
             facts = image_info(model)
-            if as_json:
-                _echo_json(facts)
-                return
-            d = facts["data"] or {}
-            typer.echo(f"{facts['family']} (objective {facts['objective']})  latent_dim={facts['latent_dim']}  "
-                       f"parameters={facts['parameters']:,}")
-            typer.echo(f"data: {d.get('source')}  options {d.get('options') or {}}, images "
-                       f"{'x'.join(map(str, facts['image_shape']))} (C x H x W)")
-            tr = (facts["metrics"] or {}).get("training", {})
-            if tr:
-                typer.echo(f"training: {tr.get('steps')} steps, {tr.get('status')}, {tr.get('seconds', 0):.1f} s")
-            if facts["metrics"]:
-                _print_scores(facts["metrics"])
-            return
-        trained = load_model(model)
-        facts = trained.info()
-        mpath = Path(model) / ckpt.METRICS
-        facts["metrics"] = ckpt.read_json(mpath, "metrics") if mpath.exists() else None
+        else:
+            facts = load_model(model).info()
+            mpath = Path(model) / ckpt.METRICS
+            facts["metrics"] = ckpt.read_json(mpath, "metrics") if mpath.exists() else None
         if as_json:
             _echo_json(facts)
             return
         d = facts["data"] or {}
-        typer.echo(f"{facts['family']}  latent_dim={facts['latent_dim']}  "
+        objective = f" (objective {facts['objective']})" if image else ""
+        typer.echo(f"{facts['family']}{objective}  latent_dim={facts['latent_dim']}  "
                    f"parameters={facts['parameters']:,}")
-        typer.echo(f"data: {d.get('source')}  ({d.get('n_demonstrations')} demonstrations, "
-                   f"{facts['n_steps']} steps, channels {', '.join(facts['channels'])})")
+        if image:
+            typer.echo(f"data: {d.get('source')}  options {d.get('options') or {}}, images "
+                       f"{'x'.join(map(str, facts['image_shape']))} (C x H x W)")
+        else:
+            typer.echo(f"data: {d.get('source')}  ({d.get('n_demonstrations')} demonstrations, "
+                       f"{facts['n_steps']} steps, channels {', '.join(facts['channels'])})")
         tr = (facts["metrics"] or {}).get("training", {})
         if tr:
-            typer.echo(f"training: {tr.get('steps')} steps, {tr.get('status')}, "
-                       f"{tr.get('seconds', 0):.1f} s")
+            typer.echo(f"training: {tr.get('steps')} steps, {tr.get('status')}, {tr.get('seconds', 0):.1f} s")
         if facts["metrics"]:
             _print_scores(facts["metrics"])
 
