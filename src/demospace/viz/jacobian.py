@@ -20,6 +20,7 @@ import torch  # noqa: E402
 
 from demospace.models.image_vae import ImageVAE  # noqa: E402
 from demospace.regularizers import jacobian_jvp, unit_directions  # noqa: E402
+from demospace.viz.figure import save_figure
 
 
 @torch.no_grad()
@@ -74,12 +75,7 @@ def plot_jacobian_columns(model: ImageVAE, image: np.ndarray, out: str | Path, n
         axes[0, j + 2].set_title(f"z{i}  |J|={norms[i]:.2g}", fontsize=7)
     if title:
         fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path, norms[order]
+    return save_figure(fig, out, dpi=110), norms[order]
 
 
 @torch.no_grad()
@@ -100,12 +96,7 @@ def plot_traversals(model: ImageVAE, image: np.ndarray, out: str | Path, span: f
         axes[i, 0].set_ylabel(f"z{i}", fontsize=8)
     for j in range(n_values):
         axes[0, j].set_title(f"{offsets[j]:+.1f}", fontsize=7)
-    fig.tight_layout()
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out, dpi=100)
 
 
 def linear_bases(patches: np.ndarray, n_pca: int = 20, n_ica: int = 100, n_show: int = 20,
@@ -138,12 +129,7 @@ def plot_bases(panels: Mapping[str, np.ndarray], out: str | Path, per_row: int =
                 ax.axis("off")
         axes[r, 0].set_ylabel(name, fontsize=8, rotation=0, ha="right", va="center")
         r += n_rows
-    fig.tight_layout()
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out, dpi=100)
 
 
 def plot_jacobian_rows(models: Mapping[str, ImageVAE], image: np.ndarray, out: str | Path,
@@ -166,9 +152,4 @@ def plot_jacobian_rows(models: Mapping[str, ImageVAE], image: np.ndarray, out: s
         axes[r, 0].set_ylabel(name, fontsize=8)
     axes[0, 0].set_title("image", fontsize=8)
     axes[0, 1].set_title("decoded", fontsize=8)
-    fig.tight_layout()
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out, dpi=110)

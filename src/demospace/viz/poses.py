@@ -21,6 +21,7 @@ import numpy as np  # noqa: E402
 
 from demospace.errors import DemospaceError  # noqa: E402
 from demospace.search.objectives import FORK_AXIS, position_channels, quaternion_channels  # noqa: E402
+from demospace.viz.figure import save_figure
 from demospace.viz.sweeps import latent_range  # noqa: E402
 
 
@@ -103,9 +104,4 @@ def plot_latent_poses(trained: Any, out: str | Path, n_values: int = 5, n_sigma:
     what = "start poses" if list(times) == [0.0] else f"poses at t = {', '.join(f'{t:g}' for t in times)}"
     fig.suptitle(title or f"{trained.family}: {what} per latent direction (glyph: tool axis {list(axis)})",
                  fontsize=10)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=110)

@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 
 from demospace.data import Trajectories  # noqa: E402
 from demospace.training import checkpoint as ckpt  # noqa: E402
+from demospace.viz.figure import save_figure
 
 
 def latent_range(trained: Any, n_sigma: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
@@ -75,12 +76,7 @@ def plot_latent_sweeps(trained: Any, out: str | Path, n_values: int = 7,
             if d == trained.latent_dim - 1:
                 ax.set_xlabel("normalised time")
     fig.suptitle(title or f"{trained.family}: latent sweeps (±{n_sigma:g}σ of training latents)")
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=110)
 
 
 def plot_reconstructions(trained: Any, data: Trajectories, out: str | Path, n: int = 6,
@@ -106,9 +102,4 @@ def plot_reconstructions(trained: Any, data: Trajectories, out: str | Path, n: i
         ax.set_title(data.labels[i] if data.labels else f"#{i}", fontsize=8)
     axes[0, 0].legend(fontsize=7, loc="best")
     fig.suptitle(title or f"{trained.family}: reconstructions")
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=110)

@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from demospace.data import Trajectories  # noqa: E402
+from demospace.viz.figure import save_figure
 from demospace.viz.sweeps import _xy_channels  # noqa: E402
 
 
@@ -35,11 +36,7 @@ def plot_warps(trained: Any, data: Trajectories, out: str | Path, n: int = 12) -
     ax.set_title("learned time warps")
     if data.labels:
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=110)
 
 
 @torch.no_grad()
@@ -66,8 +63,4 @@ def plot_interpolation(trained: Any, data: Trajectories, out: str | Path, i: int
         ax.set_ylabel(channels[0])
     ax.legend(fontsize=7)
     ax.set_title("interpolating two demonstrations")
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=110)
