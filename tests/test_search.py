@@ -13,7 +13,8 @@ import typer
 from typer.testing import CliRunner
 
 from demospace.api import train as api_train
-from demospace.search import LatentBox, SearchError, objectives, physical_decoder, search_latent
+from demospace.latent_box import LatentBox, LatentBoxError
+from demospace.search import SearchError, objectives, search_latent
 from demospace.search.commands import register
 from demospace.trained import load_model
 
@@ -80,9 +81,9 @@ def test_optimum_outside_the_box_stops_at_its_boundary_and_runs_are_seeded() -> 
 
 
 def test_bad_boxes_and_objectives_are_clear_errors() -> None:
-    with pytest.raises(SearchError, match="lo < hi"):
-        LatentBox([0, 1], [1, 1])
-    with pytest.raises(SearchError, match="--box"):
+    with pytest.raises(LatentBoxError, match="lower <= upper"):
+        LatentBox([0, 1], [1, 0])
+    with pytest.raises(LatentBoxError, match="--box"):
         LatentBox.parse("1,2,3", 2)
     assert LatentBox.parse("-1,1", 3).hi.tolist() == [1, 1, 1]
     assert LatentBox.parse("-1,1,-2,2", 2).lo.tolist() == [-1, -2]
@@ -119,13 +120,13 @@ def pca_fork(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_physical_decoder_matches_trained_decode(pca_fork: Path) -> None:
     trained = load_model(pca_fork)
     z = np.random.default_rng(0).normal(size=(4, 2))
-    dec = physical_decoder(trained)
+    dec = trained.physical_decoder()
     zt = torch.tensor(z, dtype=torch.float32, requires_grad=True)
     x = dec(zt)
     assert np.allclose(x.detach().numpy(), trained.decode(z), atol=1e-5)
     x.sum().backward()
     assert zt.grad is not None and torch.isfinite(zt.grad).all()
-    box = LatentBox.from_model(trained, 2.0)
+    box = trained.default_box(2.0)[0]
     assert box.dim == 2 and (box.hi > box.lo).all()
 
 

@@ -26,3 +26,7 @@ class CheckpointError(DemospaceError):
 
 class TrainingError(DemospaceError):
     """Training stopped because the loss became NaN or infinite."""
+
+
+class CapabilityError(DemospaceError, ValueError):
+    """A model was asked for something its family cannot do (e.g. gradients of a numpy decoder)."""

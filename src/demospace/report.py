@@ -67,7 +67,7 @@ def write_report(model_folder: str | Path, out: str | Path,
         data = val if val is not None else full
     pictures.append(("Validation reconstructions",
                      plot_reconstructions(trained, data, out / "reconstructions.png")))
-    if getattr(trained.model, "has_warper", False) and hasattr(trained.model, "timing"):
+    if trained.model.has_timing:
         pictures.append(("Learned time warps", plot_warps(trained, data, out / "warps.png")))
     if data.n >= 2:
         interp_png = plot_interpolation(trained, data, out / "interpolation.png")

@@ -24,7 +24,7 @@ def score_model(model: LatentModel, x: torch.Tensor, step_pattern: str = "symmet
     `rmse_warped`, the reconstruction under their own predicted timing."""
     was_training = model.training
     model.eval()
-    warped = model.reconstruct_warped if getattr(model, "has_warper", False) else None
+    warped = model.reconstruct_warped if model.has_warper else None
     mus, logvars, recons, recons_w = [], [], [], []
     for i in range(0, len(x), batch_size):
         mu, logvar = model.encode(x[i:i + batch_size])

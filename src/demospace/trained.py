@@ -1,8 +1,9 @@
 """`TrainedModel`: a model folder loaded for use, in physical units.
 
-This is the one place that joins a model with its normaliser; the CLI, the
-evaluation code, plots (and later the explorer, library and robot pipeline) all
-decode through it, so no consumer re-implements normalisation or decoding.
+This is the one place that joins a model with its normaliser; the CLI, the evaluation
+code, plots, the explorer, the library, the latent search, ONNX export and the robot
+pipeline all decode through it (`decode` for numpy, `physical_decoder` for a
+differentiable torch module), so no consumer re-implements normalisation or decoding.
 """
 
 from __future__ import annotations
@@ -12,12 +13,42 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from demospace.data import Normalizer, Trajectories
-from demospace.errors import CheckpointError, DataError
-from demospace.models import build_model
-from demospace.models.base import LatentModel
+from demospace.errors import CapabilityError, DataError
+from demospace.latent_box import LatentBox, default_box
+from demospace.models.base import LatentModel, grid_at_times
 from demospace.training import checkpoint as ckpt
+from demospace.training.model_folder import read_model
+
+
+class PhysicalDecoder(nn.Module):
+    """z (B, k) [, t (M,)] -> trajectories (B, M, D) in physical units, differentiable in z.
+
+    The model's own decode, read at normalised times t (default: the training grid; models
+    that decode only their grid are interpolated linearly, as `TrainedModel.decode` does),
+    then the normaliser's inverse ``x / scale + mean``. Exportable to ONNX."""
+
+    def __init__(self, model: LatentModel, normalizer: Normalizer) -> None:
+        super().__init__()
+        if not model.torch_decoder:
+            raise CapabilityError(f"{model.family} decodes with numpy, not torch, so it has no differentiable "
+                                  "(or exportable) decoder; use a VAE or PCA model.")
+        self.model = model
+        self.latent_dim, self.n_steps = model.latent_dim, int(model.config.n_steps)
+        self.channels = list(normalizer.channels_ or [])
+        self.register_buffer("scale", torch.as_tensor(np.asarray(normalizer.scale_), dtype=torch.float32))
+        self.register_buffer("mean", torch.as_tensor(np.asarray(normalizer.mean_), dtype=torch.float32))
+
+    def forward(self, z: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
+        if t is None:
+            y = self.model.decode(z)
+        elif self.model.decodes_any_time:
+            y = self.model.decode(z, t)
+        else:
+            y = grid_at_times(self.model.decode(z), t)
+        return y / self.scale + self.mean
 
 
 class TrainedModel:
@@ -32,12 +63,7 @@ class TrainedModel:
     def load(cls, folder: str | Path) -> TrainedModel:
         """Load config.json, normalizer.json and weights.safetensors from `folder`."""
         folder = Path(folder)
-        cfg = ckpt.read_config(folder)
-        try:
-            model = build_model(cfg["family"], cfg["model"], prefix="model")
-        except Exception as exc:  # config written by us but for an incompatible version
-            raise CheckpointError(f"{folder / ckpt.CONFIG}: cannot build the model ({exc}).") from None
-        ckpt.load_weights(model, folder / ckpt.WEIGHTS)
+        model, cfg = read_model(folder, kind="trajectory")
         normalizer = Normalizer.load(folder / ckpt.NORMALIZER)
         return cls(model, normalizer, cfg, folder)
 
@@ -117,6 +143,14 @@ class TrainedModel:
     def reconstruct(self, data: Trajectories | np.ndarray) -> np.ndarray:
         """Decode the encoder mean, in physical units."""
         return self.decode(self.encode(data)[0])
+
+    def physical_decoder(self) -> PhysicalDecoder:
+        """A differentiable torch module z [, t] -> physical-unit trajectories (shares the weights)."""
+        return PhysicalDecoder(self.model, self.normalizer)
+
+    def default_box(self, sigma: float = 3.0) -> tuple[LatentBox, str]:
+        """Mean +- sigma std of the training embeddings (else of the prior), and where it came from."""
+        return default_box(self.folder, self.latent_dim, sigma)
 
     def info(self) -> dict[str, Any]:
         n_params = sum(p.numel() for p in self.model.parameters())

@@ -21,9 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from demospace.data.training_demos import load_training_demos
 from demospace.explore.errors import ExplorerError, RequestError
-from demospace.library.registry import DEMOS, Library, ModelSource, load_training_demos, open_source
+from demospace.library.registry import DEMOS, Library
 from demospace.library.safety import POSITION, QUATERNION, path_speed, quaternion_order, trajectory_failures
+from demospace.library.source import ModelSource, open_source
 
 
 def _finite_list(arr: np.ndarray, digits: int = 9) -> list:
@@ -86,7 +88,7 @@ class Explorer:
     @property
     def has_timing(self) -> bool:
         """TimewarpVAE with a learned warper: timing comes from a demonstration's warp."""
-        return bool(getattr(self.trained.model, "has_warper", False))
+        return self.trained.model.has_timing
 
     @property
     def kind(self) -> str:

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from demospace.errors import ConfigError, DataError
+from demospace.errors import DataError
 from demospace.training import checkpoint as ckpt
 
 
@@ -20,14 +20,9 @@ def is_image_folder(folder: str | Path) -> bool:
     """True when `folder`'s config.json names an image-model family (False for trajectory models).
 
     Raises the usual CheckpointError when the folder or its config.json is missing or unreadable."""
-    from demospace.models import model_class
-    from demospace.models.image_vae import ImageVAE
+    from demospace.training.model_folder import folder_kind
 
-    cfg = ckpt.read_config(Path(folder))
-    try:
-        return issubclass(model_class(cfg.get("family", "")), ImageVAE)
-    except ConfigError:
-        return False  # an unknown family: let the trajectory loader give its error
+    return folder_kind(folder) == "image"
 
 
 def image_info(folder: str | Path) -> dict[str, Any]:

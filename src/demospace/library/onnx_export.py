@@ -2,10 +2,10 @@
 
 Inputs ``z`` (B, latent_dim) float32 and ``t`` (M,) float32 normalised times in
 [0, 1] (the model's own grid is ``linspace(0, 1, n_steps)``); output
-``trajectory`` (B, M, D) float32 in physical units. For TimewarpVAE, t is
-canonical time (the decoder f(s, z); no warper), as in `TrainedModel.decode`.
-Decoders that produce a fixed grid (beta-VAE, PCA, RIVAE) are interpolated
-linearly at t, as `TrainedModel.decode` does. The metadata carries the latent
+``trajectory`` (B, M, D) float32 in physical units. The graph is `TrainedModel.physical_decoder`:
+models that decode at any time (TimewarpVAE, CurvVAE) evaluate t themselves (for
+TimewarpVAE, canonical time: the decoder f(s, z), no warper); decoders that produce
+a fixed grid (beta-VAE, PCA, RIVAE) are interpolated linearly at t. The metadata carries the latent
 box (validated or the default +-3 sigma, and which), the channels, the limits
 and the model id, so a robot computer can generate motions with onnxruntime
 only and still honour the box.
@@ -22,49 +22,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
 from demospace.library.errors import ExportError
 from demospace.library.registry import Library, ModelSource, open_source
-
-#: families whose decoder takes arbitrary times itself
-_TIME_DECODERS = {"timewarp_vae"}
-#: families whose decoder is not a torch computation
-_NOT_TORCH = {"parametric_dmp"}
-
-
-class PhysicalDecoder(nn.Module):
-    """z (B, d), t (M,) -> trajectories (B, M, D) in physical units (float32)."""
-
-    def __init__(self, trained: Any) -> None:
-        super().__init__()
-        if trained.family in _NOT_TORCH:
-            raise ExportError(f"{trained.family} decodes with numpy (DMP rollouts), not torch, so it cannot be "
-                              "exported to ONNX; export a VAE or PCA model instead.")
-        self.model = trained.model
-        self.family = trained.family
-        self.n_steps = trained.n_steps
-        norm = trained.normalizer
-        self.register_buffer("scale", torch.as_tensor(1.0 / np.asarray(norm.scale_), dtype=torch.float32))
-        self.register_buffer("mean", torch.as_tensor(np.asarray(norm.mean_), dtype=torch.float32))
-
-    def forward(self, z: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        if self.family in _TIME_DECODERS:
-            y = self.model.decode(z, t)
-        else:
-            y = _uniform_interp(self.model.decode(z), t)
-        return y * self.scale + self.mean
-
-
-def _uniform_interp(y: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-    """Values of grid outputs y (B, N, D) (grid linspace(0, 1, N)) at times t (M,),
-    linear between grid points; equal to `demospace.models.base.at_times` on a uniform grid
-    but written with floor/gather so that it exports to ONNX."""
-    n = y.shape[1]
-    pos = t.clamp(0.0, 1.0) * (n - 1)
-    i0 = pos.floor().clamp(0, n - 2).long()
-    w = (pos - i0.to(pos.dtype)).reshape(1, -1, 1)
-    return y.index_select(1, i0) * (1 - w) + y.index_select(1, i0 + 1) * w
 
 
 def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
@@ -87,7 +47,10 @@ def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
     except ImportError:
         raise ExportError("ONNX export needs the onnx and onnxscript packages: pip install "
                           "'demospace[explore]' (or pip install onnx onnxscript).") from None
-    module = PhysicalDecoder(trained).eval()
+    if not trained.model.torch_decoder:
+        raise ExportError(f"{trained.family} decodes with numpy (DMP rollouts), not torch, so it cannot be "
+                          "exported to ONNX; export a VAE or PCA model instead.")
+    module = trained.physical_decoder().eval()
     z0 = torch.as_tensor(np.tile(src.box.centre, (2, 1)), dtype=torch.float32)
     t0 = torch.linspace(0.0, 1.0, trained.n_steps)
     batch, steps = torch.export.Dim("batch", min=1), torch.export.Dim("steps", min=2)
@@ -135,7 +98,7 @@ def metadata(src: ModelSource, trained: Any) -> dict[str, str]:
             "demospace.limits": json.dumps(None if src.limits is None else src.limits.to_dict()),
             "demospace.task": src.entry.task if src.entry else "",
             "demospace.time_input": "t: normalised time in [0, 1]" + (
-                " (canonical time of the TimewarpVAE decoder)" if trained.family in _TIME_DECODERS else ""),
+                " (canonical time of the decoder; no warper)" if trained.model.has_warper else ""),
             "demospace.exported": time.strftime("%Y-%m-%dT%H:%M:%S")}
 
 

@@ -42,6 +42,14 @@ class LatentModel(nn.Module, ABC):
     trainable: ClassVar[bool] = True
     #: names of loss weights the trainer may anneal (e.g. "beta")
     annealable: ClassVar[tuple[str, ...]] = ()
+    #: what the model encodes and decodes: "trajectory" (B, T, D) or "image" (B, C, H, W)
+    data_kind: ClassVar[str] = "trajectory"
+    #: `decode(z, t)` evaluates the decoder itself at any normalised time t (False: it decodes
+    #: the training grid and interpolates linearly, see `at_times`)
+    decodes_any_time: ClassVar[bool] = False
+    #: `decode` is a differentiable torch computation (False: e.g. numpy DMP rollouts), so it
+    #: can take gradients in z and be exported to ONNX
+    torch_decoder: ClassVar[bool] = True
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
@@ -80,9 +88,38 @@ class LatentModel(nn.Module, ABC):
             return float(weights[name])
         return float(getattr(self.config, name))
 
-    def extra_state(self) -> dict[str, Any]:
-        """JSON-ready state beyond the weights (none by default)."""
-        return {}
+    # --- optional capabilities (declared here, overridden by the families that have them) ---
+    @property
+    def has_warper(self) -> bool:
+        """The model predicts each trajectory's own timing, so `reconstruct_warped` exists."""
+        return False
+
+    @property
+    def has_timing(self) -> bool:
+        """`timing(x)` gives warp slopes theta and `decode_warped(z, theta, t)` applies them
+        (TimewarpVAE with a learned warper)."""
+        return False
+
+    def reconstruct_warped(self, x: torch.Tensor) -> torch.Tensor:
+        """Reconstruction under the trajectory's own predicted timing (models with a warper)."""
+        raise NotImplementedError(f"{self.family} has no time warper.")
+
+    def timing(self, x: torch.Tensor) -> torch.Tensor:
+        """Warp slopes theta (B, K) of trajectories x (models with `has_timing`)."""
+        raise NotImplementedError(f"{self.family} has no warp slopes.")
+
+    def decode_warped(self, z: torch.Tensor, theta: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
+        """Trajectories under the warps with slopes theta (models with `has_timing`)."""
+        raise NotImplementedError(f"{self.family} has no warp slopes.")
+
+    def auxiliary_optimizer(self) -> tuple[list[nn.Parameter], dict[str, Any]] | None:
+        """(params, Adam kwargs) of a second optimiser the trainer steps after the main one
+        (FactorVAE's discriminator); None (the default) for one optimiser."""
+        return None
+
+    def auxiliary_loss(self, batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The second optimiser's loss terms with "loss" (models with an auxiliary optimiser)."""
+        raise NotImplementedError(f"{self.family} has no auxiliary optimiser.")
 
 
 def grid(n_steps: int) -> torch.Tensor:
@@ -100,3 +137,14 @@ def at_times(y: torch.Tensor, t: torch.Tensor | None) -> torch.Tensor:
     t = t.expand(b, -1) if t.dim() == 1 else t
     src = grid(n).to(y.dtype).expand(b, n)
     return interp(t.clamp(0, 1), src, y)
+
+
+def grid_at_times(y: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """Grid outputs y (B, N, D) (grid linspace(0, 1, N)) at shared times t (M,), linear between
+    grid points: `at_times` for one time vector, written with floor / index_select so that it
+    also exports to ONNX."""
+    n = y.shape[1]
+    pos = t.to(y.dtype).clamp(0.0, 1.0) * (n - 1)
+    i0 = pos.floor().clamp(0, n - 2).long()
+    w = (pos - i0.to(pos.dtype)).reshape(1, -1, 1)
+    return y.index_select(1, i0) * (1 - w) + y.index_select(1, i0 + 1) * w

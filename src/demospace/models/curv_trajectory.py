@@ -59,6 +59,7 @@ class CurvTrajectoryVAE(LatentModel):
 
     family = "curv_vae"
     config_class = CurvTrajectoryVAEConfig
+    decodes_any_time = True
     annealable = ("beta", "gamma")
 
     def __init__(self, config: CurvTrajectoryVAEConfig) -> None:

@@ -88,6 +88,7 @@ class ImageVAE(LatentModel):
 
     family = "image_vae"
     config_class = ImageVAEConfig
+    data_kind = "image"
     annealable = ("beta", "gamma", "capacity")
 
     def __init__(self, config: ImageVAEConfig) -> None:

@@ -96,6 +96,7 @@ class ParametricDMP(LatentModel):
     family = "parametric_dmp"
     config_class = ParametricDMPConfig
     trainable = False
+    torch_decoder = False
 
     def __init__(self, config: ParametricDMPConfig) -> None:
         super().__init__(config)

@@ -116,6 +116,7 @@ class PoseVAE(LatentModel):
 
     family = "pose_vae"
     config_class = PoseVAEConfig
+    decodes_any_time = True
     annealable = ("beta", "gamma")
 
     def __init__(self, config: PoseVAEConfig) -> None:

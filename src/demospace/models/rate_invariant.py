@@ -103,7 +103,9 @@ class RateInvariantVAE(LatentModel):
         b, n, _ = y.shape
         return interp(gamma, grid(n).to(y.dtype).expand(b, n), y)
 
-    has_warper = True
+    @property
+    def has_warper(self) -> bool:
+        return True
 
     def reconstruct_warped(self, x: torch.Tensor) -> torch.Tensor:
         return self.apply_warp(self.canonical(self.encode(x)[0]), self.warp_times(x))

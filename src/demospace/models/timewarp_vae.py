@@ -94,6 +94,7 @@ class TimewarpVAE(LatentModel):
 
     family = "timewarp_vae"
     config_class = TimewarpVAEConfig
+    decodes_any_time = True
     annealable = ("beta", "lambda_warp", "gamma", "jacobian_gamma")
 
     def __init__(self, config: TimewarpVAEConfig) -> None:
@@ -190,6 +191,10 @@ class TimewarpVAE(LatentModel):
     @property
     def has_warper(self) -> bool:
         return self.temporal is not None
+
+    @property
+    def has_timing(self) -> bool:
+        return self.has_warper
 
     def interpolate(self, x_a: torch.Tensor, x_b: torch.Tensor, alphas: torch.Tensor) -> torch.Tensor:
         """Canonical trajectories along the line between the spatial latents of two

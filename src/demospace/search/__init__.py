@@ -9,14 +9,6 @@ e.g. a start pose tilted 45 degrees off vertical.
 """
 
 from demospace.search import objectives
-from demospace.search.latent import (
-    LatentBox,
-    PhysicalDecoder,
-    SearchError,
-    SearchResult,
-    physical_decoder,
-    search_latent,
-)
+from demospace.search.latent import SearchError, SearchResult, search_latent
 
-__all__ = ["LatentBox", "PhysicalDecoder", "SearchError", "SearchResult", "objectives", "physical_decoder",
-           "search_latent"]
+__all__ = ["SearchError", "SearchResult", "objectives", "search_latent"]

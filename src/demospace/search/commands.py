@@ -49,7 +49,8 @@ def search(
     import numpy as np
     import torch
 
-    from demospace.search import LatentBox, objectives, search_latent
+    from demospace.latent_box import LatentBox
+    from demospace.search import objectives, search_latent
     from demospace.trained import load_model
 
     with _user_errors():
@@ -66,7 +67,7 @@ def search(
             terms.append((pos_weight, objectives.end_position(_floats(end_pos, 3, "--end-pos"), ch)))
         if not terms:
             raise DemospaceError("give at least one target: --start-tilt, --start-pos or --end-pos.")
-        latent_box = LatentBox.parse(box, trained.latent_dim) if box else LatentBox.from_model(trained, n_sigma)
+        latent_box = LatentBox.parse(box, trained.latent_dim) if box else trained.default_box(n_sigma)[0]
         res = search_latent(trained, objectives.combine(*terms), latent_box, restarts=restarts, steps=steps,
                             lr=lr, seed=seed)
         x = torch.as_tensor(res.trajectory[None])

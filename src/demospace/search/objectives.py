@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from demospace.data.normalizer import POSITION, QUATERNION, infer_roles
+from demospace.data.channels import POSITION, infer_roles, quat_rotate_torch, quaternion_order
 from demospace.errors import DemospaceError
 
 Objective = Callable[[torch.Tensor], torch.Tensor]
@@ -35,32 +35,12 @@ def position_channels(channels: Sequence[str]) -> list[int]:
 
 
 def quaternion_channels(channels: Sequence[str]) -> list[int]:
-    """Indices of the (first) quaternion's channels in (w, x, y, z) order.
-
-    The scalar part is the channel whose name ends in ``w`` (rw, qw, quat_w), so scalar-first
-    and scalar-last (ROS / scipy) layouts both work; x, y, z follow their names when they say
-    it. Groups that name no ``w`` (``quat[0..3]``) are read scalar-first."""
-    quat = [j for j, r in enumerate(infer_roles(channels)) if r == QUATERNION][:4]
-    if len(quat) < 4:
+    """Indices of the (first) quaternion's channels in (w, x, y, z) order (see
+    `demospace.data.channels.quaternion_order`); an ObjectiveError when there is none."""
+    order = quaternion_order(channels)
+    if order is None:
         raise ObjectiveError(f"need quaternion channels (rw, rx, ry, rz); channels {list(channels)} have none.")
-    names = [str(channels[j]).lower().rstrip("]").split("_")[-1].split(".")[-1].split("[")[-1] for j in quat]
-    suffix = [n[-1:] for n in names]
-    if "w" not in suffix:
-        return quat
-    w = quat[suffix.index("w")]
-    rest = [j for j, sfx in zip(quat, suffix, strict=True) if sfx != "w"]
-    if sorted(sfx for sfx in suffix if sfx != "w") == ["x", "y", "z"]:
-        rest = sorted(rest, key=lambda j: suffix[quat.index(j)])
-    return [w, *rest]
-
-
-def rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate vectors v (3,) or (..., 3) by quaternions q (..., 4) in (w, x, y, z) order (normalised here)."""
-    q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    w, u = q[..., :1], q[..., 1:]
-    v = v.expand_as(u)
-    t = 2.0 * torch.linalg.cross(u, v, dim=-1)
-    return v + w * t + torch.linalg.cross(u, t, dim=-1)
+    return order
 
 
 def tilt_degrees(q: torch.Tensor, axis: Sequence[float] = FORK_AXIS, vertical: Sequence[float] = (0.0, 0.0, 1.0),
@@ -74,7 +54,7 @@ def tilt_degrees(q: torch.Tensor, axis: Sequence[float] = FORK_AXIS, vertical: S
     up = torch.as_tensor(vertical, dtype=q.dtype)
     if a.shape != (3,) or up.shape != (3,) or a.norm() == 0 or up.norm() == 0:
         raise ObjectiveError("axis and vertical must be non-zero 3-vectors.")
-    w = rotate(q, a / a.norm())
+    w = quat_rotate_torch(q, a / a.norm())
     up = up / up.norm()
     cos = (w * up).sum(-1)
     sin = torch.linalg.cross(w, up.expand_as(w), dim=-1).norm(dim=-1)
@@ -132,4 +112,4 @@ def position_channels_present(channels: Sequence[str]) -> bool:
 
 def quaternion_channels_present(channels: Sequence[str]) -> bool:
     """Whether `channels` hold a quaternion (rw, rx, ry, rz)."""
-    return sum(r == QUATERNION for r in infer_roles(channels)) >= 4
+    return quaternion_order(channels) is not None

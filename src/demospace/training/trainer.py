@@ -106,7 +106,7 @@ class Batches(Protocol):
 class Trainer:
     """Trains one `LatentModel` on normalised trajectories (or images), writing into `folder`.
 
-    A model with `auxiliary_optimizer()` returning (params, Adam kwargs) gets a second Adam for
+    A model whose `auxiliary_optimizer()` returns (params, Adam kwargs) gets a second Adam for
     those params (e.g. FactorVAE's discriminator): the main Adam leaves them out, and after each
     main step the trainer backpropagates `model.auxiliary_loss(batch)["loss"]` and steps it.
     """
@@ -121,7 +121,7 @@ class Trainer:
         self.model, self.x, self.cfg, self.folder = model, train_x, config, Path(folder)
         self.evaluate, self.on_checkpoint = evaluate, on_checkpoint
         self.total = config.steps or config.epochs * steps_per_epoch(len(train_x), config.batch_size)
-        aux = model.auxiliary_optimizer() if hasattr(model, "auxiliary_optimizer") else None
+        aux = model.auxiliary_optimizer()
         if aux is not None:
             aux_params, aux_kwargs = aux
             aux_ids = {id(p) for p in aux_params}

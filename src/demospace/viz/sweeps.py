@@ -12,21 +12,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from demospace.data import Trajectories  # noqa: E402
-from demospace.training import checkpoint as ckpt  # noqa: E402
+from demospace.trained import TrainedModel  # noqa: E402
 from demospace.viz.figure import save_figure
 
 
-def latent_range(trained: Any, n_sigma: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
-    """Centre and half-width per latent: the training embeddings' mean and
-    `n_sigma` standard deviations (from metrics.json), else 0 and `n_sigma`."""
-    centre = np.zeros(trained.latent_dim)
-    half = np.full(trained.latent_dim, n_sigma)
-    if trained.folder is not None and (Path(trained.folder) / ckpt.METRICS).exists():
-        lat = ckpt.read_json(Path(trained.folder) / ckpt.METRICS, "metrics").get("latent")
-        if lat:
-            centre = np.asarray(lat["mean"], dtype=float)
-            half = n_sigma * np.maximum(np.asarray(lat["std"], dtype=float), 1e-6)
-    return centre, half
+def latent_range(trained: TrainedModel, n_sigma: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """Centre and half-width per latent of the model's default box (`TrainedModel.default_box`):
+    the training embeddings' mean and `n_sigma` standard deviations, else 0 and `n_sigma`."""
+    box = trained.default_box(n_sigma)[0]
+    return box.centre, box.widths / 2
 
 
 def _xy_channels(channels: list[str]) -> tuple[int, int] | None:
