@@ -21,6 +21,7 @@ import numpy as np
 
 from demospace.data.trajectories import Trajectories
 from demospace.errors import CheckpointError, DataError
+from demospace.io_atomic import atomic_write_json
 
 POSITION, QUATERNION, OTHER = "position", "quaternion", "other"
 ROLES = (POSITION, QUATERNION, OTHER)
@@ -259,7 +260,8 @@ class Normalizer:
         return norm
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+        """Write the JSON form atomically: a crash leaves the old file or the new one, never half of one."""
+        atomic_write_json(Path(path), self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> Normalizer:

@@ -1,4 +1,4 @@
-"""The library of validated models: registry, safety limits, latent boxes, validation, ONNX export.
+"""The library of validated models: registry, model sources, safety limits, latent boxes, validation, ONNX export.
 
     from demospace.library import Library, SafetyLimits, check_latent
     lib = Library("models")                         # a folder; default $DEMOSPACE_LIBRARY or ~/.demospace/library
@@ -9,15 +9,9 @@
 
 from demospace.library.box import LatentBox, default_box
 from demospace.library.errors import ExportError, LibraryError, LimitsError, SafetyError
-from demospace.library.registry import (
-    Library,
-    LibraryEntry,
-    ModelSource,
-    check_latent,
-    default_root,
-    open_source,
-)
+from demospace.library.registry import Library, LibraryEntry, default_root
 from demospace.library.safety import SafetyLimits, evaluate_limits, trajectory_failures
+from demospace.library.source import ModelSource, check_latent, open_source
 from demospace.library.validate import ValidationResult, validate_decoder, validate_model
 
 __all__ = ["ExportError", "LatentBox", "Library", "LibraryEntry", "LibraryError", "LimitsError", "ModelSource",

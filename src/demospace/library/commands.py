@@ -210,7 +210,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """The decoder (latent + time -> trajectory in physical units) as ONNX, latent box in its metadata."""
         from demospace.library.onnx_export import export_onnx
-        from demospace.library.registry import open_source
+        from demospace.library.source import open_source
 
         with _user_errors():
             src = open_source(source, library)

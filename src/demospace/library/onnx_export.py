@@ -24,7 +24,8 @@ import numpy as np
 import torch
 
 from demospace.library.errors import ExportError
-from demospace.library.registry import Library, ModelSource, open_source
+from demospace.library.registry import Library
+from demospace.library.source import ModelSource, open_source
 
 
 def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,

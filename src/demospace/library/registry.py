@@ -8,7 +8,9 @@ Layout of a library root (default ``$DEMOSPACE_LIBRARY`` or ``~/.demospace/libra
     <root>/<name>/validation/report.json, regions.png   written by `validate`
 
 Entries are written to a temporary folder and renamed into place, so a crash
-never leaves half an entry. Nothing is pickled.
+never leaves half an entry; `validate` swaps in a new validation/ folder with the
+checkpoint's crash-safe folder swap (`demospace.io_atomic.replace_folder`). Nothing
+is pickled. Opening a model folder or an entry for use is `demospace.library.source`.
 """
 
 from __future__ import annotations
@@ -23,14 +25,21 @@ import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from demospace.library.box import LatentBox, check_latent_values, default_box
-from demospace.library.errors import LibraryError, SafetyError
-from demospace.library.safety import SafetyLimits, trajectory_failures
+from demospace.data.training_demos import load_training_demos
+from demospace.io_atomic import find_intact, replace_folder
+from demospace.library.box import LatentBox, default_box
+from demospace.library.errors import LibraryError
+from demospace.library.report import REPORT_JSON, write_report
+from demospace.library.safety import SafetyLimits
+from demospace.library.validate import ValidationResult, validate_model
 from demospace.training import checkpoint as ckpt
+
+if TYPE_CHECKING:
+    from demospace.trained import TrainedModel
 
 ENTRY_JSON, MODEL_DIR, DEMOS, VALIDATION_DIR = "entry.json", "model", "demos.npz", "validation"
 _NAME = re.compile(r"^[a-z0-9][a-z0-9._-]{0,63}$")
@@ -71,7 +80,9 @@ class LibraryEntry:
 
     @property
     def report_path(self) -> Path:
-        return self.path / VALIDATION_DIR / "report.json"
+        """validation/report.json, or the previous report a crash in the middle of `validate` left aside."""
+        folder = find_intact(self.path / VALIDATION_DIR, REPORT_JSON) or self.path / VALIDATION_DIR
+        return folder / REPORT_JSON
 
     @property
     def validated(self) -> bool:
@@ -144,9 +155,13 @@ class Library:
     def entries(self) -> list[LibraryEntry]:
         return [LibraryEntry.read(self.root / n) for n in self.names()]
 
+    def has(self, name: str) -> bool:
+        """Whether `name` is a valid entry name with an entry in this library."""
+        return bool(_NAME.match(str(name))) and (self.root / str(name) / ENTRY_JSON).is_file()
+
     def get(self, name: str) -> LibraryEntry:
         folder = self.root / str(name)
-        if not _NAME.match(str(name)) or not (folder / ENTRY_JSON).is_file():
+        if not self.has(name):
             names = self.names()
             close = difflib.get_close_matches(str(name), names, n=1)
             hint = f" Did you mean {close[0]!r}?" if close else ""
@@ -204,11 +219,9 @@ class Library:
         shutil.rmtree(trash, ignore_errors=True)
 
     def validate(self, name: str, limits: SafetyLimits, n_samples: int = 10_000, seed: int = 0,
-                 sigma: float = 3.0, box: LatentBox | None = None) -> tuple[LibraryEntry, Any]:
+                 sigma: float = 3.0, box: LatentBox | None = None) -> tuple[LibraryEntry, ValidationResult]:
         """Validate an entry against `limits`; writes validation/report.json + regions.png and
         records the validated box in entry.json. Returns the entry and the `ValidationResult`."""
-        from demospace.library.report import write_report
-        from demospace.library.validate import validate_model
         from demospace.trained import load_model
 
         entry = self.get(name)
@@ -217,17 +230,9 @@ class Library:
         if box is None:
             box, note = default_box(entry.model_folder, trained.latent_dim, sigma)
         result = validate_model(trained, limits, box, n_samples=n_samples, seed=seed)
-        tmp = entry.path / f".{VALIDATION_DIR}.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
-        write_report(result, tmp, {"entry": entry.name, "candidate_box_from": note,
-                                   "created": time.strftime("%Y-%m-%dT%H:%M:%S")})
-        final = entry.path / VALIDATION_DIR
-        old = entry.path / f".{VALIDATION_DIR}.old"
-        shutil.rmtree(old, ignore_errors=True)
-        if final.exists():
-            os.replace(final, old)
-        os.replace(tmp, final)
-        shutil.rmtree(old, ignore_errors=True)
+        with replace_folder(entry.path / VALIDATION_DIR) as tmp:  # a crash mid-swap keeps the old report findable
+            write_report(result, tmp, {"entry": entry.name, "candidate_box_from": note,
+                                       "created": time.strftime("%Y-%m-%dT%H:%M:%S")})
         entry.validation = {"validated_box": result.validated.to_dict(), "limits": limits.to_dict(),
                             "failure_fraction": result.failure_fraction,
                             "volume_fraction": result.validated.volume_fraction(result.candidate),
@@ -251,7 +256,7 @@ class Library:
         return out
 
 
-def _store_demos(trained: Any, path: Path) -> bool:
+def _store_demos(trained: TrainedModel, path: Path) -> bool:
     """Save the training split (physical units), its latents and labels; False when the
     training data cannot be loaded from the model's config (e.g. the file moved)."""
     loaded = load_training_demos(trained)
@@ -262,108 +267,3 @@ def _store_demos(trained: Any, path: Path) -> bool:
     np.savez_compressed(path, trajectories=values.astype(np.float32), latents=mu.astype(np.float32),
                         labels=np.asarray(labels, dtype=str))
     return True
-
-
-def load_training_demos(trained: Any) -> tuple[np.ndarray, list[str]] | None:
-    """(values (N, T, D) physical, labels) of the model's training split, or None when the
-    data named in its config cannot be loaded."""
-    from demospace.config import from_mapping
-    from demospace.errors import DemospaceError
-    from demospace.training.run import DataConfig, load_data, split_data
-
-    raw = dict(trained.config.get("data") or {})
-    fields = set(DataConfig.__dataclass_fields__)
-    try:
-        cfg = from_mapping(DataConfig, {k: v for k, v in raw.items() if k in fields}, "data")
-        data = load_data(cfg)
-        train, _ = split_data(cfg, data)
-    except (DemospaceError, OSError, ValueError, KeyError):
-        return None
-    if train.n_steps != trained.n_steps or list(train.channels) != trained.channels:
-        return None
-    labels = list(train.labels) if train.labels else [f"demo {i}" for i in range(train.n)]
-    return np.asarray(train.values, dtype=np.float64), labels
-
-
-# --- what the explorer, `sample` and `export-onnx` open ---------------------------------------
-@dataclass
-class ModelSource:
-    """A model folder, or a library entry, with the latent box that applies to it."""
-
-    model_folder: Path
-    entry: LibraryEntry | None
-    box: LatentBox
-    box_note: str
-    limits: SafetyLimits | None
-
-    @property
-    def validated(self) -> bool:
-        return self.entry is not None and self.entry.validated
-
-    @property
-    def model_id(self) -> str:
-        return f"library:{self.entry.name}" if self.entry is not None else str(self.model_folder)
-
-
-def open_source(source: str | Path | ModelSource, library: str | Path | Library | None = None,
-                sigma: float = 3.0) -> ModelSource:
-    """Resolve a model folder, an entry folder, or an entry name (in `library`)."""
-    if isinstance(source, ModelSource):
-        return source
-    lib = library if isinstance(library, Library) else Library(library)
-    p = Path(source)
-    entry: LibraryEntry | None = None
-    if (p / ENTRY_JSON).is_file():
-        entry = LibraryEntry.read(p)
-    elif (p / ckpt.CONFIG).is_file():
-        try:
-            dim = int(ckpt.read_config(p)["model"]["latent_dim"])
-        except (KeyError, TypeError, ValueError):
-            raise LibraryError(f"{p / ckpt.CONFIG}: no model.latent_dim; re-create the folder with "
-                               "`demospace train`.") from None
-        box, note = default_box(p, dim, sigma)
-        return ModelSource(p, None, box, f"not validated; {note}", None)
-    elif _NAME.match(str(source)) and (lib.root / str(source) / ENTRY_JSON).is_file():
-        entry = lib.get(str(source))
-    else:
-        names = lib.names()
-        raise LibraryError(f"{source}: neither a model folder (with {ckpt.CONFIG}) nor an entry of the library "
-                           f"{lib.root} ({'entries: ' + ', '.join(names) if names else 'empty'}). Train a "
-                           "model with `demospace train`, or pass --library.")
-    if entry.validated:
-        rep = entry.report() or {}
-        return ModelSource(entry.model_folder, entry, entry.box(), "validated box (section 5.4 checks)",
-                           SafetyLimits.from_dict(rep["limits"], f"{entry.report_path}: limits"))
-    box, note = default_box(entry.model_folder, entry.latent_dim, sigma)
-    return ModelSource(entry.model_folder, entry, box, f"not validated; {note}", None)
-
-
-def check_latent(source: str | Path | ModelSource, z: Any, library: str | Path | Library | None = None,
-                 trained: Any = None, check_trajectory: bool = True) -> None:
-    """Refuse latents outside a validated box (and, with `check_trajectory`, latents whose
-    decoded trajectory breaks the entry's limits) with a `SafetyError` saying why.
-
-    Plain model folders and unvalidated entries have no validated box: only the
-    shape and finiteness of z are checked. z is (d,) or (N, d)."""
-    src = open_source(source, library)
-    zs = check_latent_values(z, src.box.dim, "latent")
-    if not src.validated:
-        return
-    name = src.entry.name if src.entry else str(src.model_folder)
-    for row in zs:
-        bad = src.box.violations(row)
-        if bad:
-            raise SafetyError(f"latent {np.round(row, 6).tolist()} is outside the validated box of {name!r} "
-                              f"({'; '.join(bad)}). Choose a latent with {src.box.describe()} "
-                              f"(`demospace library show {name}`).")
-    if check_trajectory and src.limits is not None:
-        from demospace.trained import load_model
-
-        model = trained if trained is not None else load_model(src.model_folder)
-        roles = list(getattr(model.normalizer, "roles_", []))
-        traj = model.decode(zs)
-        for row, tr in zip(zs, traj, strict=True):
-            why = trajectory_failures(tr, model.channels, roles, src.limits)
-            if why:
-                raise SafetyError(f"latent {np.round(row, 6).tolist()} of {name!r}: the trajectory "
-                                  f"{'; '.join(why)}. Choose another latent inside the validated box.")

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from demospace.io_atomic import atomic_write_json
 from demospace.library.validate import ValidationResult
-from demospace.training.checkpoint import atomic_write_json
 
 REPORT_JSON, REPORT_PNG = "report.json", "regions.png"
 _COLOURS = {"workspace": "#d62728", "speed": "#ff7f0e", "acceleration": "#9467bd", "orientation": "#8c564b"}

@@ -30,7 +30,8 @@ import torch
 
 from demospace.config import require
 from demospace.models.base import LatentModel, grid
-from demospace.models.pose_vae import CurvatureVAEConfig, GaussianEncoder, curvature_term, relu_mlp
+from demospace.models.curvature_options import curvature_term
+from demospace.models.pose_vae import CurvatureVAEConfig, GaussianEncoder, relu_mlp
 from demospace.regularizers import gaussian_reconstruction, kl_divergence
 
 #: (pose, time) rows per encoder / generator call when encoding or decoding whole

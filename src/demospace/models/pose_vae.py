@@ -17,9 +17,8 @@ but the folder's trajectory scores then compare a held start pose with whole tra
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 import torch
@@ -28,8 +27,9 @@ from torch import nn
 from demospace.config import require
 from demospace.data import Trajectories
 from demospace.errors import DataError
-from demospace.models.base import LatentModel, ModelConfig
-from demospace.regularizers import curvature_loss, gaussian_reconstruction, kl_divergence
+from demospace.models.base import LatentModel
+from demospace.models.curvature_options import CurvatureOptions, curvature_term
+from demospace.regularizers import gaussian_reconstruction, kl_divergence
 
 
 def relu_mlp(sizes: Sequence[int]) -> nn.Sequential:
@@ -58,44 +58,24 @@ class GaussianEncoder(nn.Module):
 
 
 @dataclass
-class CurvatureVAEConfig(ModelConfig):
-    """Fields shared by the MLP CurvVAEs (pose and pose-time); defaults of section 2.3."""
+class CurvatureVAEConfig(CurvatureOptions):
+    """Fields shared by the MLP CurvVAEs (pose and pose-time); defaults of section 2.3
+    (gamma = 0 is a plain beta-VAE)."""
 
     #: weight of the KL term
     beta: float = 1e-5
-    #: weight of the curvature term (0 = a plain beta-VAE)
-    gamma: float = 0.0
     #: reconstruction variance sigma_R^2 (eq. 2.2 has none: 1)
     sigma2: float = 1.0
     #: hidden layers of the encoder (shared by both heads) and of the decoder
     enc_hidden: list[int] = field(default_factory=lambda: [1000])
     dec_hidden: list[int] = field(default_factory=lambda: [1000])
-    #: radius of the shell of h (absolute, or times the spread of the batch's embeddings)
-    curv_radius: float = 0.01
-    curv_relative: bool = False
-    #: measure curvature at the noisy embeddings, or at draws from a Gaussian fitted to them
-    curv_points: Literal["embeddings", "gaussian"] = "embeddings"
-    curv_n_points: int = 512
-    #: mean of the forward and backward lengths in the denominator (2.3.1's suggestion)
-    curv_average_denominator: bool = False
 
     def check(self) -> None:
         super().check()
         require(self.beta >= 0, "beta", f"must be >= 0, got {self.beta}.")
-        require(self.gamma >= 0, "gamma", f"must be >= 0, got {self.gamma}.")
         require(self.sigma2 > 0, "sigma2", f"must be > 0, got {self.sigma2}.")
         require(all(w >= 1 for w in self.enc_hidden), "enc_hidden", "widths must be >= 1.")
         require(all(w >= 1 for w in self.dec_hidden), "dec_hidden", "widths must be >= 1.")
-        require(self.curv_radius > 0, "curv_radius", f"must be > 0, got {self.curv_radius}.")
-        require(self.curv_n_points >= 1, "curv_n_points", f"must be >= 1, got {self.curv_n_points}.")
-
-
-def curvature_term(cfg: CurvatureVAEConfig, decoder: Callable[[torch.Tensor, torch.Tensor | None], torch.Tensor],
-                   z: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
-    """`curvature_loss` with the settings of `cfg`."""
-    return curvature_loss(decoder, z, t, radius=cfg.curv_radius, relative=cfg.curv_relative,
-                          points=cfg.curv_points, n_points=cfg.curv_n_points,
-                          average_denominator=cfg.curv_average_denominator)
 
 
 @dataclass

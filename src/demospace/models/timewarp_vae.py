@@ -23,12 +23,12 @@ import torch
 
 from demospace.config import require
 from demospace.models.base import LatentModel, grid
+from demospace.models.curvature_options import CurvatureOptions, curvature_term
 from demospace.models.jacobian_options import JacobianOptions
 from demospace.nn.conv import ConvEncoder
 from demospace.nn.factorized import FactorizedDecoder
 from demospace.nn.timewarp import TemporalEncoder, warp
 from demospace.regularizers import (
-    curvature_loss,
     gaussian_reconstruction,
     jacobian_penalty,
     kl_divergence,
@@ -37,8 +37,10 @@ from demospace.regularizers import (
 
 
 @dataclass
-class TimewarpVAEConfig(JacobianOptions):
-    """Defaults: Table A.1, section 3.4 and A.10.1."""
+class TimewarpVAEConfig(JacobianOptions, CurvatureOptions):
+    """Defaults: Table A.1, section 3.4 and A.10.1. The optional curvature penalty (`gamma`,
+    `curv_*`, off by default) is on f(s, z) as a function of z at fixed canonical times s
+    (sections 2.4.2 and 3.7)."""
 
     beta: float = 0.01
     sigma2: float = 0.01
@@ -65,14 +67,6 @@ class TimewarpVAEConfig(JacobianOptions):
     recon_timesteps: int | None = None
     #: evaluate g(s) at this many knots and interpolate (see FactorizedDecoder); null = exact
     g_grid: int | None = None
-    #: gamma, weight of a CurvVAE penalty on f(s, z) as a function of z at fixed canonical
-    #: times s (sections 2.4.2 and 3.7; 0 = off); its settings as in the pose CurvVAE
-    gamma: float = 0.0
-    curv_radius: float = 0.01
-    curv_relative: bool = False
-    curv_points: Literal["embeddings", "gaussian"] = "embeddings"
-    curv_n_points: int = 512
-    curv_average_denominator: bool = False
 
     def check(self) -> None:
         super().check()
@@ -84,9 +78,6 @@ class TimewarpVAEConfig(JacobianOptions):
         require(self.recon_timesteps is None or self.recon_timesteps >= 1, "recon_timesteps",
                 "must be >= 1 or null.")
         require(self.g_grid is None or self.g_grid >= 2, "g_grid", "must be >= 2 or null.")
-        require(self.gamma >= 0, "gamma", f"must be >= 0, got {self.gamma}.")
-        require(self.curv_radius > 0, "curv_radius", f"must be > 0, got {self.curv_radius}.")
-        require(self.curv_n_points >= 1, "curv_n_points", f"must be >= 1, got {self.curv_n_points}.")
 
 
 class TimewarpVAE(LatentModel):
@@ -167,9 +158,7 @@ class TimewarpVAE(LatentModel):
         gamma = self.weight("gamma", weights)
         if c.gamma <= 0 and gamma <= 0:
             return terms
-        curv = curvature_loss(lambda zz, ss: self.decoder(ss.reshape(-1, 1), zz), z, torch.rand(z.shape[0]),
-                              radius=c.curv_radius, relative=c.curv_relative, points=c.curv_points,
-                              n_points=c.curv_n_points, average_denominator=c.curv_average_denominator)
+        curv = curvature_term(c, lambda zz, ss: self.decoder(ss.reshape(-1, 1), zz), z, torch.rand(z.shape[0]))
         return {**terms, "loss": terms["loss"] + gamma * curv, "curv": curv}
 
     # --- timing -----------------------------------------------------------------------

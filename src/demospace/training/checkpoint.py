@@ -12,9 +12,6 @@ A model folder holds
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -24,6 +21,9 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from demospace.errors import CheckpointError
+from demospace.io_atomic import atomic_path, find_intact, replace_folder
+from demospace.io_atomic import atomic_write_bytes as atomic_write_bytes  # re-exported: callers use ckpt.atomic_*
+from demospace.io_atomic import atomic_write_json as atomic_write_json
 
 FORMAT = "demospace-model"
 FORMAT_VERSION = 1
@@ -34,48 +34,11 @@ CHECKPOINT = "checkpoint"
 AUX_PREFIX = "aux."
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write via a temporary file in the same folder and `os.replace`, so a crash
-    leaves either the old file or the new one, never half of one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_json(path: Path, obj: Any) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, default=_json_default) + "\n").encode())
-
-
-def _json_default(o: Any) -> Any:
-    if hasattr(o, "tolist"):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
-
-
 def save_tensors(path: Path, tensors: Mapping[str, torch.Tensor], meta: Mapping[str, str] | None = None) -> None:
     """safetensors file written atomically (contiguous CPU copies)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, tmp,
+    with atomic_path(path) as tmp:
+        save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp),
                   metadata=dict(meta or {}))
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def load_tensors(path: Path) -> dict[str, torch.Tensor]:
@@ -156,41 +119,26 @@ def save_checkpoint(folder: Path, model: torch.nn.Module, opt: torch.optim.Optim
     temporary folder, then swapped in by renames. `aux_opt` (a model's auxiliary optimiser,
     e.g. FactorVAE's discriminator) is stored beside the main one under the prefix "aux."."""
     folder = Path(folder)
-    tmp = folder / f".{CHECKPOINT}.tmp"
-    old = folder / f".{CHECKPOINT}.old"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    save_tensors(tmp / WEIGHTS, model.state_dict())
-    extra: dict[str, Any] = {}
-    tensors = {"rng.torch": torch.get_rng_state()}
-    if opt is not None:
-        opt_t, extra = optimizer_to_tensors(opt)
-        tensors.update(opt_t)
-    aux_extra: dict[str, Any] = {}
-    if aux_opt is not None:
-        aux_t, aux_rest = optimizer_to_tensors(aux_opt)
-        tensors.update({f"{AUX_PREFIX}{k}": v for k, v in aux_t.items()})
-        aux_extra = {"aux_optimizer": aux_rest}
-    save_tensors(tmp / "optimizer.safetensors", tensors)
-    atomic_write_json(tmp / "state.json", {**state, "optimizer": extra, **aux_extra})
-    current = folder / CHECKPOINT
-    if not current.exists() and old.exists():
-        os.replace(old, current)  # a crash mid-swap left the only intact copy in .old: promote it first
-    shutil.rmtree(old, ignore_errors=True)
-    if current.exists():
-        os.replace(current, old)
-    os.replace(tmp, current)
-    shutil.rmtree(old, ignore_errors=True)
+    with replace_folder(folder / CHECKPOINT) as tmp:  # a crash mid-swap leaves the old one in .checkpoint.old
+        save_tensors(tmp / WEIGHTS, model.state_dict())
+        extra: dict[str, Any] = {}
+        tensors = {"rng.torch": torch.get_rng_state()}
+        if opt is not None:
+            opt_t, extra = optimizer_to_tensors(opt)
+            tensors.update(opt_t)
+        aux_extra: dict[str, Any] = {}
+        if aux_opt is not None:
+            aux_t, aux_rest = optimizer_to_tensors(aux_opt)
+            tensors.update({f"{AUX_PREFIX}{k}": v for k, v in aux_t.items()})
+            aux_extra = {"aux_optimizer": aux_rest}
+        save_tensors(tmp / "optimizer.safetensors", tensors)
+        atomic_write_json(tmp / "state.json", {**state, "optimizer": extra, **aux_extra})
     save_tensors(folder / WEIGHTS, model.state_dict())
 
 
 def find_checkpoint(folder: Path) -> Path | None:
     """The intact checkpoint folder, also after a crash in the middle of a swap."""
-    for name in (CHECKPOINT, f".{CHECKPOINT}.old"):
-        p = Path(folder) / name
-        if (p / "state.json").is_file():
-            return p
-    return None
+    return find_intact(Path(folder) / CHECKPOINT, "state.json")
 
 
 def load_checkpoint(ckpt: Path, model: torch.nn.Module, opt: torch.optim.Optimizer | None,

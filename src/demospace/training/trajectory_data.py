@@ -9,6 +9,7 @@ from typing import Any
 import torch
 
 from demospace.data import Normalizer, Trajectories, load
+from demospace.data.training_demos import training_split
 from demospace.errors import ConfigError
 from demospace.models.base import LatentModel
 from demospace.training import checkpoint as ckpt
@@ -36,9 +37,7 @@ def make_normalizer(cfg: DataConfig, train: Trajectories) -> Normalizer:
 
 def split_data(cfg: DataConfig, data: Trajectories) -> tuple[Trajectories, Trajectories | None]:
     """(training, validation or None) by `data.val_fraction` and `data.split_seed`."""
-    if cfg.val_fraction == 0:
-        return data, None
-    return data.split(cfg.val_fraction, cfg.split_seed)
+    return training_split(data, cfg.val_fraction, cfg.split_seed)
 
 
 def to_tensor(traj: Trajectories, normalizer: Normalizer) -> torch.Tensor:

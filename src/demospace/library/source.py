@@ -1,0 +1,107 @@
+"""What the explorer, `demospace sample` and ONNX export open: a model folder or a library entry.
+
+`open_source` resolves a model folder, an entry folder or an entry name to a
+`ModelSource`: the model folder plus the latent box that applies to it (the
+validated box and limits of a validated entry, else the default candidate box);
+`check_latent` refuses latents outside a validated box.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from demospace.library.box import LatentBox, check_latent_values, default_box
+from demospace.library.errors import LibraryError, SafetyError
+from demospace.library.registry import ENTRY_JSON, Library, LibraryEntry
+from demospace.library.safety import SafetyLimits, trajectory_failures
+from demospace.training import checkpoint as ckpt
+
+if TYPE_CHECKING:
+    from demospace.trained import TrainedModel
+
+
+@dataclass
+class ModelSource:
+    """A model folder, or a library entry, with the latent box that applies to it."""
+
+    model_folder: Path
+    entry: LibraryEntry | None
+    box: LatentBox
+    box_note: str
+    limits: SafetyLimits | None
+
+    @property
+    def validated(self) -> bool:
+        return self.entry is not None and self.entry.validated
+
+    @property
+    def model_id(self) -> str:
+        return f"library:{self.entry.name}" if self.entry is not None else str(self.model_folder)
+
+
+def open_source(source: str | Path | ModelSource, library: str | Path | Library | None = None,
+                sigma: float = 3.0) -> ModelSource:
+    """Resolve a model folder, an entry folder, or an entry name (in `library`)."""
+    if isinstance(source, ModelSource):
+        return source
+    lib = library if isinstance(library, Library) else Library(library)
+    p = Path(source)
+    entry: LibraryEntry | None = None
+    if (p / ENTRY_JSON).is_file():
+        entry = LibraryEntry.read(p)
+    elif (p / ckpt.CONFIG).is_file():
+        try:
+            dim = int(ckpt.read_config(p)["model"]["latent_dim"])
+        except (KeyError, TypeError, ValueError):
+            raise LibraryError(f"{p / ckpt.CONFIG}: no model.latent_dim; re-create the folder with "
+                               "`demospace train`.") from None
+        box, note = default_box(p, dim, sigma)
+        return ModelSource(p, None, box, f"not validated; {note}", None)
+    elif lib.has(str(source)):
+        entry = lib.get(str(source))
+    else:
+        names = lib.names()
+        raise LibraryError(f"{source}: neither a model folder (with {ckpt.CONFIG}) nor an entry of the library "
+                           f"{lib.root} ({'entries: ' + ', '.join(names) if names else 'empty'}). Train a "
+                           "model with `demospace train`, or pass --library.")
+    if entry.validated:
+        rep = entry.report() or {}
+        return ModelSource(entry.model_folder, entry, entry.box(), "validated box (section 5.4 checks)",
+                           SafetyLimits.from_dict(rep["limits"], f"{entry.report_path}: limits"))
+    box, note = default_box(entry.model_folder, entry.latent_dim, sigma)
+    return ModelSource(entry.model_folder, entry, box, f"not validated; {note}", None)
+
+
+def check_latent(source: str | Path | ModelSource, z: Any, library: str | Path | Library | None = None,
+                 trained: TrainedModel | None = None, check_trajectory: bool = True) -> None:
+    """Refuse latents outside a validated box (and, with `check_trajectory`, latents whose
+    decoded trajectory breaks the entry's limits) with a `SafetyError` saying why.
+
+    Plain model folders and unvalidated entries have no validated box: only the
+    shape and finiteness of z are checked. z is (d,) or (N, d)."""
+    src = open_source(source, library)
+    zs = check_latent_values(z, src.box.dim, "latent")
+    if not src.validated:
+        return
+    name = src.entry.name if src.entry else str(src.model_folder)
+    for row in zs:
+        bad = src.box.violations(row)
+        if bad:
+            raise SafetyError(f"latent {np.round(row, 6).tolist()} is outside the validated box of {name!r} "
+                              f"({'; '.join(bad)}). Choose a latent with {src.box.describe()} "
+                              f"(`demospace library show {name}`).")
+    if check_trajectory and src.limits is not None:
+        from demospace.trained import load_model
+
+        model = trained if trained is not None else load_model(src.model_folder)
+        roles = list(getattr(model.normalizer, "roles_", []))
+        traj = model.decode(zs)
+        for row, tr in zip(zs, traj, strict=True):
+            why = trajectory_failures(tr, model.channels, roles, src.limits)
+            if why:
+                raise SafetyError(f"latent {np.round(row, 6).tolist()} of {name!r}: the trajectory "
+                                  f"{'; '.join(why)}. Choose another latent inside the validated box.")
