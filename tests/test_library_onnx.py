@@ -54,15 +54,14 @@ def _compare(folder: Path, path: Path, box_lo: np.ndarray, box_hi: np.ndarray) -
 
 @pytest.mark.parametrize(("family", "model"), [("timewarp_vae", SMALL_TW),
                                                ("timewarp_vae", {**SMALL_TW, "g_grid": 64}),
-                                               ("beta_vae", SMALL_BV)])
+                                               ("beta_vae", SMALL_BV),
+                                               ("curv_vae", {"enc_hidden": [32], "dec_hidden": [32]})])
 def test_onnx_matches_pytorch_2d(root: Path, family: str, model: dict) -> None:
     name = f"{family}_{model.get('g_grid', 'exact')}"
     folder = _train(root, name, root / "wavy.npz", family, 2, **model)
     path = export_onnx(folder, root / f"{name}.onnx")
     trained = load_model(folder)
-    from demospace.library import default_box
-
-    box = default_box(folder, 2)[0]
+    box = trained.default_box()[0]
     assert _compare(folder, path, box.lo, box.hi) <= 1e-5
     meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
     assert json.loads(meta["demospace.latent_box"]) == box.to_dict()
