@@ -61,7 +61,7 @@ from threedots_local import JL1  # noqa: E402  (the JL1-VAE estimator that bench
 
 #: JL1-VAE as the JL1-VAE benchmark trains it; beta and gamma anneal (A.13)
 JL1_MODEL: dict[str, Any] = {"objective": "beta", "beta": 4.0, **JL1}
-JL1_ANNEALED = ("beta", "gamma")
+JL1_ANNEALED = ("beta", "jacobian_gamma")
 
 #: name -> (image-VAE config values, names of the weights annealed over the first third)
 METHODS: dict[str, tuple[dict[str, Any], tuple[str, ...]]] = {

@@ -31,13 +31,13 @@ RHOS = (0.1, 0.2, 0.3, 0.6, 1.0)
 DEFAULT_STEPS = 1_500
 DEFAULT_N_IMAGES = 100_000
 #: the trained JL1-VAE uses the cheapest estimator that met the 2x target (see the cost table)
-JL1 = {"gamma": 0.1, "jacobian": "sampled", "jacobian_columns": 1, "jacobian_detach": False}
-MODELS = {"beta-VAE": {"gamma": 0.0}, "JL1-VAE": JL1}
+JL1 = {"jacobian_gamma": 0.1, "jacobian": "sampled", "jacobian_columns": 1, "jacobian_detach": False}
+MODELS = {"beta-VAE": {"jacobian_gamma": 0.0}, "JL1-VAE": JL1}
 #: the same JL1-VAE with the penalty measured at z.detach() (the reference's gradient), for --detached-seeds
 JL1_DETACHED = {**JL1, "jacobian_detach": True}
 #: estimators timed: name -> ImageVAE options (gamma 0.1, beta 4 unless said)
 ESTIMATORS = {
-    "beta-VAE (no penalty)": {"gamma": 0.0},
+    "beta-VAE (no penalty)": {"jacobian_gamma": 0.0},
     "JL1 fd, all 10 columns, penalty at z.detach() (the reference, A.12)": {"jacobian": "fd"},
     "JL1 fd, all 10 columns, shared decoder call": {"jacobian": "fd", "jacobian_detach": False},
     "JL1 jvp, all 10 columns, at z.detach()": {"jacobian": "jvp"},
@@ -56,7 +56,7 @@ def run_config(options: dict, seed: int, steps: int, n_images: int, out: Path) -
                      "val_fraction": 0.01},
             "model": {"family": "image_vae", "latent_dim": 10, "beta": 4.0, **options},
             "train": {"steps": steps, "batch_size": 64, "lr": 1e-4, "seed": seed, "sampling": "independent",
-                      "anneal": {"beta": steps // 3, **({"gamma": steps // 3} if options.get("gamma") else {})},
+                      "anneal": {"beta": steps // 3, **({"jacobian_gamma": steps // 3} if options.get("jacobian_gamma") else {})},
                       "checkpoint_every": 500, "log_every": 10, "progress": False, "tensorboard": False,
                       "threads": 1},
             "out": str(out)}
@@ -117,7 +117,7 @@ def measure_costs(repeats: int) -> dict[str, float]:
     steps = {}
     for name, opts in ESTIMATORS.items():
         torch.manual_seed(0)
-        model = build_model("image_vae", {"latent_dim": 10, "beta": 4.0, "gamma": 0.1, **opts})
+        model = build_model("image_vae", {"latent_dim": 10, "beta": 4.0, "jacobian_gamma": 0.1, **opts})
         opt = torch.optim.Adam(model.parameters(), lr=1e-4)
 
         def step(model=model, opt=opt) -> None:

@@ -2,7 +2,7 @@
 # gamma = 0.01, 10 latents, Table A.3 architecture, 100,000 batches of 128 from 100,000 crops,
 # reshuffled every epoch, Adam 1e-3, beta and gamma annealed from 0 over the first 50,000 batches.
 # The crops come from the photographs bundled with scikit-image (pip install demospace[images]),
-# whitened as Olshausen & Field's scenes were. beta-VAE: --set model.gamma=0.
+# whitened as Olshausen & Field's scenes were. beta-VAE: --set model.jacobian_gamma=0.
 # Then: demospace image-bases --model JL1-VAE=runs/patches_jl1vae --out bases.png
 # Not yet run to its full 100,000 batches here: a 6,000-batch run (anneal 3,000) ended with a
 # collapsed posterior (KL 0 nats; beta-VAE 1.9 nats), with the penalty's gradient shared and also at
@@ -17,7 +17,7 @@ model:
   image_size: 16
   latent_dim: 10
   beta: 0.01
-  gamma: 0.01
+  jacobian_gamma: 0.01
   jacobian: sampled
   jacobian_columns: 1
   jacobian_detach: true
@@ -26,7 +26,7 @@ train:
   batch_size: 128
   lr: 1.0e-3
   sampling: epoch
-  anneal: {beta: 50000, gamma: 50000}
+  anneal: {beta: 50000, jacobian_gamma: 50000}
   checkpoint_every: 2000
   log_every: 50
   eval_every: 5000

@@ -8,7 +8,7 @@
 # gradient reach the encoder, and on three-dots that collapsed the posterior in every run we made
 # (KL 0 nats after 4,000 batches; docs/BENCHMARKS.md, "Fig. 4.6 on three-dots"), so it is not the
 # default. A shorter run: --steps 3000 --set train.anneal.beta=1000
-# --set train.anneal.gamma=1000 --set data.options.n_images=100000.
+# --set train.anneal.jacobian_gamma=1000 --set data.options.n_images=100000.
 data:
   source: images:three_dots
   options: {n_images: 500000, seed: 0}
@@ -17,7 +17,7 @@ model:
   family: image_vae
   latent_dim: 10
   beta: 4.0
-  gamma: 0.1
+  jacobian_gamma: 0.1
   jacobian: sampled
   jacobian_columns: 1
   jacobian_detach: true
@@ -26,7 +26,7 @@ train:
   batch_size: 64
   lr: 1.0e-4
   sampling: independent
-  anneal: {beta: 100000, gamma: 100000}
+  anneal: {beta: 100000, jacobian_gamma: 100000}
   checkpoint_every: 2000
   log_every: 50
   eval_every: 5000

@@ -437,8 +437,10 @@ def test_unknown_objective_names_the_key() -> None:
                                             ("dip_lambda_d", -5.0), ("tc_beta", float("inf")),
                                             ("dataset_size", 0), ("discriminator_lr", 0.0)])
 def test_bad_hyperparameter_names_the_key(key: str, value: float) -> None:
+    from demospace.models.image_vae import ImageVAEConfig
+
     with pytest.raises(ConfigError, match=rf"model\.{key}"):
-        from_mapping(Cfg, {key: value}, "model")
+        from_mapping(ImageVAEConfig, {key: value}, "model")
 
 
 def test_factor_without_discriminator_is_a_clear_error() -> None:

@@ -51,25 +51,26 @@ def test_config_errors_name_the_key() -> None:
 
 def test_loss_terms_and_annealed_gamma() -> None:
     torch.manual_seed(0)
-    m = build_model("image_vae", {"image_size": 16, "gamma": 0.5, "jacobian": "sampled", "jacobian_columns": 2})
+    m = build_model("image_vae", {"image_size": 16, "jacobian_gamma": 0.5, "jacobian": "sampled",
+                                  "jacobian_columns": 2})
     x = torch.rand(4, 1, 16, 16)
     t = m.loss({"x": x})
     assert set(t) == {"loss", "recon", "kl", "jacobian"}
     assert torch.allclose(t["loss"], t["recon"] + 4.0 * t["kl"] + 0.5 * t["jacobian"])
-    off = m.loss({"x": x}, {"gamma": 0.0, "beta": 1.0})
+    off = m.loss({"x": x}, {"jacobian_gamma": 0.0, "beta": 1.0})
     assert "jacobian" not in off and torch.allclose(off["loss"], off["recon"] + off["kl"])
 
 
 def test_short_training_lowers_the_loss_and_round_trips(tmp_path) -> None:
-    folder = train_image_vae({"latent_dim": 4, "gamma": 0.01, "jacobian": "sampled", "jacobian_detach": False},
+    folder = train_image_vae({"latent_dim": 4, "jacobian_gamma": 0.01, "jacobian": "sampled", "jacobian_detach": False},
                              {"steps": 40, "batch_size": 16, "lr": 1e-3, "sampling": "independent",
-                              "anneal": {"gamma": 20}, "checkpoint_every": 20, **QUIET},
+                              "anneal": {"jacobian_gamma": 20}, "checkpoint_every": 20, **QUIET},
                              {"source": "images:three_dots", "options": {"n_images": 400}, "val_fraction": 0.1},
                              tmp_path / "m")
     log = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
     first, last = sum(r["recon"] for r in log[:5]) / 5, sum(r["recon"] for r in log[-5:]) / 5
     assert last < 0.8 * first
-    assert log[-1]["w_gamma"] == pytest.approx(0.01) and "jacobian" in log[-1]
+    assert log[-1]["w_jacobian_gamma"] == pytest.approx(0.01) and "jacobian" in log[-1]
     metrics = json.loads((folder / "metrics.json").read_text())
     assert metrics["kind"] == "image" and set(metrics["splits"]) == {"train", "val"}
     assert metrics["splits"]["val"]["n"] == 40
@@ -187,6 +188,7 @@ def test_objective_contract_with_the_disentangle_module(tmp_path, monkeypatch) -
         return {"loss": logits.logsumexp(1).mean() - logits[:, 0].mean(), "acc": (logits.argmax(1) == 0).float().mean()}
 
     fake.discriminator_loss = discriminator_loss
+    fake.discriminator_adam_kwargs = lambda cfg: {"lr": cfg.discriminator_lr, "betas": (0.5, 0.9)}
     monkeypatch.setitem(sys.modules, "demospace.models.disentangle", fake)
     m = build_model("image_vae", {"image_size": 16, "objective": "dip_i"})
     t = m.loss({"x": torch.rand(4, 1, 16, 16)}, {"beta": 1.0})
@@ -209,3 +211,19 @@ def _has_skimage() -> bool:
     except ImportError:
         return False
     return True
+
+
+def test_folders_written_before_the_jacobian_rename_still_load(tmp_path) -> None:
+    """Image models used to call the Jacobian weight `gamma` and its epsilon `fd_eps`."""
+    folder = train_image_vae({"latent_dim": 3, "jacobian_gamma": 0.05, "jacobian_eps": 0.002},
+                             {"steps": 2, "batch_size": 8, **QUIET},
+                             {"source": "images:three_dots", "options": {"n_images": 32}}, tmp_path / "m")
+    new = load_image_model(folder)
+    cfg = json.loads((folder / "config.json").read_text())
+    model_cfg = cfg["model"]
+    model_cfg["gamma"], model_cfg["fd_eps"] = model_cfg.pop("jacobian_gamma"), model_cfg.pop("jacobian_eps")
+    (folder / "config.json").write_text(json.dumps(cfg))
+    old = load_image_model(folder)
+    assert old.config.jacobian_gamma == 0.05 and old.config.jacobian_eps == 0.002
+    z = torch.randn(4, 3)
+    assert torch.equal(old.decode(z), new.decode(z))

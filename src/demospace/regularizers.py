@@ -177,10 +177,20 @@ def jacobian_fd(g: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, dire
     `z` (B, k), `directions` (B, m, k); one batched call of `g` on the B (m + 1) points;
     differentiable with respect to g's parameters (and to z). Returns (B, m, *out)."""
     b, m, _ = directions.shape
-    points = torch.cat([z.unsqueeze(1), z.unsqueeze(1) + eps * directions], dim=1).reshape(b * (m + 1), -1)
-    out = g(points)
-    out = out.reshape(b, m + 1, *out.shape[1:])
-    return (out[:, 1:] - out[:, :1]) / eps
+    out = g(fd_points(z, directions, eps))
+    return fd_columns(out.reshape(b, m + 1, *out.shape[1:]), eps)
+
+
+def fd_points(z: torch.Tensor, directions: torch.Tensor, eps: float) -> torch.Tensor:
+    """The B (m + 1) points of one batched forward-difference call: each z, then z + eps v for its
+    m directions, as (B (m + 1), k)."""
+    b, m, k = directions.shape
+    return torch.cat([z.unsqueeze(1), z.unsqueeze(1) + eps * directions], dim=1).reshape(b * (m + 1), k)
+
+
+def fd_columns(values: torch.Tensor, eps: float) -> torch.Tensor:
+    """Columns (B, m, *out) from the outputs (B, m + 1, *out) at `fd_points`."""
+    return (values[:, 1:] - values[:, :1]) / eps
 
 
 def jacobian_jvp(g: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor,
@@ -269,13 +279,10 @@ def _jacobian(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, 
             cols, out = vmap(column, in_dims=1, out_dims=(1, None))(directions)
         return out, scale * _norm(cols, norm)
     m = directions.shape[1]
-    points = torch.cat([at.unsqueeze(1), at.unsqueeze(1) + eps * directions], dim=1).reshape(b * (m + 1), dim)
     if detach and want_output:
         out = decoder(z)
-    raw = decoder(points)  # z (or z.detach()) is the first of the m + 1 points: one batched call
+    raw = decoder(fd_points(at, directions, eps))  # z (or z.detach()) is the first of the m + 1 points
     raw = raw.reshape(b, m + 1, *raw.shape[1:])
     if not detach:
         out = raw[:, 0]
-    g = mean(raw)
-    cols = (g[:, 1:] - g[:, :1]) / eps
-    return out, scale * _norm(cols, norm)
+    return out, scale * _norm(fd_columns(mean(raw), eps), norm)

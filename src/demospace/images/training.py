@@ -21,7 +21,7 @@ def train_image_vae(model: Mapping[str, Any], train: Mapping[str, Any], data: Ma
                     resume: bool = False) -> Path:
     """Train from the three config sections as mappings, e.g.
 
-        train_image_vae({"family": "image_vae", "gamma": 0.1}, {"steps": 1000, "sampling": "independent"},
+        train_image_vae({"family": "image_vae", "jacobian_gamma": 0.1}, {"steps": 1000, "sampling": "independent"},
                         {"source": "images:three_dots", "options": {"n_images": 100000}}, Path("runs/jl1"))
 
     `model.family` defaults to image_vae; returns the model folder."""

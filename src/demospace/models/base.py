@@ -42,6 +42,8 @@ class LatentModel(nn.Module, ABC):
     trainable: ClassVar[bool] = True
     #: names of loss weights the trainer may anneal (e.g. "beta")
     annealable: ClassVar[tuple[str, ...]] = ()
+    #: config keys renamed since a release: old name -> new name, applied when reading a model folder
+    legacy_keys: ClassVar[dict[str, str]] = {}
     #: what the model encodes and decodes: "trajectory" (B, T, D) or "image" (B, C, H, W)
     data_kind: ClassVar[str] = "trajectory"
     #: `decode(z, t)` evaluates the decoder itself at any normalised time t (False: it decodes

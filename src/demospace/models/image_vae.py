@@ -3,9 +3,10 @@
 
 Loss per batch (minimised): Bernoulli reconstruction (binary cross-entropy summed over
 pixels, mean over the batch) + beta KL (objective "beta"), or + the objective's own
-regulariser (`regularizer_terms(...)["reg"]`), plus gamma ||J_g(z)||_1 at the sampled z when
-gamma > 0 (J_g of the mean image sigmoid(decoder(z)); L2: sum of squares). beta, gamma and
-capacity can be annealed linearly from 0 by the trainer (`train.anneal`, A.13).
+regulariser (`regularizer_terms(...)["reg"]`), plus jacobian_gamma ||J_g(z)||_1 at the sampled z
+when jacobian_gamma > 0 (J_g of the mean image sigmoid(decoder(z)); L2: sum of squares). beta,
+jacobian_gamma and capacity can be annealed linearly from 0 by the trainer (`train.anneal`, A.13).
+Folders written before the rename (`gamma`, `fd_eps`) still load (`legacy_keys`).
 """
 
 from __future__ import annotations
@@ -19,35 +20,26 @@ import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
 from demospace.config import require
-from demospace.models.base import LatentModel, ModelConfig
+from demospace.models.base import LatentModel
+from demospace.models.disentangle import check_config
+from demospace.models.jacobian_options import JacobianOptions
 from demospace.nn.image import ImageDecoder, ImageEncoder
-from demospace.regularizers import JACOBIAN_FD_EPS, decode_with_jacobian, kl_divergence
-
-OBJECTIVES = ("beta", "annealed", "factor", "dip_i", "dip_ii", "tcvae")
+from demospace.regularizers import decode_with_jacobian, kl_divergence
 
 
 @dataclass
-class ImageVAEConfig(ModelConfig):
-    """Defaults: the three-dots experiment (A.13) with the JL1 penalty off (gamma = 0)."""
+class ImageVAEConfig(JacobianOptions):
+    """Defaults: the three-dots experiment (A.13) with the JL1 penalty off (jacobian_gamma = 0;
+    0.1 for JL1-VAE on three-dots, A.13). The penalty's options are `JacobianOptions`: "fd" all
+    columns by forward differences (A.12, eps 0.001 as the reference), "jvp" by forward-mode AD,
+    "sampled" `jacobian_columns` random columns; `jacobian_detach` (default) measures it at
+    z.detach() as the reference implementation (it trains the decoder only)."""
 
     latent_dim: int = 10
     #: 64 -> Table A.2 (three-dots, MPI3D-Multi), 16 -> Table A.3 (natural-image patches)
     image_size: int = 64
     image_channels: int = 1
     beta: float = 4.0
-    #: weight of the Jacobian penalty (0.1 for JL1-VAE on three-dots, A.13)
-    gamma: float = 0.0
-    #: "fd": all columns by forward differences (A.12); "jvp": all columns by forward-mode AD;
-    #: "sampled": `jacobian_columns` random columns per sample, an unbiased estimate
-    jacobian: Literal["fd", "jvp", "sampled"] = "fd"
-    jacobian_norm: Literal["l1", "l2"] = "l1"
-    #: k of the "sampled" estimator (default 1)
-    jacobian_columns: int | None = None
-    #: measure the penalty at z.detach() (the reference implementation: it trains the decoder
-    #: only); false: differentiate eq. 4.2 literally and share the reconstruction's decoder call
-    jacobian_detach: bool = True
-    #: epsilon of the finite differences (A.12; the reference implementation's 0.001)
-    fd_eps: float = JACOBIAN_FD_EPS
     objective: Literal["beta", "annealed", "factor", "dip_i", "dip_ii", "tcvae"] = "beta"
     #: AnnealedVAE (Burgess et al.): target capacity C (nats) and its weight
     capacity: float = 25.0
@@ -69,18 +61,8 @@ class ImageVAEConfig(ModelConfig):
         require(self.image_size in (16, 64), "image_size", f"must be 64 (Table A.2) or 16 (Table A.3), got "
                 f"{self.image_size}.")
         require(self.image_channels >= 1, "image_channels", f"must be >= 1, got {self.image_channels}.")
-        for name in ("beta", "gamma", "capacity", "capacity_gamma", "factor_gamma", "dip_lambda_od",
-                     "dip_lambda_d", "tc_beta"):
-            value = getattr(self, name)
-            require(value is None or value >= 0, name, f"must be >= 0, got {value}.")
-        require(self.fd_eps > 0, "fd_eps", f"must be > 0, got {self.fd_eps}.")
-        require(self.discriminator_lr > 0, "discriminator_lr", f"must be > 0, got {self.discriminator_lr}.")
-        require(self.dataset_size >= 1, "dataset_size", f"must be >= 1, got {self.dataset_size}.")
-        k = self.jacobian_columns
-        require(k is None or 1 <= k <= self.latent_dim, "jacobian_columns",
-                f"must be in 1..latent_dim ({self.latent_dim}) or null, got {k}.")
-        require(k is None or self.jacobian == "sampled", "jacobian_columns",
-                "only applies to jacobian: sampled; remove it or set jacobian: sampled.")
+        require(self.beta >= 0, "beta", f"must be >= 0, got {self.beta}.")
+        check_config(self)
 
 
 class ImageVAE(LatentModel):
@@ -89,7 +71,8 @@ class ImageVAE(LatentModel):
     family = "image_vae"
     config_class = ImageVAEConfig
     data_kind = "image"
-    annealable = ("beta", "gamma", "capacity")
+    annealable = ("beta", "jacobian_gamma", "capacity")
+    legacy_keys = {"gamma": "jacobian_gamma", "fd_eps": "jacobian_eps"}
 
     def __init__(self, config: ImageVAEConfig) -> None:
         super().__init__(config)
@@ -122,7 +105,7 @@ class ImageVAE(LatentModel):
     def jacobian_penalty(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(decoder logits at z, per-sample ||J_g(z)|| (B,)) with the configured estimator."""
         c = self.config
-        return decode_with_jacobian(self.decoder, z, method=c.jacobian, norm=c.jacobian_norm, eps=c.fd_eps,
+        return decode_with_jacobian(self.decoder, z, method=c.jacobian, norm=c.jacobian_norm, eps=c.jacobian_eps,
                                     columns=c.jacobian_columns, detach=c.jacobian_detach, mean=torch.sigmoid)
 
     def loss(self, batch: Mapping[str, torch.Tensor],
@@ -130,7 +113,7 @@ class ImageVAE(LatentModel):
         x = batch["x"]
         mu, logvar = self.encode(x)
         z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
-        gamma = self.weight("gamma", weights)
+        gamma = self.weight("jacobian_gamma", weights)
         jac = None
         if gamma > 0:
             logits, per_sample = self.jacobian_penalty(z)
@@ -156,10 +139,12 @@ class ImageVAE(LatentModel):
     # --- FactorVAE's discriminator: a second optimiser in the trainer ------------------------
     def auxiliary_optimizer(self) -> tuple[list[nn.Parameter], dict[str, Any]] | None:
         """(discriminator parameters, Adam kwargs) for objective "factor", else None.
-        Adam betas (0.5, 0.9) as in FactorVAE (Kim & Mnih 2018)."""
+        Adam betas (0.5, 0.9) as in FactorVAE (Kim & Mnih 2018), `disentangle.discriminator_adam_kwargs`."""
         if self.discriminator is None:
             return None
-        return list(self.discriminator.parameters()), {"lr": self.config.discriminator_lr, "betas": (0.5, 0.9)}
+        from demospace.models.disentangle import discriminator_adam_kwargs
+
+        return list(self.discriminator.parameters()), discriminator_adam_kwargs(self.config)
 
     def auxiliary_loss(self, batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """The discriminator's loss on codes of `batch` (encoded without gradient), with "loss"."""
