@@ -18,14 +18,9 @@ from demospace.trained import load_model
 from demospace.training import checkpoint as ckpt
 from demospace.training.trainer import TrainConfig, Trainer
 
-FAMILIES = {"pose_vae": "demospace.models.pose_vae:PoseVAE",
-            "curv_vae": "demospace.models.curv_trajectory:CurvTrajectoryVAE"}
 
-
-@pytest.fixture
-def registered(monkeypatch: pytest.MonkeyPatch) -> None:
-    for name, path in FAMILIES.items():
-        monkeypatch.setitem(models.REGISTRY, name, path)
+def test_both_families_are_registered() -> None:
+    assert models.model_class("pose_vae") is PoseVAE and models.model_class("curv_vae") is CurvTrajectoryVAE
 
 
 def small(cls: type, **kw: object) -> PoseVAE | CurvTrajectoryVAE:
@@ -127,7 +122,7 @@ def test_short_training_lowers_the_loss_and_weights_round_trip(cls: type, tmp_pa
         assert torch.equal(fresh.encode(x)[0], m.encode(x)[0])
 
 
-def test_curv_vae_trains_from_a_run_config_and_reloads(registered: None, tmp_path: Path, wavy_npz: Path) -> None:
+def test_curv_vae_trains_from_a_run_config_and_reloads(tmp_path: Path, wavy_npz: Path) -> None:
     folder = api_train({"data": {"source": str(wavy_npz), "n_steps": 50, "val_fraction": 0.25},
                         "model": {"family": "curv_vae", "latent_dim": 2, "enc_hidden": [64], "dec_hidden": [64]},
                         "train": {"steps": 20, "batch_size": 256, "lr": 1e-3, "progress": False,
@@ -144,7 +139,7 @@ def test_curv_vae_trains_from_a_run_config_and_reloads(registered: None, tmp_pat
     assert {"train", "val"} <= set(metrics["splits"]) and len(metrics["latent"]["mean"]) == 2
 
 
-def test_pose_vae_trains_on_pose_trajectories_and_scores_per_pose(registered: None, tmp_path: Path) -> None:
+def test_pose_vae_trains_on_pose_trajectories_and_scores_per_pose(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     poses = rng.normal(size=(120, 3))
     np.savez(tmp_path / "poses.npz", train=pose_trajectories(poses).values)

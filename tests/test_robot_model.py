@@ -13,9 +13,9 @@ from kinova_gen3.dynamics.gravity import gravity  # noqa: E402
 from kinova_gen3.dynamics.mass_matrix import mass_matrix  # noqa: E402
 from kinova_gen3.kinematics.jacobian import jacobian  # noqa: E402
 
+from demospace.data.channels import quat_to_mat  # noqa: E402
 from demospace.errors import DemospaceError  # noqa: E402
 from demospace.robot.errors import RobotError  # noqa: E402
-from demospace.robot.kinematics import mat_to_quat, quat_to_mat, rotvec_error  # noqa: E402
 from demospace.robot.model import GEN3_XML, RobotModel, Tool  # noqa: E402
 
 # pykinovagen3 puts its end effector 0.0615 m below joint 7; Kinova's URDF (our flange) 0.061525 m
@@ -115,22 +115,6 @@ def test_bad_models_are_robot_errors(tmp_path) -> None:
     with pytest.raises(RobotError, match="torque_limits must be 2 positive"):
         RobotModel.from_file(tmp_path / "a.urdf", ee="l2", velocity_limits=[1, 1], torque_limits=[1, -1])
     assert issubclass(RobotError, DemospaceError)
-
-
-def test_rotation_helpers_round_trip() -> None:
-    rng = np.random.default_rng(1)
-    q = rng.normal(size=(50, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q[q[:, 0] < 0] *= -1
-    np.testing.assert_allclose(mat_to_quat(quat_to_mat(q)), q, atol=1e-12)
-    r = quat_to_mat(q)
-    for a, b in zip(r[:-1], r[1:], strict=True):
-        v = rotvec_error(b, a)  # the rotation vector takes a to b
-        ang = np.linalg.norm(v)
-        k = v / ang
-        kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-        rot = np.eye(3) + np.sin(ang) * kx + (1 - np.cos(ang)) * kx @ kx
-        np.testing.assert_allclose(rot @ a, b, atol=1e-9)
 
 
 def test_lazy_package_and_missing_dependency_message() -> None:

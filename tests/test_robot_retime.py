@@ -17,9 +17,15 @@ import toppra.constraint as tc  # noqa: E402
 from demospace.robot.errors import RobotError  # noqa: E402
 from demospace.robot.model import RobotModel, Tool  # noqa: E402
 from demospace.robot.retime import (  # noqa: E402
+    Check,
+    Constraint,
+    FineGrid,
+    Grid,
     JointPath,
     JointSpeedLimit,
     JointTorqueLimit,
+    Terms,
+    Vars,
     WarpBudget,
     gen3_limits,
     retime,
@@ -173,3 +179,48 @@ def test_user_errors(robot: RobotModel) -> None:
                       JointTorqueLimit(heavy, tuple(heavy.torque_limits))])
     with pytest.raises(RobotError, match="increase strictly"):
         JointPath(np.array([0, 0.5, 0.4, 1.0]), np.zeros((4, 7)))
+
+
+class _JointAccelLimit(Constraint):
+    """|d2q_j/dt2| = |q_j' u + q_j'' x| <= limit at segment starts and ends: a limit added as one class."""
+
+    name = "accel"
+
+    def __init__(self, limit: float) -> None:
+        self.limit = limit
+
+    def terms(self, grid: Grid) -> Terms:
+        qs, qss = grid.path(grid.s, 1), grid.path(grid.s, 2)
+        lim = np.full(qs.shape[1], self.limit * grid.scale)
+        nq = qs.shape[1]
+
+        def build(v: Vars) -> tuple[list, list]:
+            a, b = v.ca.SX.sym("a", v.n - 1, 2 * nq), v.ca.SX.sym("b", v.n - 1, 2 * nq)
+            u = v.ca.repmat(v.u, 1, 2 * nq)
+            x = v.ca.horzcat(v.ca.repmat(v.x[:-1], 1, nq), v.ca.repmat(v.x[1:], 1, nq))
+            return [v.ca.reshape(a, -1, 1), v.ca.reshape(b, -1, 1)], [v.ca.reshape(a * u + b * x, -1, 1)]
+
+        a = np.hstack([qs[:-1], qs[1:]]).reshape(-1, order="F")
+        b = np.hstack([qss[:-1], qss[1:]]).reshape(-1, order="F")
+        bound = np.tile(lim, 2).repeat(len(grid.s) - 1)
+        peak = float(np.max(np.abs(qss) / lim))  # uniform scaling: u = 0, x = 1 / T^2
+        return Terms(uniform_rate=1.0 / peak if peak > 0 else math.inf, key=(nq,), build=build,
+                     params=[a, b], lbg=[-bound], ubg=[bound])
+
+    def check(self, fine: FineGrid) -> Check:
+        acc = fine.path(fine.s, 1) * fine.u[:, None] + fine.path(fine.s, 2) * fine.x[:, None]
+        ratio = np.abs(acc) / self.limit
+        i, j = np.unravel_index(np.argmax(ratio), ratio.shape)
+        return Check({"accel_margin": float(1.0 - ratio[i, j])}, 1.0 / float(ratio.max()))
+
+
+def test_a_new_limit_is_one_constraint_class(robot: RobotModel) -> None:
+    path = _smooth_path(7)
+    speed = [JointSpeedLimit(tuple(robot.velocity_limits)), WarpBudget(0.05)]
+    free = retime(path, speed, grid=40)
+    limited = retime(path, [*speed, _JointAccelLimit(2.0)], grid=40)
+    assert limited.check["accel_margin"] >= -1e-9 and limited.check["speed_margin"] >= -1e-9
+    assert limited.duration > free.duration and "accel_margin" not in free.check
+    assert limited.warp_cost() <= 0.05 * (1 + 1e-6)
+    with pytest.raises(RobotError, match="unknown retiming constraint"):
+        retime(path, [*speed, object()])  # type: ignore[list-item]

@@ -191,7 +191,7 @@ class ExplorerHandler(BaseHTTPRequestHandler):
     def do_POST(self) -> None:  # noqa: N802
         path = self._path()
         if path not in ("/api/decode", "/api/export"):
-            raise RequestError(404 if not path.startswith("/api/") else 404, f"no such endpoint {path[:80]!r}.")
+            raise RequestError(404, f"no such endpoint {path[:80]!r}.")
         payload = self._body()
         ex = self.server.explorer
         z = ex.parse_z(payload)

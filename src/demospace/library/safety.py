@@ -5,7 +5,7 @@ acceleration along the path when the trajectory is executed uniformly in time
 over ``duration`` seconds, and an optional orientation cone (the tool axis,
 rotated by the trajectory's quaternion, must stay within ``cone_angle`` degrees
 of ``cone_axis``). Quaternions are normalised before use; their scalar part is
-found by name (see `quaternion_order`), so wxyz and xyzw layouts both work.
+found by name (`demospace.data.channels.quaternion_order`), so wxyz and xyzw layouts both work.
 """
 
 from __future__ import annotations
@@ -20,11 +20,11 @@ from typing import Any
 import numpy as np
 import yaml
 
+from demospace.data.channels import POSITION, QUATERNION, quat_rotate, quaternion_order, role_indices
 from demospace.library.errors import LimitsError
 
 #: names of the limits, in report order
 LIMITS = ("workspace", "speed", "acceleration", "orientation")
-POSITION, QUATERNION = "position", "quaternion"
 
 
 def _vec3(value: Any, name: str) -> tuple[float, float, float]:
@@ -159,54 +159,16 @@ class SafetyLimits:
         return json.dumps(self.to_dict())
 
 
-def rotate(q: np.ndarray, v: Sequence[float]) -> np.ndarray:
-    """Rotate vector v by unit quaternions q (..., 4) in (w, x, y, z) order."""
-    w, u = q[..., :1], q[..., 1:]
-    v = np.broadcast_to(np.asarray(v, dtype=float), u.shape)
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def quaternion_order(channels: Sequence[str], roles: Sequence[str]) -> list[int] | None:
-    """Channel indices (w, x, y, z) of the first quaternion group, or None.
-
-    The scalar part is the channel whose name ends in ``w`` (``rw``, ``qw``, ``quat_w``), so
-    scalar-first and scalar-last (ROS / scipy) layouts both work; x, y, z follow their names
-    when they say it, else their order. Groups that name no ``w`` (``quat[0..3]``) are read
-    scalar-first."""
-    idx = [j for j, r in enumerate(roles) if r == QUATERNION][:4]
-    if len(idx) < 4:
-        return None
-    names = [str(channels[j]).lower().rstrip("]").split("_")[-1].split(".")[-1].split("[")[-1] for j in idx]
-    suffix = [n[-1:] for n in names]
-    if "w" not in suffix:
-        return idx
-    w = idx[suffix.index("w")]
-    rest = [j for j, sfx in zip(idx, suffix, strict=True) if sfx != "w"]
-    if sorted(suffix[k] for k in range(4) if suffix[k] != "w") == ["x", "y", "z"]:
-        rest = sorted(rest, key=lambda j: suffix[idx.index(j)])
-    return [w, *rest]
-
-
-def unit_quaternions(traj: np.ndarray, channels: Sequence[str], roles: Sequence[str]) -> np.ndarray | None:
-    """The first quaternion group of (N, T, D) trajectories as unit (w, x, y, z), or None."""
-    order = quaternion_order(channels, roles)
-    if order is None:
-        return None
-    q = traj[..., order]
-    return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
-
-
 def path_speed(traj: np.ndarray, roles: Sequence[str], duration: float) -> np.ndarray:
     """Speed (N, T-1) of the position channels when (N, T, D) is played over `duration` s."""
-    pos = traj[..., [j for j, r in enumerate(roles) if r == POSITION]]
+    pos = traj[..., role_indices(roles, POSITION)]
     dt = duration / (traj.shape[-2] - 1)
     return np.linalg.norm(np.diff(pos, axis=-2), axis=-1) / dt
 
 
 def path_accel(traj: np.ndarray, roles: Sequence[str], duration: float) -> np.ndarray:
     """Acceleration magnitude (N, T-2) of the position channels (second differences)."""
-    pos = traj[..., [j for j, r in enumerate(roles) if r == POSITION]]
+    pos = traj[..., role_indices(roles, POSITION)]
     dt = duration / (traj.shape[-2] - 1)
     return np.linalg.norm(np.diff(pos, n=2, axis=-2), axis=-1) / dt ** 2
 
@@ -233,9 +195,9 @@ def evaluate_limits(traj: np.ndarray, channels: Sequence[str], roles: Sequence[s
     if limits.max_accel is not None and limits.duration is not None:
         out["acceleration"] = path_accel(traj, roles, limits.duration).max(axis=-1) / limits.max_accel
     if limits.cone_axis is not None and limits.cone_angle is not None:
-        q = unit_quaternions(traj, chans, roles)
-        assert q is not None  # check_channels guarantees a quaternion group
-        axis = rotate(q, limits.tool_axis)
+        order = quaternion_order(chans, roles)
+        assert order is not None  # check_channels guarantees a quaternion group
+        axis = quat_rotate(traj[..., order], limits.tool_axis)
         cos = np.clip(axis @ np.asarray(limits.cone_axis), -1.0, 1.0)
         out["orientation"] = np.degrees(np.arccos(cos)).max(axis=-1) / limits.cone_angle
     return out

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from demospace.errors import DemospaceError
 
 
@@ -10,7 +12,7 @@ class RobotError(DemospaceError, ValueError):
     infeasible limits, malformed plan file, missing optional dependency ...)."""
 
 
-def require(module: str) -> object:
+def require(module: str) -> Any:
     """Import an optional dependency of the robot tools, or raise a RobotError saying how to install it."""
     from importlib import import_module
 

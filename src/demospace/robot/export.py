@@ -1,7 +1,10 @@
 """Export a plan for replay on hardware: JSON in the field layout of a ROS
 `trajectory_msgs/JointTrajectory` (joint_names; points with positions, velocities,
 accelerations, time_from_start {sec, nanosec}), and a flat CSV of the same samples, both with
-the planned end-effector (tool) pose in the base frame.
+the planned end-effector (tool) pose in the base frame (channels `POSE_CHANNELS`).
+
+The exporters read only what `Exportable` names (a `Plan` has it), so this module does not
+depend on `demospace.robot.plan`.
 """
 
 from __future__ import annotations
@@ -10,16 +13,26 @@ import csv
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from demospace.data.channels import POSE_CHANNELS
 from demospace.robot.errors import RobotError
 
 if TYPE_CHECKING:
-    from demospace.robot.plan import Plan
+    from demospace.robot.model import RobotModel
+    from demospace.robot.retime import Retimed
 
-EE_FIELDS = ("x", "y", "z", "rw", "rx", "ry", "rz")
+
+class Exportable(Protocol):
+    """What the exporters read of a plan: the robot (joint names, FK) and the timing."""
+
+    @property
+    def robot(self) -> RobotModel: ...
+
+    @property
+    def timing(self) -> Retimed: ...
 
 
 def _check_rate(rate: float) -> None:
@@ -27,24 +40,31 @@ def _check_rate(rate: float) -> None:
         raise RobotError(f"export rate must be a positive number of samples per second; got {rate}.")
 
 
+def _samples(plan: Exportable, rate: float) -> dict[str, np.ndarray]:
+    """The timing sampled every 1/rate s (T included) plus the planned tool poses `ee` (N, 7)."""
+    _check_rate(rate)
+    smp = plan.timing.sample_rate(rate)
+    smp["ee"] = plan.robot.tool_poses(smp["q"])
+    return smp
+
+
 def _stamp(t: float) -> dict[str, int]:
     ns = int(round(t * 1e9))
     return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
 
 
-def joint_trajectory(plan: Plan, rate: float = 100.0) -> dict[str, Any]:
+def joint_trajectory(plan: Exportable, rate: float = 100.0) -> dict[str, Any]:
     """The plan sampled at `rate` Hz as a JointTrajectory-shaped dict (+ `end_effector` poses)."""
-    _check_rate(rate)
-    smp = plan.sample_rate(rate)
+    smp = _samples(plan, rate)
     points = [{"positions": smp["q"][i].tolist(), "velocities": smp["qd"][i].tolist(),
                "accelerations": smp["qdd"][i].tolist(), "effort": [],
                "time_from_start": _stamp(float(smp["t"][i]))} for i in range(len(smp["t"]))]
     return {"header": {"frame_id": "base_link", "stamp": {"sec": 0, "nanosec": 0}},
             "joint_names": plan.robot.joint_names, "points": points,
-            "end_effector": {"frame_id": "base_link", "fields": list(EE_FIELDS), "poses": smp["ee"].tolist()}}
+            "end_effector": {"frame_id": "base_link", "fields": list(POSE_CHANNELS), "poses": smp["ee"].tolist()}}
 
 
-def write_json(plan: Plan, path: str | Path, rate: float = 100.0) -> Path:
+def write_json(plan: Exportable, path: str | Path, rate: float = 100.0) -> Path:
     """Write only the JointTrajectory JSON (the plan file itself also contains it)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -52,17 +72,16 @@ def write_json(plan: Plan, path: str | Path, rate: float = 100.0) -> Path:
     return path
 
 
-def write_csv(plan: Plan, path: str | Path, rate: float = 100.0) -> Path:
+def write_csv(plan: Exportable, path: str | Path, rate: float = 100.0) -> Path:
     """CSV: time_s, <joint>_pos..., <joint>_vel..., ee_x ... ee_rz; one row per sample."""
-    _check_rate(rate)
-    smp = plan.sample_rate(rate)
+    smp = _samples(plan, rate)
     names = plan.robot.joint_names
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["time_s", *[f"{n}_pos" for n in names], *[f"{n}_vel" for n in names],
-                    *[f"ee_{f}" for f in EE_FIELDS]])
+                    *[f"ee_{f}" for f in POSE_CHANNELS]])
         for i in range(len(smp["t"])):
             w.writerow([f"{smp['t'][i]:.6f}", *(f"{v:.9g}" for v in smp["q"][i]), *(f"{v:.9g}" for v in smp["qd"][i]),
                         *(f"{v:.9g}" for v in smp["ee"][i])])

@@ -11,13 +11,13 @@ among the kept ones the one with the largest minimum manipulability wins. The da
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from demospace.data.channels import POSE_CHANNELS, quat_to_mat, rotvec_error
 from demospace.robot.errors import RobotError
-from demospace.robot.kinematics import manipulability, quat_to_mat, rotvec_error
 from demospace.robot.model import RobotModel, check_quaternions
 
 
@@ -55,7 +55,6 @@ class IKResult:
     manipulability: np.ndarray
     tries: int = 0
     accepted: int = 0
-    notes: list[str] = field(default_factory=list)
 
     @property
     def max_position_error(self) -> float:
@@ -69,6 +68,11 @@ class IKResult:
         return {"max_position_error_mm": 1e3 * self.max_position_error,
                 "max_orientation_error_deg": float(np.degrees(self.orientation_error.max())),
                 "min_manipulability": self.min_manipulability, "tries": self.tries, "accepted": self.accepted}
+
+
+def manipulability(jac: np.ndarray) -> float:
+    """Yoshikawa's manipulability sqrt(det(J J^T)) of a (6, n) Jacobian (0 at a singularity)."""
+    return float(np.sqrt(max(np.linalg.det(jac @ jac.T), 0.0)))
 
 
 def _solve_pose(robot: RobotModel, q: np.ndarray, p_t: np.ndarray, r_t: np.ndarray, iters: int,
@@ -132,7 +136,7 @@ def _acceptable(robot: RobotModel, res: IKResult, opt: IKOptions) -> str | None:
 
 def solve_path(robot: RobotModel, poses: Any, q0: Any | None = None,
                options: IKOptions | None = None) -> IKResult:
-    """Joint path for a pose trajectory (T, 7) in the base frame (x, y, z, rw, rx, ry, rz).
+    """Joint path for a pose trajectory (T, 7) in the base frame (`POSE_CHANNELS`).
 
     With `q0`, track from it (a RobotError if the result is unusable); without, search start
     configurations by rejection sampling (seeded by `options.seed`).
@@ -140,7 +144,7 @@ def solve_path(robot: RobotModel, poses: Any, q0: Any | None = None,
     opt = options or IKOptions()
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 7 or len(poses) < 2:
-        raise RobotError(f"target path must be (T, 7) with T >= 2 (x, y, z, rw, rx, ry, rz); got {poses.shape}.")
+        raise RobotError(f"target path must be (T, 7) with T >= 2 ({', '.join(POSE_CHANNELS)}); got {poses.shape}.")
     if q0 is not None:
         res = track(robot, poses, q0, opt)
         why = _acceptable(robot, res, opt)

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from demospace.data.channels import mat_to_quat, quat_normalize, quat_to_mat
 from demospace.robot.errors import RobotError, require
-from demospace.robot.kinematics import mat_to_quat, quat_normalize, quat_to_mat
 
 GEN3_XML = Path(__file__).with_name("gen3.xml")
 GEN3_VELOCITY_LIMITS = (1.39, 1.39, 1.39, 1.39, 1.22, 1.22, 1.22)  # rad/s, A.11.2
@@ -46,7 +46,9 @@ class Tool:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Tool:
         try:
-            return cls(**{k: tuple(float(x) for x in v) if isinstance(v, list) else float(v) for k, v in d.items()})
+            kw: dict[str, Any] = {k: tuple(float(x) for x in v) if isinstance(v, list) else float(v)
+                                  for k, v in d.items()}
+            return cls(**kw)
         except TypeError as exc:
             raise RobotError(f"tool: {exc}; expected keys pos, quat, mass, com, inertia.") from None
 
@@ -201,6 +203,10 @@ class RobotModel:
         """Tool pose (7,): x, y, z, rw, rx, ry, rz."""
         p, r = self.fk(q)
         return np.concatenate([p, mat_to_quat(r)])
+
+    def tool_poses(self, q: Any) -> np.ndarray:
+        """Tool poses (N, 7) of joint configurations q (N, nq)."""
+        return np.stack([self.fk_pose(qi) for qi in np.asarray(q, dtype=np.float64)])
 
     def jacobian(self, q: Any) -> np.ndarray:
         """Geometric Jacobian (6, nq) of the tool site: rows 0-2 linear, 3-5 angular, base frame."""

@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from demospace.data.channels import POSE_CHANNELS, mat_to_quat, quat_to_mat, rot_z
 from demospace.robot.errors import RobotError
-from demospace.robot.kinematics import mat_to_quat, quat_to_mat, rot_z
 from demospace.robot.model import check_quaternions
 
 #: Where `Placement.centered` puts the centre of a path's bounding box: 0.75 m in front of the
@@ -58,7 +58,7 @@ class Placement:
         """Poses (T, 7) or (B, T, 7) x, y, z, rw, rx, ry, rz in the demonstration frame -> base frame."""
         poses = np.asarray(poses, dtype=np.float64)
         if poses.shape[-1] != 7 or poses.ndim not in (2, 3):
-            raise RobotError(f"poses must be (T, 7) or (B, T, 7) with channels x, y, z, rw, rx, ry, rz; "
+            raise RobotError(f"poses must be (T, 7) or (B, T, 7) with channels {', '.join(POSE_CHANNELS)}; "
                              f"got shape {poses.shape}.")
         if not np.all(np.isfinite(poses)):
             raise RobotError("poses contain NaN or inf.")
@@ -84,6 +84,8 @@ class Placement:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Placement:
         try:
-            return cls(tuple(float(v) for v in d["quat"]), tuple(float(v) for v in d["translation"]))
+            w, x, y, z = (float(v) for v in d["quat"])
+            tx, ty, tz = (float(v) for v in d["translation"])
+            return cls((w, x, y, z), (tx, ty, tz))
         except (KeyError, TypeError, ValueError) as exc:
             raise RobotError(f"placement must have quat (4 numbers) and translation (3 numbers): {exc}.") from None

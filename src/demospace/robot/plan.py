@@ -18,7 +18,9 @@ from typing import Any
 
 import numpy as np
 
+from demospace.data.channels import POSE_CHANNELS
 from demospace.robot.errors import RobotError
+from demospace.robot.export import joint_trajectory
 from demospace.robot.ik import IKOptions, IKResult, solve_path
 from demospace.robot.model import RobotModel
 from demospace.robot.placement import Placement, smooth_poses
@@ -26,7 +28,6 @@ from demospace.robot.retime import Boundary, JointPath, Retimed, gen3_limits, re
 
 PLAN_FORMAT = "demospace-robot-plan"
 PLAN_VERSION = 1
-POSE_CHANNELS = ("x", "y", "z", "rw", "rx", "ry", "rz")
 
 
 @dataclass
@@ -50,12 +51,8 @@ class Plan:
     def sample(self, times: Any) -> dict[str, np.ndarray]:
         """t, s, q, qd, qdd at the given times plus the planned tool poses `ee` (N, 7)."""
         out = self.timing.sample(times)
-        out["ee"] = np.stack([self.robot.fk_pose(q) for q in out["q"]])
+        out["ee"] = self.robot.tool_poses(out["q"])
         return out
-
-    def sample_rate(self, rate: float) -> dict[str, np.ndarray]:
-        n = max(2, int(math.ceil(self.duration * rate)) + 1)
-        return self.sample(np.minimum(np.arange(n) / rate, self.duration))
 
     def target_at(self, s: Any) -> np.ndarray:
         """Target tool positions (N, 3) at path positions s (linear between recorded poses)."""
@@ -76,8 +73,6 @@ class Plan:
 
     # --- files -------------------------------------------------------------------------
     def to_dict(self, rate: float = 100.0) -> dict[str, Any]:
-        from demospace.robot.export import joint_trajectory
-
         return {"format": PLAN_FORMAT, "version": PLAN_VERSION, "source": self.source,
                 "robot": self.robot.to_dict(), "placement": self.placement.to_dict(),
                 "target": {"channels": list(POSE_CHANNELS), "s": self.s_target.tolist(),

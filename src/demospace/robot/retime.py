@@ -22,6 +22,11 @@ limits are also imposed at segment midpoints (the collocation points of A.11.2),
 to break it. A rest end (ds/dt = 0) would make the integrand infinite at that grid point;
 there the end segment's exact integral under its constant acceleration is used instead.
 
+Each limit is a `Constraint` (toppra's shape): on the solver grid it produces its own
+`Terms` (its bound on uniform scaling, bounds on ds/dt, rows of the NLP written in the
+shared CasADi symbols `Vars`) and on the fine grid its own `Check`. Adding a limit is adding
+one subclass; the solver below knows none of them by name.
+
 Special cases: C_warp = 0 is uniform time scaling, solved in closed form; C_warp = inf drops
 the budget (the classic time-optimal problem, which TOPP-RA solves on the same grid without
 the midpoints: the tests and benchmarks/retime_ratio.py use `toppra` as the oracle).
@@ -37,8 +42,10 @@ from __future__ import annotations
 
 import math
 import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -56,8 +63,7 @@ class JointPath:
     segments=None interpolates the waypoints. segments=K fits a least-squares cubic spline
     with K uniform pieces instead: the path then has no detail finer than 1/K, so a retiming
     grid of a few points per piece sees everything the dynamics will (sensor noise in raw
-    recordings otherwise shows up as joint accelerations between grid points). The fit's
-    deviation from the waypoints is reported by `max_deviation`.
+    recordings otherwise shows up as joint accelerations between grid points).
     """
 
     def __init__(self, s: Any, q: Any, segments: int | None = None) -> None:
@@ -79,49 +85,12 @@ class JointPath:
         self._d = [spline, spline.derivative(1), spline.derivative(2)]
 
     @property
-    def max_deviation(self) -> np.ndarray:
-        """Largest |q(s_i) - q_i| per joint over the waypoints (0 when interpolating)."""
-        return np.abs(self(self.s) - self.q).max(0)
-
-    @property
     def dof(self) -> int:
+        """Number of joints."""
         return int(self.q.shape[1])
 
     def __call__(self, s: Any, order: int = 0) -> np.ndarray:
         return self._d[order](np.clip(s, 0.0, 1.0))
-
-
-# --- limits (small composable objects, toppra-style) -----------------------------------------
-@dataclass(frozen=True)
-class JointSpeedLimit:
-    """|dq_j/dt| <= limits_j (rad/s)."""
-
-    limits: tuple[float, ...]
-
-
-@dataclass(frozen=True)
-class JointTorqueLimit:
-    """|tau_j| <= limits_j (Nm), tau from the robot's rigid-body dynamics."""
-
-    robot: RobotModel
-    limits: tuple[float, ...]
-
-
-@dataclass(frozen=True)
-class WarpBudget:
-    """(1/T) int (T phi' - 1) log(T phi') dt <= c_warp; 0 = uniform scaling, inf = no budget."""
-
-    c_warp: float
-
-    def __post_init__(self) -> None:
-        if not (self.c_warp >= 0):  # also catches NaN
-            raise RobotError(f"c_warp must be >= 0 (0: uniform scaling only, inf: no budget); got {self.c_warp}.")
-
-
-def gen3_limits(robot: RobotModel, c_warp: float = 0.05) -> list[Any]:
-    """The robot's own speed and torque limits plus a warp budget (A.11.2 uses C_warp = 0.05)."""
-    return [JointSpeedLimit(tuple(robot.velocity_limits)), JointTorqueLimit(robot, tuple(robot.torque_limits)),
-            WarpBudget(c_warp)]
 
 
 # --- dynamics along the path ---------------------------------------------------------------
@@ -230,21 +199,6 @@ def _warp_grid(sd: np.ndarray, s: np.ndarray, rest: bool) -> float:
     return float(seg.sum() / total_t)
 
 
-def _collect(constraints: list[Any]) -> tuple[np.ndarray | None, JointTorqueLimit | None, float]:
-    vel, torque, c_warp = None, None, math.inf
-    for c in constraints:
-        if isinstance(c, JointSpeedLimit):
-            lim = np.asarray(c.limits, dtype=np.float64)
-            vel = lim if vel is None else np.minimum(vel, lim)
-        elif isinstance(c, JointTorqueLimit):
-            torque = c
-        elif isinstance(c, WarpBudget):
-            c_warp = min(c_warp, float(c.c_warp))
-        else:
-            raise RobotError(f"unknown retiming constraint {c!r}; use JointSpeedLimit, JointTorqueLimit, WarpBudget.")
-    return vel, torque, c_warp
-
-
 def _r_interval(a_term: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
     """The interval of r >= 0 with lo <= a_term r + c <= hi for all entries (r scales the
     motion-dependent part, e.g. r = 1 / T^2 for uniform scaling); r_hi < r_lo when empty."""
@@ -266,64 +220,250 @@ def _static_check(c: np.ndarray, lo: np.ndarray, hi: np.ndarray, s: np.ndarray) 
                          "(placement) or lighten the tool.")
 
 
-# --- the solvers ------------------------------------------------------------------------------
-def _uniform(s: np.ndarray, qs: np.ndarray, vel: np.ndarray | None, abc: tuple[np.ndarray, ...] | None,
-             lo: np.ndarray | None, hi: np.ndarray | None) -> float:
-    """Closed-form shortest duration of uniform scaling s = t / T (C_warp = 0)."""
-    r_max = math.inf  # r = 1 / T^2
-    if vel is not None:
-        need = np.max(np.abs(qs) / vel)
-        if need > 0:
-            r_max = min(r_max, 1.0 / need ** 2)
-    if abc is not None:
-        _a, b, c = abc
+
+# --- what constraints are written in ----------------------------------------------------------
+@dataclass(frozen=True)
+class Grid:
+    """Where one retiming's terms are evaluated: the path, the solver grid s (uniform in [0, 1]),
+    the factor (1 - safety) the limits are scaled by, whether limits also hold at segment
+    midpoints, and whether ds/dt is 0 at both ends (boundary "rest")."""
+
+    path: JointPath
+    s: np.ndarray
+    scale: float = 1.0
+    midpoints: bool = True
+    rest: bool = False
+
+    @property
+    def mid(self) -> np.ndarray:
+        """The segment midpoints (len(s) - 1,)."""
+        return (self.s[:-1] + self.s[1:]) / 2.0
+
+
+@dataclass(frozen=True)
+class Vars:
+    """The CasADi symbols of the retiming NLP on n grid points: ds/dt `y` (n,), x = y^2, the path
+    acceleration `u` and the duration `dt` of each segment (n - 1,), the total time `total`."""
+
+    ca: Any
+    n: int
+    y: Any
+    x: Any
+    u: Any
+    dt: Any
+    total: Any
+
+
+@dataclass
+class Terms:
+    """One constraint's part of the problem on one grid.
+
+    uniform_rate: the largest r = 1 / T^2 a uniform timing s = t / T may have (inf: no bound);
+    y_max: upper bounds on ds/dt at the grid points; c_warp: the warp budget it sets (inf: none,
+    0: uniform scaling only). NLP rows lbg <= g <= ubg: `build(vars)` returns (parameter
+    symbols, row expressions); the solver is built once per grid size and `key`s, so `build`
+    may depend only on `key`, and `params` are the parameters' values on this grid.
+    """
+
+    uniform_rate: float = math.inf
+    y_max: np.ndarray | None = None
+    c_warp: float = math.inf
+    key: tuple[Any, ...] = ()
+    build: Callable[[Vars], tuple[list[Any], list[Any]]] | None = None
+    params: list[np.ndarray] = field(default_factory=list)
+    lbg: list[np.ndarray] = field(default_factory=list)
+    ubg: list[np.ndarray] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class FineGrid:
+    """A timing on the fine check grid: path positions s, (ds/dt)^2 x and d2s/dt2 u there."""
+
+    path: JointPath
+    s: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+
+
+@dataclass
+class Check:
+    """One constraint's verdict on the fine grid: `fields` for `Retimed.check` (among them
+    `<name>_margin`, 1 - worst |value| / limit, < 0 where exceeded) and `r_max`, the largest
+    r = 1 / K^2 for which slowing the timing uniformly by K meets the limit."""
+
+    fields: dict[str, Any]
+    r_max: float
+
+
+def _worst(name: str, ratio: np.ndarray, s: np.ndarray, r_max: float, **extra: Any) -> Check:
+    """The Check of per-joint ratios |value| / limit (len(s), nq)."""
+    i, j = np.unravel_index(np.argmax(ratio), ratio.shape)
+    return Check({f"{name}_margin": float(1.0 - ratio[i, j]), f"{name}_worst_joint": int(j + 1),
+                  f"{name}_worst_s": float(s[i]), **extra}, r_max)
+
+
+# --- the constraints ----------------------------------------------------------------------------
+class Constraint(ABC):
+    """A retiming limit: its own terms for the solver and its own check on the fine grid."""
+
+    #: prefix of its fields in `Retimed.check`
+    name: ClassVar[str] = ""
+    #: whether it limits the motion (a retiming needs at least one that does)
+    bounds_motion: ClassVar[bool] = True
+
+    @abstractmethod
+    def terms(self, grid: Grid) -> Terms:
+        """Its part of the problem on the solver grid (a RobotError if no timing can meet it)."""
+
+    def check(self, fine: FineGrid) -> Check | None:
+        """Its margin on the fine grid; None: nothing to check."""
+        return None
+
+
+@dataclass(frozen=True)
+class JointSpeedLimit(Constraint):
+    """|dq_j/dt| <= limits_j (rad/s): ds/dt <= v_j / |q_j'(s)| at grid points, and for
+    (ds/dt)^2 at segment midpoints."""
+
+    limits: tuple[float, ...]
+    name: ClassVar[str] = "speed"
+
+    def terms(self, grid: Grid) -> Terms:
+        vel = np.asarray(self.limits, dtype=np.float64) * grid.scale
+        qs = np.abs(grid.path(grid.s, 1))
+        need = float(np.max(qs / vel))
+        with np.errstate(divide="ignore"):
+            out = Terms(uniform_rate=1.0 / need ** 2 if need > 0 else math.inf, y_max=np.min(vel / qs, axis=1))
+            if grid.midpoints:
+                x_mid_max = np.min((vel / np.abs(grid.path(grid.mid, 1))) ** 2, axis=1)
+                out.key, out.build = ("midpoints",), _midpoint_x
+                out.lbg, out.ubg = [np.zeros(len(x_mid_max))], [x_mid_max]
+        return out
+
+    def check(self, fine: FineGrid) -> Check:
+        ratio = np.abs(fine.path(fine.s, 1)) * np.sqrt(fine.x)[:, None] / np.asarray(self.limits, dtype=np.float64)
+        peak = float(ratio.max())
+        return _worst(self.name, ratio, fine.s, 1.0 / peak ** 2 if peak > 0 else math.inf)
+
+
+def _midpoint_x(v: Vars) -> tuple[list[Any], list[Any]]:
+    """(ds/dt)^2 at segment midpoints, the mean of its ends."""
+    return [], [(v.x[:-1] + v.x[1:]) / 2.0]
+
+
+@dataclass(frozen=True)
+class JointTorqueLimit(Constraint):
+    """|tau_j| <= limits_j (Nm), tau = a u + b x + c from the robot's rigid-body dynamics
+    (`torque_coefficients`), on each segment at its start, end and (with midpoints) middle."""
+
+    robot: RobotModel
+    limits: tuple[float, ...]
+    name: ClassVar[str] = "torque"
+
+    def terms(self, grid: Grid) -> Terms:
+        lim = np.asarray(self.limits, dtype=np.float64)
+        a, b, c = torque_coefficients(self.robot, grid.path, grid.s)
+        _static_check(c, -lim, lim, grid.s)
+        lo, hi = -lim * grid.scale, lim * grid.scale
         r_lo, r_hi = _r_interval(b, c, lo, hi)
         if r_hi < r_lo:
             raise RobotError("retiming: no uniform time scaling of this path meets the torque limits.")
-        r_max = min(r_max, r_hi)
-    if not math.isfinite(r_max) or r_max <= 0:
-        raise RobotError("retiming: the path does not move (or no limit binds): nothing to time.")
-    return 1.0 / math.sqrt(r_max)
+        where: list[tuple[np.ndarray, ...]] = [(a[:-1], b[:-1], c[:-1]), (a[1:], b[1:], c[1:])]  # starts, ends
+        if grid.midpoints:
+            where.append(torque_coefficients(self.robot, grid.path, grid.mid))  # middles
+        nq, k = a.shape[1], len(where)
+
+        def build(v: Vars) -> tuple[list[Any], list[Any]]:
+            ca, params, rows = v.ca, [], []
+            for xs in (v.x[:-1], v.x[1:], (v.x[:-1] + v.x[1:]) / 2.0)[:k]:
+                sa, sb = ca.SX.sym("a", v.n - 1, nq), ca.SX.sym("b", v.n - 1, nq)
+                params += [ca.reshape(sa, -1, 1), ca.reshape(sb, -1, 1)]
+                rows.append(ca.reshape(sa * ca.repmat(v.u, 1, nq) + sb * ca.repmat(xs, 1, nq), -1, 1))
+            return params, rows
+
+        return Terms(uniform_rate=r_hi, key=(nq, k), build=build,
+                     params=[m.reshape(-1, order="F") for ai, bi, _ in where for m in (ai, bi)],
+                     lbg=[(lo[None, :] - ci).reshape(-1, order="F") for _, _, ci in where],
+                     ubg=[(hi[None, :] - ci).reshape(-1, order="F") for _, _, ci in where])
+
+    def check(self, fine: FineGrid) -> Check:
+        a, b, c = torque_coefficients(self.robot, fine.path, fine.s)
+        lim = np.asarray(self.limits, dtype=np.float64)
+        moving = a * fine.u[:, None] + b * fine.x[:, None]
+        tau = moving + c
+        _, r_hi = _r_interval(moving, c, -lim, lim)
+        return _worst(self.name, np.abs(tau) / lim, fine.s, r_hi, peak_torque=[float(v) for v in np.abs(tau).max(0)])
 
 
+@dataclass(frozen=True)
+class WarpBudget(Constraint):
+    """(1/T) int (T phi' - 1) log(T phi') dt <= c_warp at grid points; 0 = uniform scaling, inf = no budget."""
+
+    c_warp: float
+    name: ClassVar[str] = "warp"
+    bounds_motion: ClassVar[bool] = False
+
+    def __post_init__(self) -> None:
+        if not (self.c_warp >= 0):  # also catches NaN
+            raise RobotError(f"c_warp must be >= 0 (0: uniform scaling only, inf: no budget); got {self.c_warp}.")
+
+    def terms(self, grid: Grid) -> Terms:
+        if self.c_warp == 0 and grid.rest:
+            raise RobotError("c_warp = 0 allows only uniform time scaling, which cannot stop at the ends: use "
+                             "boundary='free', or c_warp > 0 with boundary='rest'.")
+        if self.c_warp == 0 or not math.isfinite(self.c_warp):
+            return Terms(c_warp=self.c_warp)  # solved in closed form / no row
+        rest = grid.rest
+
+        def build(v: Vars) -> tuple[list[Any], list[Any]]:
+            ca = v.ca
+            c_warp = ca.SX.sym("c_warp")
+            w = v.total * v.y
+            f = (w - 1.0) * ca.log(w)
+            seg = v.dt * (f[:-1] + f[1:]) / 2.0
+            if rest:  # exact integral over an end segment whose ds/dt starts (or ends) at 0
+                def ramp(r: Any) -> Any:
+                    return (r / 2.0 - 1.0) * ca.log(r) - r / 4.0 + 1.0
+                seg = ca.vertcat(v.dt[0] * ramp(w[1]), seg[1:-1], v.dt[-1] * ramp(w[-2]))
+            return [c_warp], [ca.sum1(seg) - c_warp * v.total]  # (1/T) sum(...) <= C_warp, times T > 0
+
+        return Terms(c_warp=self.c_warp, key=(rest,), build=build, params=[np.array([self.c_warp])],
+                     lbg=[np.array([-np.inf])], ubg=[np.zeros(1)])
+
+
+def gen3_limits(robot: RobotModel, c_warp: float = 0.05) -> list[Constraint]:
+    """The robot's own speed and torque limits plus a warp budget (A.11.2 uses C_warp = 0.05)."""
+    return [JointSpeedLimit(tuple(robot.velocity_limits)), JointTorqueLimit(robot, tuple(robot.torque_limits)),
+            WarpBudget(c_warp)]
+
+
+# --- the solver ---------------------------------------------------------------------------------
 _SOLVERS: dict[tuple[Any, ...], Any] = {}
 
 
-def _nlp(n: int, nq: int, torque: bool, warp: bool, rest: bool, options: dict[str, Any]) -> Any:
-    """The IPOPT problem for a grid of n points, built once per shape and cached (CasADi's
-    derivative generation is most of the cost; the path enters through parameters).
+def _nlp(n: int, rows: Sequence[tuple[Constraint, Terms]], options: dict[str, Any]) -> Any:
+    """The IPOPT problem on n grid points with the constraints' rows, built once per shape and
+    cached (CasADi's derivative generation is most of the cost; the path enters through parameters).
 
-    Unknowns w = (y_0 .. y_{n-1}, T); parameters: the grid spacing, the torque coefficients
-    a, b at both ends and the middle of each segment (when torque is limited) and C_warp.
+    Unknowns w = (y_0 .. y_{n-1}, T), objective T; parameters: the grid spacing, then each
+    constraint's; rows: T = sum of the segment durations, then each constraint's.
     """
-    key = (n, nq, torque, warp, rest, tuple(sorted(options.items())))
+    key = (n, tuple((type(c), t.key) for c, t in rows), tuple(sorted(options.items())))
     if key in _SOLVERS:
         return _SOLVERS[key]
     ca = require("casadi")
     y = ca.SX.sym("y", n)
     total = ca.SX.sym("T")
     ds = ca.SX.sym("ds", n - 1)
-    params = [ds]
     x = y ** 2
-    u = (x[1:] - x[:-1]) / (2.0 * ds)
     dt = 2.0 * ds / (y[:-1] + y[1:])
-    g = [total - ca.sum1(dt), (x[:-1] + x[1:]) / 2.0]  # duration; ds/dt^2 at segment midpoints
-    if torque:
-        for xs in (x[:-1], x[1:], (x[:-1] + x[1:]) / 2.0):  # segment start, end, middle
-            a, b = ca.SX.sym("a", n - 1, nq), ca.SX.sym("b", n - 1, nq)
-            params += [ca.reshape(a, -1, 1), ca.reshape(b, -1, 1)]
-            g.append(ca.reshape(a * ca.repmat(u, 1, nq) + b * ca.repmat(xs, 1, nq), -1, 1))
-    if warp:
-        c_warp = ca.SX.sym("c_warp")
-        params.append(c_warp)
-        v = total * y
-        f = (v - 1.0) * ca.log(v)
-        seg = dt * (f[:-1] + f[1:]) / 2.0
-        if rest:  # exact integral over an end segment whose ds/dt starts (or ends) at 0
-            def ramp(w: Any) -> Any:
-                return (w / 2.0 - 1.0) * ca.log(w) - w / 4.0 + 1.0
-            seg = ca.vertcat(dt[0] * ramp(v[1]), seg[1:-1], dt[-1] * ramp(v[-2]))
-        g.append(ca.sum1(seg) - c_warp * total)  # (1/T) sum(...) <= C_warp, times T > 0
+    v = Vars(ca, n, y, x, (x[1:] - x[:-1]) / (2.0 * ds), dt, total)
+    params, g = [ds], [total - ca.sum1(dt)]
+    for _, t in rows:
+        assert t.build is not None
+        p, r = t.build(v)
+        params += p
+        g += r
     nlp = {"x": ca.vertcat(y, total), "f": total, "g": ca.vertcat(*g), "p": ca.vertcat(*params)}
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
             "ipopt.acceptable_tol": 1e-8, "ipopt.max_iter": 3000, "ipopt.linear_solver": "mumps", **options}
@@ -332,29 +472,18 @@ def _nlp(n: int, nq: int, torque: bool, warp: bool, rest: bool, options: dict[st
     return solver
 
 
-def _ipopt(s: np.ndarray, y_max: np.ndarray, x_mid_max: np.ndarray, abc: list[tuple[np.ndarray, ...]] | None,
-           lo: np.ndarray | None, hi: np.ndarray | None, c_warp: float, rest: bool, y0: np.ndarray,
+def _ipopt(grid: Grid, terms: Sequence[tuple[Constraint, Terms]], y_max: np.ndarray, y0: np.ndarray,
            options: dict[str, Any] | None) -> tuple[np.ndarray, int, str]:
-    """Solve the retiming NLP; abc: (a, b, c) at segment starts, ends and midpoints."""
-    n = len(s)
-    warp = math.isfinite(c_warp)
-    nq = abc[0][0].shape[1] if abc is not None else 0
-    solver = _nlp(n, nq, abc is not None, warp, rest, dict(options or {}))
-    params = [np.diff(s)]
-    lbg = [np.zeros(1), np.zeros(n - 1)]
-    ubg = [np.zeros(1), x_mid_max]
-    if abc is not None:
-        for a, b, c in abc:
-            params += [a.reshape(-1, order="F"), b.reshape(-1, order="F")]
-            lbg.append((lo[None, :] - c).reshape(-1, order="F"))
-            ubg.append((hi[None, :] - c).reshape(-1, order="F"))
-    if warp:
-        params.append(np.array([c_warp]))
-        lbg.append(np.array([-np.inf]))
-        ubg.append(np.zeros(1))
+    """Solve the retiming NLP from y0 with ds/dt <= y_max and the constraints' rows."""
+    s, n = grid.s, len(grid.s)
+    rows = [(c, t) for c, t in terms if t.build is not None]
+    solver = _nlp(n, rows, dict(options or {}))
+    params = [np.diff(s), *(p for _, t in rows for p in t.params)]
+    lbg = [np.zeros(1), *(b for _, t in rows for b in t.lbg)]
+    ubg = [np.zeros(1), *(b for _, t in rows for b in t.ubg)]
     lbx = np.append(np.full(n, 1e-6 * float(np.max(y0))), 0.0)
     ubx = np.append(y_max, np.inf)
-    if rest:
+    if grid.rest:
         lbx[[0, n - 1]] = ubx[[0, n - 1]] = 0.0
     y_init = np.clip(y0, lbx[:n], ubx[:n])
     t_init = float(np.sum(2.0 * np.diff(s) / (y_init[:-1] + y_init[1:])))
@@ -369,46 +498,34 @@ def _ipopt(s: np.ndarray, y_max: np.ndarray, x_mid_max: np.ndarray, abc: list[tu
 
 
 # --- the fine check ------------------------------------------------------------------------------
-def fine_check(timed: Retimed, constraints: list[Any], factor: int = 10) -> tuple[dict[str, Any], float]:
-    """Worst speed and torque margins (1 - |value| / limit; < 0 means exceeded) on a grid `factor`
-    times finer than the solver's, and the uniform slow-down (>= 1) that would make both >= 0."""
-    vel, torque, _ = _collect(constraints)
+def fine_check(timed: Retimed, constraints: Sequence[Constraint], factor: int = 10) -> tuple[dict[str, Any], float]:
+    """Each constraint's margins (1 - |value| / limit; < 0 means exceeded) on a grid `factor` times
+    finer than the solver's, and the uniform slow-down (>= 1) that would make all of them >= 0.
+    Of several constraints with one name, the tightest is reported."""
     s = timed.s
     fine = np.linspace(0.0, 1.0, (len(s) - 1) * factor + 1)
     k = np.clip(np.searchsorted(s, fine, side="right") - 1, 0, len(s) - 2)
-    x = timed.sd[k] ** 2 + 2.0 * timed.sdd[k] * (fine - s[k])
-    x = np.maximum(x, 0.0)
-    u = timed.sdd[k]
-    qs = timed.path(fine, 1)
+    x = np.maximum(timed.sd[k] ** 2 + 2.0 * timed.sdd[k] * (fine - s[k]), 0.0)
+    grid = FineGrid(timed.path, fine, x, timed.sdd[k])
     out: dict[str, Any] = {"check_grid": len(fine)}
     r_max = math.inf  # scaling time by K multiplies x, u by r = 1 / K^2
-    if vel is not None:
-        ratio = np.abs(qs) * np.sqrt(x)[:, None] / vel
-        i, j = np.unravel_index(np.argmax(ratio), ratio.shape)
-        out.update(speed_margin=float(1.0 - ratio[i, j]), speed_worst_joint=int(j + 1), speed_worst_s=float(fine[i]))
-        peak = float(ratio.max())
-        if peak > 0:
-            r_max = min(r_max, 1.0 / peak ** 2)
-    if torque is not None:
-        a, b, c = torque_coefficients(torque.robot, timed.path, fine)
-        lim = np.asarray(torque.limits, dtype=np.float64)
-        moving = a * u[:, None] + b * x[:, None]
-        tau = moving + c
-        ratio = np.abs(tau) / lim
-        i, j = np.unravel_index(np.argmax(ratio), ratio.shape)
-        out.update(torque_margin=float(1.0 - ratio[i, j]), torque_worst_joint=int(j + 1),
-                   torque_worst_s=float(fine[i]), peak_torque=[float(v) for v in np.abs(tau).max(0)])
-        r_lo, r_hi = _r_interval(moving, c, -lim, lim)
-        r_max = min(r_max, r_hi)
+    for c in constraints:
+        res = c.check(grid)
+        if res is None:
+            continue
+        margin = f"{c.name}_margin"
+        if res.fields[margin] < out.get(margin, math.inf):
+            out.update(res.fields)
+        r_max = min(r_max, res.r_max)
     slow = 1.0 if r_max >= 1.0 else 1.0 / math.sqrt(max(r_max, 1e-300))
     return out, slow
 
 
 # --- the entry point ---------------------------------------------------------------------------
-def retime(path: JointPath, constraints: list[Any], grid: int = 100, boundary: Boundary = "free",
+def retime(path: JointPath, constraints: Sequence[Constraint], grid: int = 100, boundary: Boundary = "free",
            safety: float = 0.01, check_factor: int = 10, midpoints: bool = True,
            ipopt_options: dict[str, Any] | None = None) -> Retimed:
-    """Fastest timing of `path` under `constraints` (JointSpeedLimit, JointTorqueLimit, WarpBudget).
+    """Fastest timing of `path` under `constraints` (JointSpeedLimit, JointTorqueLimit, WarpBudget, ...).
 
     grid: solver grid points (uniform in s). boundary: "free" (end speeds free, as in A.11)
     or "rest" (ds/dt = 0, so joint velocities are 0, at both ends). safety: the solver works
@@ -423,47 +540,29 @@ def retime(path: JointPath, constraints: list[Any], grid: int = 100, boundary: B
         raise RobotError(f"boundary must be 'free' or 'rest'; got {boundary!r}.")
     if not 0 <= safety < 0.5:
         raise RobotError(f"safety must be in [0, 0.5); got {safety}.")
-    vel, torque, c_warp = _collect(constraints)
-    if vel is None and torque is None:
+    for c in constraints:
+        if not isinstance(c, Constraint):
+            raise RobotError(f"unknown retiming constraint {c!r}; use JointSpeedLimit, JointTorqueLimit, "
+                             "WarpBudget (or another Constraint).")
+    if not any(c.bounds_motion for c in constraints):
         raise RobotError("retiming needs at least a JointSpeedLimit or a JointTorqueLimit.")
-    rest = boundary == "rest"
-    if rest and c_warp == 0:
-        raise RobotError("c_warp = 0 allows only uniform time scaling, which cannot stop at the ends: use "
-                         "boundary='free', or c_warp > 0 with boundary='rest'.")
-    s = np.linspace(0.0, 1.0, grid)
-    qs = path(s, 1)
-    scale = 1.0 - safety
-    vel_s = None if vel is None else vel * scale
-    abc = lo = hi = None
-    if torque is not None:
-        lim = np.asarray(torque.limits, dtype=np.float64)
-        abc = torque_coefficients(torque.robot, path, s)
-        _static_check(abc[2], -lim, lim, s)
-        lo, hi = -lim * scale, lim * scale
-    t_uniform = _uniform(s, qs, vel_s, abc, lo, hi)
+    g = Grid(path, np.linspace(0.0, 1.0, grid), 1.0 - safety, midpoints, boundary == "rest")
+    terms = [(c, c.terms(g)) for c in constraints]
+    c_warp = min(t.c_warp for _, t in terms)
+    r_max = min(t.uniform_rate for _, t in terms)  # r = 1 / T^2 of uniform scaling s = t / T
+    if not math.isfinite(r_max) or r_max <= 0:
+        raise RobotError("retiming: the path does not move (or no limit binds): nothing to time.")
+    t_uniform = 1.0 / math.sqrt(r_max)
     if c_warp == 0:
         sd, iters, solver = np.full(grid, 1.0 / t_uniform), 0, "closed-form uniform scaling"
     else:
-        with np.errstate(divide="ignore"):
-            y_max = np.min(vel_s / np.abs(qs), axis=1) if vel_s is not None else np.full(grid, np.inf)
-        y_max = np.minimum(y_max, 1e3 / t_uniform)
-        # the limits are also imposed at segment midpoints (where ds/dt^2 is the mean of its ends)
-        sm = (s[:-1] + s[1:]) / 2.0
-        if vel_s is not None and midpoints:
-            with np.errstate(divide="ignore"):
-                x_mid_max = np.min((vel_s / np.abs(path(sm, 1))) ** 2, axis=1)
-        else:
-            x_mid_max = np.full(grid - 1, np.inf)
-        seg_abc = None
-        if abc is not None:
-            mid_abc = torque_coefficients(torque.robot, path, sm) if midpoints else None
-            if not midpoints:  # the start values again: a duplicate, harmless constraint
-                mid_abc = tuple(v[:-1] for v in abc)
-            seg_abc = [tuple(v[:-1] for v in abc), tuple(v[1:] for v in abc), mid_abc]
-        sd, iters, solver = _ipopt(s, y_max, x_mid_max, seg_abc, lo, hi, c_warp, rest,
-                                   np.full(grid, 1.0 / t_uniform), ipopt_options)
+        y_max = np.full(grid, 1e3 / t_uniform)
+        for _, t in terms:
+            if t.y_max is not None:
+                y_max = np.minimum(y_max, t.y_max)
+        sd, iters, solver = _ipopt(g, terms, y_max, np.full(grid, 1.0 / t_uniform), ipopt_options)
         solver = f"ipopt ({solver})"
-    timed = Retimed(path, s, sd, c_warp, boundary, solver=solver, iterations=iters)
+    timed = Retimed(path, g.s, sd, c_warp, boundary, solver=solver, iterations=iters)
     check, slow = fine_check(timed, constraints, check_factor)
     if slow > 1.0 + 1e-12:
         timed.sd = timed.sd / slow

@@ -202,7 +202,7 @@ def _frames_matplotlib(plan: Plan, sim: SimResult, idx: np.ndarray, width: int, 
         ax.plot(sim.ee[: k + 1, 0], sim.ee[: k + 1, 1], sim.ee[: k + 1, 2], color="tab:red", lw=1)
         ax.set(xlim=(-0.3, 0.9), ylim=(-0.6, 0.6), zlim=(0.0, 1.2), title=f"t = {sim.t[k]:.2f} s")
         fig.canvas.draw()
-        frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+        frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())  # type: ignore[attr-defined]
     plt.close(fig)
     return frames
 

@@ -19,20 +19,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from demospace.data.channels import quat_rotate  # noqa: E402
 from demospace.errors import DemospaceError  # noqa: E402
 from demospace.search.objectives import FORK_AXIS, position_channels, quaternion_channels  # noqa: E402
 from demospace.viz.figure import save_figure
 from demospace.viz.sweeps import latent_range  # noqa: E402
-
-
-def quat_rotate(q: np.ndarray, v: Sequence[float]) -> np.ndarray:
-    """Rotate the vector v (3,) by quaternions q (..., 4) (rw, rx, ry, rz; normalised here)."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, u = q[..., :1], q[..., 1:]
-    v = np.broadcast_to(np.asarray(v, dtype=np.float64), u.shape)
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
 
 
 def _tick_axis(axis: Sequence[float]) -> np.ndarray:
