@@ -249,7 +249,7 @@ def test_cli_commands(model: Path, tmp_path: Path) -> None:
 
 
 def test_quaternion_order_follows_the_channel_names() -> None:
-    from demospace.library.safety import quaternion_order
+    from demospace.data.channels import quaternion_order
 
     roles = ["position"] * 3 + ["quaternion"] * 4
     assert quaternion_order(["x", "y", "z", "rw", "rx", "ry", "rz"], roles) == [3, 4, 5, 6]

@@ -119,10 +119,10 @@ def test_bad_models_are_robot_errors(tmp_path) -> None:
 
 def test_lazy_package_and_missing_dependency_message() -> None:
     import demospace.robot as robot_pkg
-    from demospace.robot.errors import require
+    from demospace.robot.errors import require_module
 
     assert robot_pkg.RobotModel is RobotModel
     with pytest.raises(AttributeError):
         _ = robot_pkg.no_such_name
     with pytest.raises(RobotError, match=r"pip install 'demospace\[robot\]'"):
-        require("no_such_module_for_demospace")
+        require_module("no_such_module_for_demospace")

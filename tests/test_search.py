@@ -148,7 +148,8 @@ def test_cli_search_start_tilt(pca_fork: Path, tmp_path: Path) -> None:
 
 
 def test_start_pose_picture(pca_fork: Path, tmp_path: Path) -> None:
-    from demospace.viz.poses import plot_latent_poses, quat_rotate
+    from demospace.data.channels import quat_rotate
+    from demospace.viz.poses import plot_latent_poses
 
     h = math.radians(90) / 2
     assert np.allclose(quat_rotate(np.array([math.cos(h), math.sin(h), 0, 0]), [0, 1, 0]), [0, 0, 1], atol=1e-12)

@@ -24,7 +24,7 @@ from typer.testing import CliRunner
 from demospace.errors import ConfigError
 from demospace.sweep import aggregate, load_sweep, plan_sweep, read_results, run_sweep, write_sweep_report
 from demospace.sweep.commands import parse_seeds, register
-from demospace.sweep.search import random_points
+from demospace.sweep.spaces import random_points
 from demospace.sweep.spec import trial_id
 from demospace.training.run import parse_run_config, train_run
 

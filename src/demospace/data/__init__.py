@@ -1,7 +1,8 @@
 """Trajectory data: the container, normalisation, augmentation and loaders."""
 
 from demospace.data.augment import random_warp, timing_noise
-from demospace.data.normalizer import Normalizer, infer_roles
+from demospace.data.channels import infer_roles
+from demospace.data.normalizer import Normalizer
 from demospace.data.trajectories import Trajectories, resample
 
 __all__ = ["Normalizer", "Trajectories", "infer_roles", "load", "random_warp", "resample",

@@ -12,58 +12,16 @@ Other channels are standardised one by one.
 from __future__ import annotations
 
 import json
-import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from demospace.data.channels import POSITION, QUATERNION, ROLES, infer_roles
 from demospace.data.trajectories import Trajectories
 from demospace.errors import CheckpointError, DataError
 from demospace.io_atomic import atomic_write_json
-
-POSITION, QUATERNION, OTHER = "position", "quaternion", "other"
-ROLES = (POSITION, QUATERNION, OTHER)
-#: suffixes of four quaternion channels, scalar-first (wxyz) or scalar-last (xyzw, ROS / scipy order)
-_QUAT_SETS = [("rw", "rx", "ry", "rz"), ("qw", "qx", "qy", "qz"), ("rx", "ry", "rz", "rw"), ("qx", "qy", "qz", "qw")]
-_QUAT_NAMED_SETS = [("w", "x", "y", "z"), ("x", "y", "z", "w")]
-#: plain x/y/z, or an end-effector / tip position like eef_pos_x, tip.y, robot0_eef_pos[2]
-_POS_RE = re.compile(r"^(p?[xyz])$|(eef|ee|tip|tcp|end_?effector|cartesian|position|pos)[_.\-]?(\[?[012]\]?|[xyz])$",
-                     re.IGNORECASE)
-_NOT_POS_RE = re.compile(r"(joint|qpos|vel|force|torque|acc|ang)", re.IGNORECASE)
-_QUAT_RE = re.compile(r"(quat|orient|rot)", re.IGNORECASE)
-
-
-def infer_roles(channels: Sequence[str]) -> list[str]:
-    """Guess each channel's role from its name.
-
-    Four consecutive channels named like ``rw, rx, ry, rz`` / ``qw .. qz`` (any
-    prefix; scalar-first or scalar-last order), or named ``*quat*[0..3]``, form a
-    quaternion; ``x``, ``y``, ``z`` and end-effector positions such as
-    ``eef_pos_x`` or ``robot0_eef_pos[2]`` are positions; joint angles,
-    velocities, forces and anything else are "other". Pass roles explicitly when
-    the names do not say it.
-    """
-    names = [str(c).lower() for c in channels]
-    roles = [OTHER] * len(names)
-    i = 0
-    while i + 4 <= len(names):
-        group = names[i:i + 4]
-        suffixes = tuple(n.split("_")[-1].split(".")[-1] for n in group)
-        quat_named = all(_QUAT_RE.search(n) for n in group) and len(set(group)) == 4
-        if suffixes in _QUAT_SETS or (suffixes in _QUAT_NAMED_SETS and quat_named) or (
-            quat_named and all(re.search(rf"\[?{k}\]?$", n) for k, n in enumerate(group))
-        ):
-            roles[i:i + 4] = [QUATERNION] * 4
-            i += 4
-            continue
-        i += 1
-    for j, n in enumerate(names):
-        if roles[j] == OTHER and not _QUAT_RE.search(n) and not _NOT_POS_RE.search(n) and _POS_RE.search(n):
-            roles[j] = POSITION
-    return roles
-
 
 #: below this mean square (units^2) a channel group is taken as constant and left unscaled,
 #: so degenerate training data cannot produce an overflowing scale factor

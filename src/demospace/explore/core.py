@@ -21,10 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from demospace.data.channels import POSITION, QUATERNION, quaternion_order
 from demospace.data.training_demos import load_training_demos
 from demospace.explore.errors import ExplorerError, RequestError
 from demospace.library.registry import DEMOS, Library
-from demospace.library.safety import POSITION, QUATERNION, path_speed, quaternion_order, trajectory_failures
+from demospace.library.safety import path_speed, trajectory_failures
 from demospace.library.source import ModelSource, open_source
 
 

@@ -12,7 +12,7 @@ class RobotError(DemospaceError, ValueError):
     infeasible limits, malformed plan file, missing optional dependency ...)."""
 
 
-def require(module: str) -> Any:
+def require_module(module: str) -> Any:
     """Import an optional dependency of the robot tools, or raise a RobotError saying how to install it."""
     from importlib import import_module
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from demospace.data.channels import mat_to_quat, quat_normalize, quat_to_mat
-from demospace.robot.errors import RobotError, require
+from demospace.robot.errors import RobotError, require_module
 
 GEN3_XML = Path(__file__).with_name("gen3.xml")
 GEN3_VELOCITY_LIMITS = (1.39, 1.39, 1.39, 1.39, 1.22, 1.22, 1.22)  # rad/s, A.11.2
@@ -80,7 +80,7 @@ class RobotModel:
     tool: Tool = field(default_factory=Tool)
 
     def __post_init__(self) -> None:
-        mujoco = require("mujoco")
+        mujoco = require_module("mujoco")
         self._mujoco = mujoco
         self.data = mujoco.MjData(self.mj)
         self.site_id = self.mj.site(self.site).id
@@ -108,7 +108,7 @@ class RobotModel:
         joints); URDF links joined by fixed joints are merged into their parent by MuJoCo,
         so name the moving link as `ee` and give the offset in `tool`.
         """
-        mujoco = require("mujoco")
+        mujoco = require_module("mujoco")
         path = Path(path)
         tool = tool or Tool()
         if not path.exists():

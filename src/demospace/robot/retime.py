@@ -49,7 +49,7 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from demospace.robot.errors import RobotError, require
+from demospace.robot.errors import RobotError, require_module
 from demospace.robot.model import RobotModel
 
 Boundary = Literal["free", "rest"]
@@ -451,7 +451,7 @@ def _nlp(n: int, rows: Sequence[tuple[Constraint, Terms]], options: dict[str, An
     key = (n, tuple((type(c), t.key) for c, t in rows), tuple(sorted(options.items())))
     if key in _SOLVERS:
         return _SOLVERS[key]
-    ca = require("casadi")
+    ca = require_module("casadi")
     y = ca.SX.sym("y", n)
     total = ca.SX.sym("T")
     ds = ca.SX.sym("ds", n - 1)

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from demospace.robot.errors import RobotError, require
+from demospace.robot.errors import RobotError, require_module
 from demospace.robot.model import full_mass_matrix
 
 if TYPE_CHECKING:
@@ -73,7 +73,7 @@ class SimResult:
 def simulate(plan: Plan, rate: float = 500.0, substeps: int = 4, feedforward: Feedforward = "inverse_dynamics",
              bandwidth_hz: float = 8.0, settle: float = 0.0, gains: str = "inertia") -> SimResult:
     """Run the plan's joint trajectory through the PID controller in MuJoCo."""
-    mujoco = require("mujoco")
+    mujoco = require_module("mujoco")
     if feedforward not in ("inverse_dynamics", "gravity", "none"):
         raise RobotError(f"feedforward must be inverse_dynamics, gravity or none; got {feedforward!r}.")
     if gains not in ("inertia", "diagonal"):
@@ -160,7 +160,7 @@ def render_frames(plan: Plan, sim: SimResult, fps: float = 25.0, width: int = 48
 
 
 def _frames_mujoco(plan: Plan, sim: SimResult, idx: np.ndarray, width: int, height: int) -> list[np.ndarray]:
-    mujoco = require("mujoco")
+    mujoco = require_module("mujoco")
     m = plan.robot.mj
     d = mujoco.MjData(m)
     cam = mujoco.MjvCamera()

@@ -11,8 +11,8 @@ code), `backends` (local pool / Ray), `runner` (resume, failures), `results` (re
 
 from demospace.sweep.report import aggregate, write_sweep_report
 from demospace.sweep.results import read_results
-from demospace.sweep.runner import Plan, SweepResult, plan_sweep, run_sweep
+from demospace.sweep.runner import SweepPlan, SweepResult, plan_sweep, run_sweep
 from demospace.sweep.spec import SweepSpec, Trial, load_sweep
 
-__all__ = ["Plan", "SweepResult", "SweepSpec", "Trial", "aggregate", "load_sweep", "plan_sweep",
+__all__ = ["SweepPlan", "SweepResult", "SweepSpec", "Trial", "aggregate", "load_sweep", "plan_sweep",
            "read_results", "run_sweep", "write_sweep_report"]

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -12,17 +10,9 @@ import typer
 from demospace.cli_support import user_errors
 from demospace.errors import ConfigError
 
-
-@contextlib.contextmanager
-def _user_errors() -> Iterator[None]:
-    """Print user errors as one line (no traceback), exit code 2; Ctrl-C says how to continue."""
-    try:
-        with user_errors():
-            yield
-    except KeyboardInterrupt:
-        typer.secho("interrupted: finished trials are kept and unfinished ones checkpointed; run the same "
-                    "command again to continue.", fg=typer.colors.YELLOW, err=True)
-        raise typer.Exit(130) from None
+#: what Ctrl-C during a sweep prints (exit code 130)
+INTERRUPTED = ("interrupted: finished trials are kept and unfinished ones checkpointed; run the same "
+               "command again to continue.")
 
 
 def parse_seeds(text: str | None) -> int | list[int] | None:
@@ -57,7 +47,7 @@ def sweep(
     from demospace.sweep.runner import plan_sweep, run_sweep
     from demospace.sweep.spec import load_sweep
 
-    with _user_errors():
+    with user_errors(INTERRUPTED):
         spec = load_sweep(sweep_file, out=out, overrides=tuple(set_ or ()), backend=backend, workers=workers,
                           address=address, seeds=parse_seeds(seeds))
         plan = plan_sweep(spec, retry_failed)
@@ -92,7 +82,7 @@ def sweep_report(
     """Aggregated Markdown table (mean, std, SE, mean ± 3 SE, count) and plots of a sweep's results."""
     from demospace.sweep.report import write_sweep_report
 
-    with _user_errors():
+    with user_errors(INTERRUPTED):
         path = write_sweep_report(sweep_dir, by=by, metrics=metric, out=out, plots=plots)
         typer.echo(path.read_text())
         typer.echo(f"report: {path}")

@@ -37,7 +37,7 @@ LOCK = ".sweep.lock"
 
 
 @dataclass
-class Plan:
+class SweepPlan:
     """What a (re-)run does with each trial: skip it (finished / failed), or run it (fresh or resumed)."""
 
     spec: SweepSpec
@@ -92,11 +92,11 @@ def task_for(trial: Trial, folder: Path) -> dict[str, Any]:
     return {"id": trial.id, "params": trial.params, "seed": trial.seed, "config": config, "folder": str(folder)}
 
 
-def plan_sweep(spec: SweepSpec, retry_failed: bool = False) -> Plan:
+def plan_sweep(spec: SweepSpec, retry_failed: bool = False) -> SweepPlan:
     """Decide, from the sweep folder on disk, what each trial needs; writes nothing."""
     from demospace.training.run import parse_run_config
 
-    plan = Plan(spec)
+    plan = SweepPlan(spec)
     trials = spec.trials()
     for trial in trials:
         folder = plan.folder(trial)
@@ -177,7 +177,7 @@ def read_sweep_json(folder: Path) -> dict[str, Any]:
         raise DemospaceError(f"{path}: not valid JSON ({exc}); re-run the sweep to rewrite it.") from None
 
 
-def _row(plan: Plan, trial: Trial, state: Mapping[str, Any] | None,
+def _row(plan: SweepPlan, trial: Trial, state: Mapping[str, Any] | None,
          metrics: Mapping[str, Any] | None) -> dict[str, Any]:
     folder = plan.folder(trial)
     return trial_row(trial.id, trial.params, trial.seed, str(folder.relative_to(plan.spec.out)), state, metrics)

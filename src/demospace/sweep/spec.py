@@ -30,7 +30,7 @@ import yaml
 
 from demospace.config import from_mapping, require
 from demospace.errors import ConfigError
-from demospace.sweep.search import check_distribution, grid_points, random_points
+from demospace.sweep.spaces import check_distribution, grid_points, random_points
 
 SECTIONS = ("data", "model", "train")
 #: keys that do not change what a trial computes (ignored when checking a re-run against a trial)
