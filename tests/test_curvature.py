@@ -121,6 +121,7 @@ def test_gaussian_points_and_relative_radius() -> None:
         curvature_loss(g_rec, z[:10], points="grid")
 
 
+@pytest.mark.slow
 def test_timewarp_curvature_option() -> None:
     x = torch.randn(4, 200, 2)
     base = build_model("timewarp_vae", {"n_channels": 2, "latent_dim": 2, "g_grid": 64})

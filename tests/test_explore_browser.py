@@ -31,6 +31,8 @@ from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.common.keys import Keys  # noqa: E402
 
+pytestmark = pytest.mark.slow  # a real Chromium per test
+
 SMALL = {"g_hidden": [32, 32], "t_hidden": [16], "m": 8, "k": 10, "enc_channels": [8, 8, 8, 8],
          "temporal_channels": [8, 8, 8, 8, 8, 8]}
 ARTIFACTS = Path(os.environ.get("DEMOSPACE_TEST_ARTIFACTS", REPO / "test-artifacts"))

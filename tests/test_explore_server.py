@@ -246,6 +246,7 @@ app(sys.argv[1:])
 """
 
 
+@pytest.mark.slow
 def test_explore_command_prints_the_url_and_refuses_remote_hosts(model: Path, tmp_path: Path) -> None:
     refused = subprocess.run([sys.executable, "-c", CLI, "explore", str(model), "--host", "0.0.0.0"],
                              capture_output=True, text=True, timeout=60)

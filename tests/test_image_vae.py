@@ -61,6 +61,7 @@ def test_loss_terms_and_annealed_gamma() -> None:
     assert "jacobian" not in off and torch.allclose(off["loss"], off["recon"] + off["kl"])
 
 
+@pytest.mark.slow
 def test_short_training_lowers_the_loss_and_round_trips(tmp_path) -> None:
     folder = train_image_vae({"latent_dim": 4, "jacobian_gamma": 0.01, "jacobian": "sampled", "jacobian_detach": False},
                              {"steps": 40, "batch_size": 16, "lr": 1e-3, "sampling": "independent",

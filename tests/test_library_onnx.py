@@ -13,6 +13,8 @@ from demospace.api import train
 from demospace.library import ExportError, Library, SafetyLimits, export_onnx
 from demospace.trained import load_model
 
+pytestmark = pytest.mark.slow  # each test trains a model and runs the ONNX exporter
+
 onnx = pytest.importorskip("onnx")
 ort = pytest.importorskip("onnxruntime")
 pytest.importorskip("onnxscript")

@@ -210,6 +210,7 @@ KILLABLE = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_sigkilled_sweep_resumes_without_retraining_finished_trials(tmp_path, data) -> None:
     path = tmp_path / "kill.yaml"
     raw = sweep_dict(data, tmp_path / "kill", steps=60, workers=1)

@@ -15,6 +15,8 @@ ray = pytest.importorskip("ray", reason="the Ray backend needs `pip install demo
 
 from test_sweep import sweep_dict, tiny_npz  # noqa: E402  (after the skip: same sweep as the local tests)
 
+pytestmark = pytest.mark.slow  # a real Ray cluster: seconds per test
+
 #: columns that depend on the machine or the clock, not on what was computed
 VARYING = {"wall_seconds", "train_seconds"}
 

@@ -169,6 +169,7 @@ def test_dtw_variant_loss_equals_squared_aligned_rmse() -> None:
     assert m.temporal is None and set(m.loss({"x": torch.randn(3, 200, 2)})) == {"loss", "recon", "kl"}
 
 
+@pytest.mark.slow
 def test_trained_timewarp_model_round_trips_through_its_folder(tmp_path, wavy_npz) -> None:
     """`demospace train` with a TimewarpVAE config, then the folder reloads to identical outputs."""
     import subprocess

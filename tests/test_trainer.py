@@ -51,6 +51,7 @@ def _run(cfg: dict, kill_at: int = 0, resume: bool = False) -> int:
                            "1" if resume else "0"], capture_output=True, text=True).returncode
 
 
+@pytest.mark.slow
 def test_sigkill_and_resume_gives_identical_weights(tmp_path, wavy_npz) -> None:
     full, killed = tmp_path / "full", tmp_path / "killed"
     assert _run(_config(wavy_npz, full)) == 0
