@@ -95,5 +95,9 @@ def test_bad_config_key_and_bad_latent(tmp_path: Path, config: Path) -> None:
     cli("train", str(config))
     proc = cli("sample", str(tmp_path / "model"), "--z", "1,2,3", check=False)
     assert proc.returncode == 2 and "2 latent dimensions" in proc.stderr
+    proc = cli("sample", str(tmp_path / "model"), "--z", "a,b", check=False)
+    assert proc.returncode == 2 and "--z 'a,b': not a list of numbers" in proc.stderr
+    proc = cli("evaluate", str(tmp_path / "model"), "lasa:Angle", "--units", "metres", check=False)
+    assert proc.returncode == 2 and "--units 'metres'" in proc.stderr and "Traceback" not in proc.stderr
     proc = cli("sample", str(tmp_path / "model"), "--out", str(tmp_path / "no" / "such" / "dir.csv"), check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "dir.csv" in proc.stderr

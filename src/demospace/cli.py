@@ -9,18 +9,11 @@ from typing import Annotated, Any
 
 import typer
 
-from demospace.cli_support import user_errors
+from demospace.cli_support import echo_json, parse_latent, user_errors
 from demospace.errors import DemospaceError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Learn latent spaces of demonstrated trajectories and sample new ones.")
-
-
-_user_errors = user_errors
-
-
-def _echo_json(obj: Any) -> None:
-    typer.echo(json.dumps(obj, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
 
 
 @app.command()
@@ -40,7 +33,7 @@ def train(
     for key, val in (("train.steps", steps), ("train.epochs", epochs), ("train.seed", seed)):
         if val is not None:
             overrides.append(f"{key}={val}")
-    with _user_errors():
+    with user_errors():
         folder = api_train(config, resume=resume, out=out, overrides=tuple(overrides))
         metrics = json.loads((folder / "metrics.json").read_text())
         typer.echo(f"model folder: {folder}")
@@ -79,23 +72,16 @@ def evaluate(
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the scores here.")] = None,
 ) -> None:
     """A-RMSE and rate of MODEL on DATA (train/validation splits when DATA is the training set)."""
+    from demospace.evaluation import evaluation_data
     from demospace.scoring import evaluate_trained
     from demospace.trained import load_model
-    from demospace.training.run import DataConfig, split_data
 
-    with _user_errors():
-        if units not in ("auto", "physical", "normalized"):
-            raise DemospaceError(f"--units {units!r}: use auto, physical or normalized.")
+    with user_errors():
         trained = load_model(model)
-        traj, splits = _load_for_model(trained, data, key, format, units)
-        dcfg = trained.config.get("data", {})
-        if splits is None and dcfg.get("val_fraction", 0) > 0 and _same_source(data, key, dcfg):
-            tr, va = split_data(DataConfig(source=str(data), val_fraction=dcfg["val_fraction"],
-                                           split_seed=dcfg.get("split_seed", 0)), traj)
-            splits = {"train": tr, "val": va}
-        if splits is None:
-            splits = {"data": traj}
-        result = evaluate_trained(trained, splits, step_pattern)
+        chosen = evaluation_data(trained, data, key, format, units)
+        if chosen.note:
+            typer.secho(f"note: {chosen.note}", err=True, fg=typer.colors.YELLOW)
+        result = evaluate_trained(trained, chosen.splits, step_pattern)
         result.update({"model": str(model), "data": str(data)})
         _print_scores(result)
         typer.echo(json.dumps(result))
@@ -103,52 +89,9 @@ def evaluate(
             json_out.write_text(json.dumps(result, indent=2))
 
 
-def _same_source(data: str, key: str | None, dcfg: dict[str, Any]) -> bool:
-    """Whether DATA (with --key) is the very dataset the model was trained on."""
-    source = str(dcfg.get("source", ""))
-    if source.lower().startswith("lasa:") or str(data).lower().startswith("lasa:"):
-        return str(data).lower() == source.lower()
-    try:
-        same_file = Path(data).resolve() == Path(source).resolve()
-    except OSError:
-        return False
-    trained_key = dcfg.get("options", {}).get("key", "train")
-    return same_file and (key or "train") == trained_key
-
-
-def _load_for_model(trained: Any, data: str, key: str | None, fmt: str | None,
-                    units: str) -> tuple[Any, dict[str, Any] | None]:
-    """Load DATA for `trained`; returns the trajectories, or splits of tensors
-    already in normalised units when the file holds values in the model's units."""
-    from demospace.data import load
-
-    options = {"key": key} if key is not None else {}
-    traj = load(data, format=fmt, n_steps=trained.n_steps, **options)
-    trained_on_normalized_file = trained.config.get("data", {}).get("file_normalization") is not None
-    has_stats = traj.meta.get("file_normalization") is not None
-    assume_normalized = units == "auto" and not has_stats and trained_on_normalized_file
-    if units == "normalized" or assume_normalized:
-        import torch
-
-        if assume_normalized:
-            typer.secho(f"note: {data} stores no normalisation; its values are taken to be in the "
-                        "model's normalised units, like its training file (--units physical to "
-                        "override).", err=True, fg=typer.colors.YELLOW)
-        raw = trained.normalizer.transform(traj.values) if has_stats else traj.values
-        return traj, {"data": torch.from_numpy(raw.astype("float32"))}
-    return traj, None
-
-
-def _parse_z(text: str, dim: int) -> list[float]:
-    try:
-        vals = [float(v) for v in text.replace(" ", ",").split(",") if v]
-    except ValueError:
-        raise DemospaceError(f"--z {text!r}: write the latent as {dim} comma-separated numbers, "
-                             f"e.g. --z {','.join(['0'] * dim)}.") from None
-    if len(vals) != dim:
-        raise DemospaceError(f"--z {text!r}: this model has {dim} latent dimensions; got "
-                             f"{len(vals)} values.")
-    return vals
+def _latents(texts: list[str] | None, dim: int) -> list[list[float]]:
+    """The --z values, each `dim` numbers."""
+    return [parse_latent(t, dim) for t in texts or []]
 
 
 @app.command()
@@ -168,9 +111,11 @@ def sample(
 
     from demospace.trained import load_model
 
-    with _user_errors():
+    with user_errors():
+        from demospace.data.writers import write_trajectories
         from demospace.images.folder import is_image_folder
         from demospace.library import check_latent, open_source
+        from demospace.sampling import sample_latents
 
         src = open_source(model)  # a model folder, a library entry folder or an entry name
         if is_image_folder(src.model_folder):
@@ -178,34 +123,14 @@ def sample(
             return
         out = out or Path("sample.csv")
         trained = load_model(src.model_folder)
-        zs = [_parse_z(t, trained.latent_dim) for t in (z or [])]
-        if random:
-            rng = np.random.default_rng(seed)
-            if src.validated:  # draw inside the validated box, where every latent may be used
-                lo, hi = np.asarray(src.box.lower, dtype=float), np.asarray(src.box.upper, dtype=float)
-                zs += rng.uniform(lo, hi, (random, trained.latent_dim)).tolist()
-            else:
-                zs += rng.standard_normal((random, trained.latent_dim)).tolist()
-        if not zs:
-            zs = [[0.0] * trained.latent_dim]
-        check_latent(src, np.asarray(zs), trained=trained)  # refuses latents outside a validated box
+        dim = trained.latent_dim
+        # --random draws inside a validated box, where every latent may be used
+        zs = sample_latents(dim, _latents(z, dim), random, seed, src.box if src.validated else None)
+        check_latent(src, zs, trained=trained)  # refuses latents outside a validated box
         if steps is not None and steps < 2:
             raise DemospaceError(f"--steps {steps}: need at least 2 timesteps.")
         times = np.linspace(0, 1, steps or trained.n_steps)
-        traj = trained.decode(np.asarray(zs), times)
-        if out.suffix == ".npz":
-            np.savez(out, trajectories=traj, times=times, z=np.asarray(zs),
-                     channels=np.asarray(trained.channels))
-        elif out.suffix == ".csv":
-            with out.open("w") as f:
-                f.write(",".join(["sample", "time", *trained.channels,
-                                  *[f"z{i + 1}" for i in range(trained.latent_dim)]]) + "\n")
-                for k, row in enumerate(traj):
-                    zt = ",".join(f"{v:.6g}" for v in zs[k])
-                    for t, vals in zip(times, row, strict=True):
-                        f.write(f"{k},{t:.6f}," + ",".join(f"{v:.8g}" for v in vals) + f",{zt}\n")
-        else:
-            raise DemospaceError(f"--out {out}: use a .csv or .npz file name.")
+        write_trajectories(out, times, trained.decode(zs, times), trained.channels, zs)
         typer.echo(f"wrote {len(zs)} trajectories x {len(times)} steps to {out}")
 
 
@@ -214,12 +139,10 @@ def _sample_images(folder: Path, z: list[str] | None, random: int, seed: int, ou
     import numpy as np
 
     from demospace.images.folder import decode_images, write_images
+    from demospace.sampling import sample_latents
 
     dim = int(json.loads((Path(folder) / "config.json").read_text())["model"]["latent_dim"])
-    zs = [_parse_z(t, dim) for t in (z or [])]
-    if random:
-        zs += np.random.default_rng(seed).standard_normal((random, dim)).tolist()
-    zarr = np.asarray(zs or [[0.0] * dim], dtype=np.float32)
+    zarr = sample_latents(dim, _latents(z, dim), random, seed).astype(np.float32)
     images = decode_images(folder, zarr)
     write_images(images, zarr, out)
     c, h, w = images.shape[1:]
@@ -237,7 +160,7 @@ def sweep_latent(
     from demospace.trained import load_model
     from demospace.viz import plot_latent_sweeps
 
-    with _user_errors():
+    with user_errors():
         if values < 2 or sigma <= 0:
             raise DemospaceError("--values must be >= 2 and --sigma > 0.")
         trained = load_model(model)
@@ -254,7 +177,7 @@ def info(
     from demospace.trained import load_model
     from demospace.training import checkpoint as ckpt
 
-    with _user_errors():
+    with user_errors():
         from demospace.images.folder import image_info, is_image_folder
 
         image = is_image_folder(model)
@@ -265,7 +188,7 @@ def info(
             mpath = Path(model) / ckpt.METRICS
             facts["metrics"] = ckpt.read_json(mpath, "metrics") if mpath.exists() else None
         if as_json:
-            _echo_json(facts)
+            echo_json(facts)
             return
         d = facts["data"] or {}
         objective = f" (objective {facts['objective']})" if image else ""
@@ -293,7 +216,7 @@ def report(
     (one per model and a comparison page when several are given)."""
     from demospace.report import write_reports
 
-    with _user_errors():
+    with user_errors():
         page = write_reports(list(models), out)
         typer.echo(f"report: {page}")
 
@@ -308,12 +231,11 @@ def data(
     """Load a dataset and describe it: size, channels and their normalisation roles."""
     from demospace.data import infer_roles, load
 
-    with _user_errors():
+    with user_errors():
         traj = load(source, format=format, n_steps=steps, **({"key": key} if key else {}))
         roles = infer_roles(traj.channels)
         typer.echo(f"{traj.n} demonstrations x {traj.n_steps} steps x {traj.n_channels} channels")
-        for c, r in zip(traj.channels, roles, strict=True):
-            j = traj.channels.index(c)
+        for j, (c, r) in enumerate(zip(traj.channels, roles, strict=True)):
             v = traj.values[:, :, j]
             typer.echo(f"  {c:<24} {r:<11} min {v.min():10.4g}  max {v.max():10.4g}")
         if traj.meta.get("file_normalization"):

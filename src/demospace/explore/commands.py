@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from demospace.errors import DemospaceError
+from demospace.cli_support import user_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -44,9 +44,6 @@ def register(app: typer.Typer) -> None:
 
                 webbrowser.open(url)
 
-        try:
+        with user_errors():
             serve(source, host=host, port=port, allow_remote=allow_remote, library=library,
                   export_dir=export_dir, duration=duration, on_ready=ready)
-        except DemospaceError as exc:
-            typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
-            raise typer.Exit(2) from None

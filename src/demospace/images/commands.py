@@ -110,5 +110,6 @@ def image_bases(
 
 
 def register(app: typer.Typer) -> None:
+    """Add the `jacobian` and `image-bases` commands to `app`."""
     app.command("jacobian")(jacobian)
     app.command("image-bases")(image_bases)

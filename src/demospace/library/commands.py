@@ -11,7 +11,7 @@ from typing import Annotated, Any
 
 import typer
 
-from demospace.cli_support import user_errors
+from demospace.cli_support import echo_json, parse_floats, user_errors
 
 library_app = typer.Typer(add_completion=False, no_args_is_help=True,
                           help="A library of trained models with task descriptions and validated latent boxes.")
@@ -20,25 +20,9 @@ LibraryOpt = Annotated[Path | None, typer.Option("--library", help="Library fold
                                                  "or ~/.demospace/library).")]
 
 
-_user_errors = user_errors
-
-
-def _echo_json(obj: Any) -> None:
-    typer.echo(json.dumps(obj, indent=2, default=str))
-
-
-def _floats(text: str | None, n: int, name: str) -> list[float] | None:
-    from demospace.library.errors import LimitsError
-
-    if text is None:
-        return None
-    try:
-        vals = [float(v) for v in text.replace(" ", "").split(",") if v]
-    except ValueError:
-        raise LimitsError(f"--{name} {text!r}: write {n} comma-separated numbers, e.g. 0,0,-1.") from None
-    if len(vals) != n:
-        raise LimitsError(f"--{name} {text!r}: need {n} numbers, got {len(vals)}.")
-    return vals
+def _axis(text: str | None, flag: str) -> list[float] | None:
+    """A direction given as x,y,z, or None when the flag is not given."""
+    return None if text is None else parse_floats(text, flag, 3, example="0,0,-1")
 
 
 def _workspace(text: str) -> dict[str, tuple[float, float]]:
@@ -69,7 +53,7 @@ def add(
     """Copy a model folder into the library with its task, tags and training demonstrations."""
     from demospace.library import Library
 
-    with _user_errors():
+    with user_errors():
         tags = [t for item in (tag or []) for t in item.split(",")]
         entry = Library(library).add(model, task=task, tags=tags, name=name, dataset=dataset)
         typer.echo(f"added {entry.name!r} to {entry.path.parent} ({entry.family}, {entry.latent_dim} latents)")
@@ -85,11 +69,11 @@ def list_(library: LibraryOpt = None,
     """All entries: name, family, latent size, validated or not, task and tags."""
     from demospace.library import Library
 
-    with _user_errors():
+    with user_errors():
         lib = Library(library)
         entries = lib.entries()
         if as_json:
-            _echo_json([e.to_dict() for e in entries])
+            echo_json([e.to_dict() for e in entries])
             return
         if not entries:
             typer.echo(f"the library {lib.root} is empty; add a model with `demospace library add MODEL --task ...`.")
@@ -103,11 +87,11 @@ def show(name: Annotated[str, typer.Argument(help="Entry name.")], library: Libr
     """One entry: task, dataset, model, latent box and its validation report."""
     from demospace.library import Library
 
-    with _user_errors():
+    with user_errors():
         e = Library(library).get(name)
         rep = e.report()
         if as_json:
-            _echo_json({**e.to_dict(), "path": str(e.path), "report": rep})
+            echo_json({**e.to_dict(), "path": str(e.path), "report": rep})
             return
         typer.echo(f"{e.name}: {e.task}")
         typer.echo(f"  tags: {', '.join(e.tags) or '-'}   dataset: {e.dataset or '-'}")
@@ -130,7 +114,7 @@ def remove(name: Annotated[str, typer.Argument(help="Entry name.")], library: Li
     """Delete an entry (its copy of the model folder and its report)."""
     from demospace.library import Library
 
-    with _user_errors():
+    with user_errors():
         Library(library).remove(name)
         typer.echo(f"removed {name!r}")
 
@@ -155,11 +139,11 @@ def validate(
     """Sample the latent box, check the limits, shrink the box until every sample passes."""
     from demospace.library import Library, SafetyLimits
 
-    with _user_errors():
+    with user_errors():
         raw: dict[str, Any] = SafetyLimits.load(limits).to_dict() if limits is not None else {}
         flags = {"workspace": _workspace(workspace) if workspace else None, "max_speed": max_speed,
-                 "max_accel": max_accel, "duration": duration, "cone_axis": _floats(cone_axis, 3, "cone-axis"),
-                 "cone_angle": cone_angle, "tool_axis": _floats(tool_axis, 3, "tool-axis")}
+                 "max_accel": max_accel, "duration": duration, "cone_axis": _axis(cone_axis, "--cone-axis"),
+                 "cone_angle": cone_angle, "tool_axis": _axis(tool_axis, "--tool-axis")}
         raw.update({k: v for k, v in flags.items() if v is not None})
         lim = SafetyLimits.from_dict(raw, "limits")
         if samples < 10_000:
@@ -185,10 +169,10 @@ def search(
     """Entries matching TEXT (every word, case-insensitive) and carrying every --tag."""
     from demospace.library import Library
 
-    with _user_errors():
+    with user_errors():
         found = Library(library).search(text, tag or [])
         if as_json:
-            _echo_json([e.to_dict() for e in found])
+            echo_json([e.to_dict() for e in found])
             return
         if not found:
             typer.echo("no matching entries")
@@ -212,7 +196,7 @@ def register(app: typer.Typer) -> None:
         from demospace.library.onnx_export import export_onnx
         from demospace.library.source import open_source
 
-        with _user_errors():
+        with user_errors():
             src = open_source(source, library)
             path = export_onnx(src, out, opset=opset, check=check)
             typer.echo(f"wrote {path} (inputs z [batch, {src.box.dim}] and t [steps] in [0, 1]; output trajectory "

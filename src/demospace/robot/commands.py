@@ -9,37 +9,14 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
-from demospace.errors import DemospaceError
+from demospace.cli_support import parse_floats, parse_latent, user_errors
 
 robot_app = typer.Typer(add_completion=False, no_args_is_help=True,
                         help="Run decoded motions on a (simulated) Kinova Gen3: IK, retiming, simulation, export.")
-
-
-def _fail(exc: DemospaceError) -> None:
-    typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
-    raise typer.Exit(2)
-
-
-def _floats(text: str | None, n: int | None, name: str) -> list[float] | None:
-    from demospace.robot.errors import RobotError
-
-    if text is None:
-        return None
-    try:
-        vals = [float(v) for v in text.replace(" ", "").split(",") if v != ""]
-    except ValueError:
-        raise RobotError(f"--{name} must be comma-separated numbers, e.g. 0,0.5,-1; got {text!r}.") from None
-    if n is not None and len(vals) != n:
-        raise RobotError(f"--{name} needs {n} numbers; got {len(vals)}.")
-    return vals
-
-
-def _echo(obj: Any) -> None:
-    typer.echo(json.dumps(obj, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
 
 
 @robot_app.command("plan")
@@ -59,28 +36,28 @@ def plan_cmd(
     csv: Annotated[Path | None, typer.Option(help="Also write the trajectory as CSV.")] = None,
 ) -> None:
     """Decode a latent (or take a recording), place it, solve IK and retime it; write plan.json."""
-    try:
+    with user_errors():
         from demospace.robot.ik import IKOptions
         from demospace.robot.placement import DEFAULT_CENTER, Placement
         from demospace.robot.plan import model_poses, plan_path
 
-        cen = _floats(center, 3, "center") or list(DEFAULT_CENTER)
+        cen = parse_floats(center, "--center", 3) if center else list(DEFAULT_CENTER)
         kw = {"c_warp": c_warp, "grid": grid, "boundary": boundary, "smooth": smooth,
               "ik_options": IKOptions(seed=seed)}
         if source.is_dir():
             from demospace.trained import load_model
 
             tm = load_model(source)
-            zz = _floats(z, tm.latent_dim, "z") or [0.0] * tm.latent_dim
+            dim = tm.latent_dim
+            zz = parse_latent(z, dim) if z else [0.0] * dim
             poses = model_poses(tm, zz)
-            placement = Placement.centered(model_poses(tm, [0.0] * tm.latent_dim), cen, math.radians(yaw))
+            placement = Placement.centered(model_poses(tm, [0.0] * dim), cen, math.radians(yaw))
             src = {"model": str(source), "family": tm.family, "z": zz}
         else:
             from demospace.data import load
-
-            data = load(str(source))
             from demospace.robot.errors import RobotError
 
+            data = load(str(source))
             if not 0 <= index < data.n:
                 raise RobotError(f"--index {index} is out of range: {source} has {data.n} demonstrations.")
             poses = data.values[index].astype(float)
@@ -99,8 +76,6 @@ def plan_cmd(
                    f"{summ.get('torque_margin', float('nan')):.3f} (1 - peak/limit on a {summ['check_grid']}-point "
                    f"grid); min manipulability {summ['ik']['min_manipulability']:.4f}; path deviation "
                    f"{summ['path_deviation']['max_mm']:.2f} mm max")
-    except DemospaceError as exc:
-        _fail(exc)
 
 
 @robot_app.command("simulate")
@@ -116,7 +91,7 @@ def simulate_cmd(
     """Simulate a plan in MuJoCo with a PID joint controller; print tracking errors (mm)."""
     if video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering on headless machines
-    try:
+    with user_errors():
         from demospace.robot.plan import Plan
         from demospace.robot.simulate import render_frames, save_gif, simulate
 
@@ -133,8 +108,6 @@ def simulate_cmd(
         if video is not None:
             save_gif(render_frames(plan, sim), video)
             typer.echo(f"video: {video}")
-    except DemospaceError as exc:
-        _fail(exc)
 
 
 def register(app: typer.Typer) -> None:

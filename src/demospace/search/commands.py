@@ -8,20 +8,8 @@ from typing import Annotated
 
 import typer
 
-from demospace.cli_support import user_errors
+from demospace.cli_support import parse_floats, user_errors
 from demospace.errors import DemospaceError
-
-_user_errors = user_errors
-
-
-def _floats(text: str, n: int, what: str) -> list[float]:
-    try:
-        vals = [float(v) for v in text.replace(" ", "").split(",") if v]
-    except ValueError:
-        vals = []
-    if len(vals) != n:
-        raise DemospaceError(f"{what} {text!r}: give {n} comma-separated numbers.")
-    return vals
 
 
 def search(
@@ -53,28 +41,28 @@ def search(
     from demospace.search import objectives, search_latent
     from demospace.trained import load_model
 
-    with _user_errors():
+    with user_errors():
         trained = load_model(model)
         ch = trained.channels
+        tilt_axis = parse_floats(axis, "--axis", 3)
         terms: list[tuple[float, objectives.Objective]] = []
         if start_tilt is not None:
             if not 0 <= start_tilt <= 90:
                 raise DemospaceError(f"--start-tilt {start_tilt}: give degrees off vertical in [0, 90].")
-            terms.append((1.0, objectives.start_tilt(start_tilt, ch, _floats(axis, 3, "--axis"))))
+            terms.append((1.0, objectives.start_tilt(start_tilt, ch, tilt_axis)))
         if start_pos is not None:
-            terms.append((pos_weight, objectives.start_position(_floats(start_pos, 3, "--start-pos"), ch)))
+            terms.append((pos_weight, objectives.start_position(parse_floats(start_pos, "--start-pos", 3), ch)))
         if end_pos is not None:
-            terms.append((pos_weight, objectives.end_position(_floats(end_pos, 3, "--end-pos"), ch)))
+            terms.append((pos_weight, objectives.end_position(parse_floats(end_pos, "--end-pos", 3), ch)))
         if not terms:
             raise DemospaceError("give at least one target: --start-tilt, --start-pos or --end-pos.")
         latent_box = LatentBox.parse(box, trained.latent_dim) if box else trained.default_box(n_sigma)[0]
         res = search_latent(trained, objectives.combine(*terms), latent_box, restarts=restarts, steps=steps,
                             lr=lr, seed=seed)
-        x = torch.as_tensor(res.trajectory[None])
         facts = {**res.summary(), "model": str(model)}
         if objectives.quaternion_channels_present(ch):
-            q = x[0, 0, objectives.quaternion_channels(ch)]
-            facts["start_tilt_deg"] = float(objectives.tilt_degrees(q, _floats(axis, 3, "--axis")))
+            q = torch.as_tensor(res.trajectory[0, objectives.quaternion_channels(ch)])
+            facts["start_tilt_deg"] = float(objectives.tilt_degrees(q, tilt_axis))
         if objectives.position_channels_present(ch):
             pi = objectives.position_channels(ch)
             facts["start_position"] = res.trajectory[0, pi].tolist()
@@ -87,17 +75,10 @@ def search(
                 typer.echo(f"{key}: {shown}")
         typer.echo(f"box: lo {np.round(latent_box.lo, 4).tolist()}  hi {np.round(latent_box.hi, 4).tolist()}")
         if out is not None:
+            from demospace.data.writers import write_trajectories
+
             times = np.linspace(0, 1, len(res.trajectory))
-            if out.suffix == ".npz":
-                np.savez(out, trajectory=res.trajectory, times=times, z=res.z, channels=np.asarray(ch))
-            elif out.suffix == ".csv":
-                with out.open("w") as f:
-                    f.write(",".join(["time", *ch]) + "\n")
-                    for t, row in zip(times, res.trajectory, strict=True):
-                        f.write(f"{t:.6f}," + ",".join(f"{v:.8g}" for v in row) + "\n")
-            else:
-                raise DemospaceError(f"--out {out}: use a .csv or .npz file name.")
-            typer.echo(f"wrote {out}")
+            typer.echo(f"wrote {write_trajectories(out, times, res.trajectory, ch, res.z)}")
         if json_out is not None:
             json_out.write_text(json.dumps(facts, indent=2))
 
