@@ -31,6 +31,7 @@ out: {tmp_path / 'model'}
     return p
 
 
+@pytest.mark.slow
 def test_end_to_end(tmp_path: Path, config: Path, wavy_npz: Path) -> None:
     out = cli("train", str(config), "--set", "model.beta=0.02")
     model = tmp_path / "model"
@@ -89,6 +90,7 @@ def test_user_errors_are_one_line_without_traceback(args, fragment) -> None:
     assert fragment in proc.stderr and "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_bad_config_key_and_bad_latent(tmp_path: Path, config: Path) -> None:
     proc = cli("train", str(config), "--set", "train.lrr=1", check=False)
     assert proc.returncode == 2 and "train.lrr" in proc.stderr and "Traceback" not in proc.stderr

@@ -214,7 +214,7 @@ def report(
 ) -> None:
     """Write a report folder: metrics JSON, latent sweeps, reconstructions, an HTML page
     (one per model and a comparison page when several are given)."""
-    from demospace.report import write_reports
+    from demospace.model_report import write_reports
 
     with user_errors():
         page = write_reports(list(models), out)

@@ -7,7 +7,7 @@
     check_latent("fork", [0.1, 0.2, -0.3], library="models")   # SafetyError outside the validated box
 """
 
-from demospace.library.box import LatentBox, default_box
+from demospace.latent_box import LatentBox, default_box
 from demospace.library.errors import ExportError, LibraryError, LimitsError, SafetyError
 from demospace.library.registry import Library, LibraryEntry, default_root
 from demospace.library.safety import SafetyLimits, evaluate_limits, trajectory_failures

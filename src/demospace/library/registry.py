@@ -31,11 +31,11 @@ import numpy as np
 
 from demospace.data.training_demos import load_training_demos
 from demospace.io_atomic import find_intact, replace_folder
-from demospace.library.box import LatentBox, default_box
+from demospace.latent_box import LatentBox, default_box
 from demospace.library.errors import LibraryError
-from demospace.library.report import REPORT_JSON, write_report
 from demospace.library.safety import SafetyLimits
 from demospace.library.validate import ValidationResult, validate_model
+from demospace.library.validation_report import REPORT_JSON, write_report
 from demospace.training import checkpoint as ckpt
 
 if TYPE_CHECKING:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from demospace.library.box import LatentBox, check_latent_values, default_box
+from demospace.latent_box import LatentBox, default_box
 from demospace.library.errors import LibraryError, SafetyError
 from demospace.library.registry import ENTRY_JSON, Library, LibraryEntry
 from demospace.library.safety import SafetyLimits, trajectory_failures
@@ -105,3 +105,18 @@ def check_latent(source: str | Path | ModelSource, z: Any, library: str | Path |
             if why:
                 raise SafetyError(f"latent {np.round(row, 6).tolist()} of {name!r}: the trajectory "
                                   f"{'; '.join(why)}. Choose another latent inside the validated box.")
+
+
+def check_latent_values(z: Any, dim: int, where: str = "latent") -> np.ndarray:
+    """z as a float (N, dim) array; wrong shape or non-finite values are a `SafetyError`."""
+    try:
+        arr = np.asarray(z, dtype=float)
+    except (TypeError, ValueError):
+        raise SafetyError(f"{where}: expected {dim} numbers, got {z!r}.") from None
+    arr = np.atleast_2d(arr)
+    if arr.ndim != 2 or arr.shape[1] != dim:
+        raise SafetyError(f"{where}: this model has {dim} latent dimensions; got shape "
+                          f"{tuple(np.shape(z))}.")
+    if not np.isfinite(arr).all():
+        raise SafetyError(f"{where}: contains NaN or inf.")
+    return arr

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from demospace.library.box import LatentBox
+from demospace.latent_box import LatentBox
 from demospace.library.errors import SafetyError
 from demospace.library.safety import SafetyLimits, evaluate_limits
 

@@ -9,10 +9,10 @@ code), `backends` (local pool / Ray), `runner` (resume, failures), `results` (re
 `report` (tables, plots), `progress` (live counts, ETA), `commands` (the CLI).
 """
 
-from demospace.sweep.report import aggregate, write_sweep_report
 from demospace.sweep.results import read_results
 from demospace.sweep.runner import SweepPlan, SweepResult, plan_sweep, run_sweep
 from demospace.sweep.spec import SweepSpec, Trial, load_sweep
+from demospace.sweep.summary import aggregate, write_sweep_report
 
 __all__ = ["SweepPlan", "SweepResult", "SweepSpec", "Trial", "aggregate", "load_sweep", "plan_sweep",
            "read_results", "run_sweep", "write_sweep_report"]

@@ -80,7 +80,7 @@ def sweep_report(
     plots: Annotated[bool, typer.Option(help="Also draw the PNG plots.")] = True,
 ) -> None:
     """Aggregated Markdown table (mean, std, SE, mean ± 3 SE, count) and plots of a sweep's results."""
-    from demospace.sweep.report import write_sweep_report
+    from demospace.sweep.summary import write_sweep_report
 
     with user_errors(INTERRUPTED):
         path = write_sweep_report(sweep_dir, by=by, metrics=metric, out=out, plots=plots)
