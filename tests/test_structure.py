@@ -1,6 +1,7 @@
-"""The package's shape: no import cycles between its modules, core code never imports a feature
-package, and the type checker is clean on src/. An AST walk of every `import` (module level,
-inside functions and under TYPE_CHECKING alike), so a cycle hidden in a lazy import counts too."""
+"""The package's shape: no import cycles between its modules (an AST walk of every `import`: module
+level, inside functions and under TYPE_CHECKING alike, so a cycle hidden in a lazy import counts
+too), core code never imports a feature package, no block of code repeated in src/, and the type
+checker is clean on src/."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import ast
 import shutil
 import subprocess
 import sys
+from collections import defaultdict
 from pathlib import Path
 
 import pytest
@@ -106,6 +108,34 @@ def test_core_code_imports_no_feature_package() -> None:
     bad = sorted(f"{name} -> {dep}" for name, deps in _graph().items() if _within(name, CORE)
                  for dep in deps if _within(dep, FEATURES))
     assert bad == []
+
+
+#: lines that repeat by nature (imports, closing brackets, bare keywords) and do not make a block a copy
+_BOILERPLATE = (")", "]", "}", "else:", "try:", "pass", "return out")
+
+
+def repeated_blocks(files: dict[str, str], size: int = 6) -> list[list[tuple[str, int]]]:
+    """Places (file, line) where the same `size` consecutive code lines occur more than once,
+    comparing stripped lines and skipping blanks, comments, imports and `_BOILERPLATE`."""
+    index: dict[tuple[str, ...], list[tuple[str, int]]] = defaultdict(list)
+    for name, text in files.items():
+        lines = [(no, s.strip()) for no, s in enumerate(text.splitlines(), 1)]
+        code = [(no, s) for no, s in lines if s and not s.startswith(("#", "import ", "from "))
+                and s not in _BOILERPLATE]
+        for k in range(len(code) - size + 1):
+            index[tuple(s for _, s in code[k:k + size])].append((name, code[k][0]))
+    return [places for places in index.values() if len(places) > 1]
+
+
+def test_the_copy_finder_finds_a_copy() -> None:
+    block = "".join(f"x{i} = f({i})\n" for i in range(6))
+    assert repeated_blocks({"a.py": block, "b.py": "y = 1\n" + block}) == [[("a.py", 1), ("b.py", 2)]]
+    assert repeated_blocks({"a.py": block.replace("f(3)", "g(3)"), "b.py": block}) == []
+
+
+def test_no_block_of_six_lines_is_repeated_in_src() -> None:
+    files = {str(p.relative_to(SRC)): p.read_text() for p in (SRC / "demospace").rglob("*.py")}
+    assert repeated_blocks(files) == []
 
 
 @pytest.mark.slow

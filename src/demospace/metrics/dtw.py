@@ -237,6 +237,16 @@ def _forward(aT: np.ndarray, brT: np.ndarray, sym2: bool, steps: np.ndarray) -> 
     return buf[(n + m - 2) % 3, n]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _step_back(step: int, i: int, j: int) -> tuple[int, int]:
+    """The cell before (i, j) on the optimal path, given the step that reached (i, j)."""
+    if step == _DIAG:
+        return i - 1, j - 1
+    if step == _LEFT:
+        return i, j - 1
+    return i - 1, j
+
+
 @njit(cache=True, nogil=True)
 def _backtrack(steps: np.ndarray, n: int, m: int, ia: np.ndarray, ib: np.ndarray) -> int:
     """Write the path, from (0, 0) to (n-1, m-1), into ia/ib; return its length."""
@@ -246,14 +256,7 @@ def _backtrack(steps: np.ndarray, n: int, m: int, ia: np.ndarray, ib: np.ndarray
     ia[k] = i
     ib[k] = j
     while i > 0 or j > 0:
-        s = steps[i + j, i]
-        if s == _DIAG:
-            i -= 1
-            j -= 1
-        elif s == _LEFT:
-            j -= 1
-        else:
-            i -= 1
+        i, j = _step_back(steps[i + j, i], i, j)
         k += 1
         ia[k] = i
         ib[k] = j
@@ -353,14 +356,7 @@ def _path_mean_sq(a: np.ndarray, b: np.ndarray, steps: np.ndarray, out: np.ndarr
         counts[i] += 1.0
         if i == 0 and j == 0:
             break
-        s = steps[i + j, i]
-        if s == _DIAG:
-            i -= 1
-            j -= 1
-        elif s == _LEFT:
-            j -= 1
-        else:
-            i -= 1
+        i, j = _step_back(steps[i + j, i], i, j)
     for t in range(n):
         out[t] = sums[t] / counts[t]
 
@@ -409,7 +405,13 @@ def dtw_path(
     unnormalised DTW cost with squared-Euclidean local cost. 1-D inputs are
     one channel. Numpy arrays or torch tensors.
     """
-    where = "dtw_path"
+    x, y, sym2 = _pair(a, b, step_pattern, "dtw_path")
+    ia, ib, cost = _dtw_one(x, y, sym2)
+    return ia, ib, float(cost)
+
+
+def _pair(a: Any, b: Any, step_pattern: str, where: str) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Two checked (T, D) sequences with the same channels, and whether the pattern is symmetric2."""
     sym2 = _is_symmetric2(step_pattern, where)
     x = _as_sequence(a, "a", where)
     y = _as_sequence(b, "b", where)
@@ -419,23 +421,13 @@ def dtw_path(
             f"`a` has {x.shape[1]} channels but `b` has {y.shape[1]}",
             "Both must record the same channels (same D).",
         )
-    ia, ib, cost = _dtw_one(x, y, sym2)
-    return ia, ib, float(cost)
+    return x, y, sym2
 
 
 def dtw_cost_matrix(a: Any, b: Any, step_pattern: str = "symmetric1") -> np.ndarray:
     """The accumulated DTW cost matrix ``D`` (T, T') of ``a`` (T, D) and ``b``
     (T', D); ``D[-1, -1]`` is the DTW cost. Mainly for inspection and plots."""
-    where = "dtw_cost_matrix"
-    sym2 = _is_symmetric2(step_pattern, where)
-    x = _as_sequence(a, "a", where)
-    y = _as_sequence(b, "b", where)
-    if x.shape[1] != y.shape[1]:
-        raise _fail(
-            where,
-            f"`a` has {x.shape[1]} channels but `b` has {y.shape[1]}",
-            "Both must record the same channels (same D).",
-        )
+    x, y, sym2 = _pair(a, b, step_pattern, "dtw_cost_matrix")
     return _dtw_matrix(x, y, sym2)
 
 
