@@ -93,7 +93,7 @@ class LatentBox:
     def contains(self, z: Any) -> np.ndarray:
         """Boolean (N,) for latents (N, d) (or a bool array of one for (d,)); NaN is outside."""
         arr = np.atleast_2d(np.asarray(z, dtype=float))
-        return ((arr >= self.lo) & (arr <= self.hi)).all(axis=1)
+        return np.asarray(((arr >= self.lo) & (arr <= self.hi)).all(axis=1))  # (N,): arr is 2-D
 
     def violations(self, z: Sequence[float] | np.ndarray) -> list[str]:
         """Human-readable reasons why one latent lies outside (empty when inside)."""

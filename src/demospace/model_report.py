@@ -105,7 +105,8 @@ def write_reports(model_folders: list[str | Path], out: str | Path) -> Path:
     if len(model_folders) == 1:
         return write_report(model_folders[0], out)
     out.mkdir(parents=True, exist_ok=True)
-    rows, used = [], set()
+    rows: list[str] = []
+    used: set[str] = set()
     for folder in model_folders:
         name = Path(folder).name
         while name in used:  # two folders with one basename get distinct sub-reports

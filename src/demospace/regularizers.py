@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any, cast
 
 import torch
 
@@ -273,10 +274,13 @@ def _jacobian(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, 
         else:  # the primal pass is the reconstruction's; only the tangents are extra
 
             def column(v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-                _, tangent, out_z = jvp(both, (at,), (v,), has_aux=True)
+                # has_aux=True: (primal, tangent, aux); torch types the result as a 2- or 3-tuple
+                _, tangent, out_z = cast(tuple[Any, torch.Tensor, torch.Tensor],
+                                         jvp(both, (at,), (v,), has_aux=True))
                 return tangent, out_z
 
-            cols, out = vmap(column, in_dims=1, out_dims=(1, None))(directions)
+            # out_dims None: the output is not batched (torch's out_dims_t alias leaves None out)
+            cols, out = vmap(column, in_dims=1, out_dims=(1, None))(directions)  # type: ignore[arg-type]
         return out, scale * _norm(cols, norm)
     m = directions.shape[1]
     if detach and want_output:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -12,6 +12,9 @@ import torch
 from demospace.data import Trajectories
 from demospace.metrics import aligned_rmse, rate
 from demospace.models.base import LatentModel
+
+if TYPE_CHECKING:  # for annotations only: this module imports demospace.trained lazily (load_model)
+    from demospace.trained import TrainedModel
 
 
 @torch.no_grad()
@@ -25,7 +28,10 @@ def score_model(model: LatentModel, x: torch.Tensor, step_pattern: str = "symmet
     was_training = model.training
     model.eval()
     warped = model.reconstruct_warped if model.has_warper else None
-    mus, logvars, recons, recons_w = [], [], [], []
+    mus: list[torch.Tensor] = []
+    logvars: list[torch.Tensor | None] = []
+    recons: list[torch.Tensor] = []
+    recons_w: list[torch.Tensor] = []
     for i in range(0, len(x), batch_size):
         mu, logvar = model.encode(x[i:i + batch_size])
         mus.append(mu)
@@ -46,12 +52,12 @@ def score_model(model: LatentModel, x: torch.Tensor, step_pattern: str = "symmet
         out["armse_warped"] = float(aligned_rmse(xn, rw, step_pattern=step_pattern))
         out["rmse_warped"] = float(np.sqrt(np.mean(np.sum((xn - rw) ** 2, axis=-1))))
     if logvars[0] is not None:
-        r = rate(torch.cat(mus).numpy(), torch.cat(logvars).numpy())
+        r = rate(torch.cat(mus).numpy(), torch.cat([lv for lv in logvars if lv is not None]).numpy())
         out.update({k: float(v) for k, v in r.items()})
     return out
 
 
-def evaluate_trained(trained: Any, splits: Mapping[str, Trajectories | torch.Tensor],
+def evaluate_trained(trained: TrainedModel, splits: Mapping[str, Trajectories | torch.Tensor],
                      step_pattern: str = "symmetric1") -> dict[str, Any]:
     """Scores per named split. Trajectories are physical units; tensors are taken
     as already normalised."""
@@ -69,7 +75,7 @@ def evaluate_folder_model(folder: str | Path, splits: Mapping[str, Trajectories 
     return evaluate_trained(load_model(folder), splits, step_pattern)
 
 
-def latent_stats(trained: Any, data: Trajectories) -> dict[str, list[float]]:
+def latent_stats(trained: TrainedModel, data: Trajectories) -> dict[str, list[float]]:
     """Mean, std, min and max per latent of the encoder means of `data` (the
     default sweep range and, later, the candidate latent box)."""
     mu, _ = trained.encode(data)

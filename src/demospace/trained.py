@@ -30,6 +30,10 @@ class PhysicalDecoder(nn.Module):
     that decode only their grid are interpolated linearly, as `TrainedModel.decode` does),
     then the normaliser's inverse ``x / scale + mean``. Exportable to ONNX."""
 
+    #: buffers (registered in __init__)
+    scale: torch.Tensor
+    mean: torch.Tensor
+
     def __init__(self, model: LatentModel, normalizer: Normalizer) -> None:
         super().__init__()
         if not model.torch_decoder:

@@ -136,27 +136,29 @@ class Normalizer:
         norm = cls(roles=roles, length_scale=length_scale)
         norm.channels_ = list(channels)
         norm.roles_ = norm._resolve_roles(norm.channels_)
-        mean = np.asarray(mean, dtype=np.float64).reshape(-1)
-        scale = np.asarray(scale, dtype=np.float64).reshape(-1)
-        if mean.shape != (len(channels),) or scale.shape != (len(channels),):
+        mean_a = np.asarray(mean, dtype=np.float64).reshape(-1)
+        scale_a = np.asarray(scale, dtype=np.float64).reshape(-1)
+        if mean_a.shape != (len(channels),) or scale_a.shape != (len(channels),):
             raise DataError(f"mean and scale need {len(channels)} values each, got "
-                            f"{mean.shape} and {scale.shape}.")
-        if not (np.isfinite(scale).all() and (scale != 0).all() and np.isfinite(mean).all()):
+                            f"{mean_a.shape} and {scale_a.shape}.")
+        if not (np.isfinite(scale_a).all() and (scale_a != 0).all() and np.isfinite(mean_a).all()):
             raise DataError("normalisation scale must be finite and non-zero, mean finite.")
-        norm.mean_, norm.scale_ = mean, scale
+        norm.mean_, norm.scale_ = mean_a, scale_a
         pos = [j for j, r in enumerate(norm.roles_) if r == POSITION]
-        norm.factor_ = float(scale[pos[0]]) if pos else 1.0
+        norm.factor_ = float(scale_a[pos[0]]) if pos else 1.0
         norm.quat_groups_ = _quat_groups(norm.roles_)
         norm.quat_reference_ = []
         for g in norm.quat_groups_:
-            ref = mean[g] / (np.linalg.norm(mean[g]) or 1.0)
+            ref = mean_a[g] / (np.linalg.norm(mean_a[g]) or 1.0)
             norm.quat_reference_.append(ref.tolist())
         return norm
 
     # --- transforms --------------------------------------------------------------
-    def _check_fitted(self) -> None:
+    def _check_fitted(self) -> list[str]:
+        """The fitted channel names; a DataError if the normaliser is not fitted."""
         if self.channels_ is None:
             raise DataError("Normalizer is not fitted: call fit(train_trajectories) first.")
+        return self.channels_
 
     def _flip(self, flat: np.ndarray) -> np.ndarray:
         out = flat.copy()
@@ -173,9 +175,10 @@ class Normalizer:
         return self._flip(arr.reshape(-1, arr.shape[-1])).reshape(arr.shape)
 
     def _check_width(self, arr: np.ndarray) -> None:
-        if arr.shape[-1] != len(self.channels_):
+        channels = self._check_fitted()
+        if arr.shape[-1] != len(channels):
             raise DataError(f"data has {arr.shape[-1]} channels, the normaliser was fitted on "
-                            f"{len(self.channels_)} ({self.channels_}).")
+                            f"{len(channels)} ({channels}).")
 
     def transform(self, data: Trajectories | np.ndarray) -> Any:
         """Physical units -> normalised units (float32); Trajectories in, Trajectories out."""

@@ -151,7 +151,7 @@ class Trajectories:
             out.append(resample(v, t, n_steps))
             kept_t.append(t)
         if channels is None:
-            channels = [f"c{j}" for j in range(n_channels)]
+            channels = [f"c{j}" for j in range(out[0].shape[1])]  # all recordings have n_channels (checked)
         return cls(np.stack(out), tuple(channels), labels=None if names is None else tuple(names),
                    timestamps=tuple(kept_t) if timestamps is not None else None,
                    source=source, meta=dict(meta or {}))

@@ -35,8 +35,11 @@ def write_trajectories(out: str | Path, times: np.ndarray, trajectories: np.ndar
                              f"{len(channels)} channels.")
     if out.suffix == ".npz":
         arrays = {"trajectory" if single else "trajectories": traj, "times": times}
-        np.savez(out, **arrays, **({} if zs is None else {"z": zs[0] if single else zs}),
-                 channels=np.asarray(channels))
+        if zs is not None:
+            arrays["z"] = zs[0] if single else zs
+        arrays["channels"] = np.asarray(channels)
+        # numpy's stub lets **kwds fill its `allow_pickle: bool`; every key here names an array
+        np.savez(out, **arrays)  # type: ignore[arg-type]
         return out
     zrows = None if single else zs  # a single trajectory's CSV has no latent columns
     zcols = [] if zrows is None else [f"z{i + 1}" for i in range(zrows.shape[1])]

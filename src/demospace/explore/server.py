@@ -75,7 +75,8 @@ class ExplorerServer(ThreadingHTTPServer):
     @property
     def url(self) -> str:
         host, port = self.server_address[:2]
-        shown = f"[{host}]" if ":" in str(host) else host
+        host = str(host)  # as an f-string shows it
+        shown = f"[{host}]" if ":" in host else host
         return f"http://{shown}:{port}/"
 
 

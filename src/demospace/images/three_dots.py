@@ -43,7 +43,7 @@ _WINDOW = 12  # pixels a disc can touch along one axis (diameter 10.24 pixels)
 _PAD = 6  # canvas margin so that clipped windows need no special case
 
 
-def _inside(i: np.ndarray, j: np.ndarray, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+def _inside(i: np.ndarray, j: np.ndarray, fx: np.ndarray | np.integer, fy: np.ndarray | np.integer) -> np.ndarray:
     """Exact test: is sub-pixel (i, j) inside the disc of factors (fx, fy)? (broadcasting ints)"""
     dx = _DEN * i.astype(np.int64) - _FINE * fx.astype(np.int64)
     dy = _DEN * j.astype(np.int64) - _FINE * fy.astype(np.int64)

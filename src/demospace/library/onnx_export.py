@@ -18,7 +18,7 @@ import logging
 import time
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -26,6 +26,9 @@ import torch
 from demospace.library.errors import ExportError
 from demospace.library.registry import Library
 from demospace.library.source import ModelSource, open_source
+
+if TYPE_CHECKING:
+    from demospace.trained import TrainedModel
 
 
 def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
@@ -88,7 +91,7 @@ def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
     return out
 
 
-def metadata(src: ModelSource, trained: Any) -> dict[str, str]:
+def metadata(src: ModelSource, trained: TrainedModel) -> dict[str, str]:
     """The ``demospace.*`` metadata properties written into the ONNX file."""
     return {"demospace.model_id": src.model_id, "demospace.family": trained.family,
             "demospace.latent_dim": str(trained.latent_dim), "demospace.n_steps": str(trained.n_steps),
@@ -103,7 +106,7 @@ def metadata(src: ModelSource, trained: Any) -> dict[str, str]:
             "demospace.exported": time.strftime("%Y-%m-%dT%H:%M:%S")}
 
 
-def verify(path: str | Path, trained: Any, src: ModelSource, n: int = 64, tol: float = 1e-5) -> float:
+def verify(path: str | Path, trained: TrainedModel, src: ModelSource, n: int = 64, tol: float = 1e-5) -> float:
     """Max |onnxruntime - PyTorch| on latents in the box and two time grids; raises
     `ExportError` above `tol`. Returns the difference (nan when onnxruntime is absent)."""
     try:

@@ -17,13 +17,16 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from demospace.latent_box import LatentBox
 from demospace.library.errors import SafetyError
 from demospace.library.safety import SafetyLimits, evaluate_limits
+
+if TYPE_CHECKING:
+    from demospace.trained import TrainedModel
 
 Decoder = Callable[[np.ndarray], np.ndarray]
 
@@ -177,7 +180,7 @@ def validate_decoder(decode: Decoder, channels: Sequence[str], roles: Sequence[s
                             seconds=time.perf_counter() - t0)
 
 
-def validate_model(trained: Any, limits: SafetyLimits, box: LatentBox, n_samples: int = 10_000,
+def validate_model(trained: TrainedModel, limits: SafetyLimits, box: LatentBox, n_samples: int = 10_000,
                    seed: int = 0, max_rounds: int = 12, batch: int = 1000) -> ValidationResult:
     """`validate_decoder` for a `TrainedModel` (decoding in physical units on its grid)."""
     if box.dim != trained.latent_dim:

@@ -57,9 +57,9 @@ def plot_regions(result: ValidationResult, path: str | Path, title: str = "") ->
         bad, _, _ = np.histogram2d(z[any_fail, i], z[any_fail, j], bins=[xe, ye])
         frac = np.where(tot > 0, bad / np.maximum(tot, 1), np.nan)
         image = ax.imshow(frac.T, origin="lower", extent=ex, aspect="auto", cmap="Reds", vmin=0, vmax=1)
-        for box, style in ((cand, dict(ls="--", ec="k", lw=1.0)), (val, dict(ls="-", ec="#2ca02c", lw=2.2))):
+        for box, ls, ec, lw in ((cand, "--", "k", 1.0), (val, "-", "#2ca02c", 2.2)):
             ax.add_patch(Rectangle((box.lower[i], box.lower[j]), box.upper[i] - box.lower[i],
-                                   box.upper[j] - box.lower[j], fill=False, **style))
+                                   box.upper[j] - box.lower[j], fill=False, ls=ls, ec=ec, lw=lw))
         ax.set_xlabel(f"z{i + 1}")
         ax.set_ylabel(f"z{j + 1}")
     if image is not None:

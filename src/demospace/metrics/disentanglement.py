@@ -133,7 +133,7 @@ def modularity(codes: np.ndarray, factors: np.ndarray, bins: int = 20) -> float:
     return modularity_from_mi(mutual_information_matrix(histogram_discretize(c, bins), f))
 
 
-def local_radius(num_values: Sequence[int], rho: float, fixed: Sequence[int] = ()) -> np.ndarray:
+def local_radius(num_values: Sequence[int] | np.ndarray, rho: float, fixed: Sequence[int] = ()) -> np.ndarray:
     """Per-factor L-infinity radius in factor steps: floor(rho x number of values), 0 for `fixed`."""
     if rho < 0:
         raise DataError(f"rho must be >= 0, got {rho}.")

@@ -47,7 +47,7 @@ from numba import njit, prange, uint64
 from demospace.errors import ConfigError, DataError
 
 if not os.environ.get("NUMBA_THREADING_LAYER"):
-    numba.config.THREADING_LAYER = "workqueue"
+    numba.config.THREADING_LAYER = "workqueue"  # type: ignore[attr-defined]  # numba sets config names at run time
 
 __all__ = [
     "STEP_PATTERNS",
@@ -209,7 +209,7 @@ def _forward(aT: np.ndarray, brT: np.ndarray, sym2: bool, steps: np.ndarray) -> 
         # local costs, channel by channel (the same summation order as a plain loop)
         for t in range(count):
             c[t] = 0.0
-        for k in range(uint64(dim)):
+        for k in range(uint64(dim)):  # type: ignore[call-overload]  # jitted: uint64(x) is an int, not a Signature
             for t in range(count):
                 diff = aT[k, lo + t] - brT[k, boff + t]
                 c[t] += diff * diff

@@ -39,6 +39,7 @@ class BetaVAE(LatentModel):
 
     family = "beta_vae"
     config_class = BetaVAEConfig
+    config: BetaVAEConfig
     annealable = ("beta", "jacobian_gamma")
 
     def __init__(self, config: BetaVAEConfig) -> None:

@@ -60,6 +60,7 @@ class CurvTrajectoryVAE(LatentModel):
 
     family = "curv_vae"
     config_class = CurvTrajectoryVAEConfig
+    config: CurvTrajectoryVAEConfig
     decodes_any_time = True
     annealable = ("beta", "gamma")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal, overload
 
 import torch
 
@@ -35,9 +35,16 @@ class CurvatureOptions(ModelConfig):
         require(self.curv_n_points >= 1, "curv_n_points", f"must be >= 1, got {self.curv_n_points}.")
 
 
-def curvature_term(cfg: CurvatureOptions, decoder: Callable[[torch.Tensor, torch.Tensor | None], torch.Tensor],
+@overload
+def curvature_term(cfg: CurvatureOptions, decoder: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+                   z: torch.Tensor, t: torch.Tensor) -> torch.Tensor: ...
+@overload
+def curvature_term(cfg: CurvatureOptions, decoder: Callable[[torch.Tensor, None], torch.Tensor],
+                   z: torch.Tensor, t: None = None) -> torch.Tensor: ...
+def curvature_term(cfg: CurvatureOptions, decoder: Callable[[torch.Tensor, Any], torch.Tensor],
                    z: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
-    """`curvature_loss` with the settings of `cfg`."""
+    """`curvature_loss` with the settings of `cfg`. `decoder(zz, tt)` gets times tt (N,) when
+    `t` is given, and None when it is not (see `curvature_loss`)."""
     return curvature_loss(decoder, z, t, radius=cfg.curv_radius, relative=cfg.curv_relative,
                           points=cfg.curv_points, n_points=cfg.curv_n_points,
                           average_denominator=cfg.curv_average_denominator)

@@ -70,6 +70,7 @@ class ImageVAE(LatentModel):
 
     family = "image_vae"
     config_class = ImageVAEConfig
+    config: ImageVAEConfig
     data_kind = "image"
     annealable = ("beta", "jacobian_gamma", "capacity")
     legacy_keys = {"gamma": "jacobian_gamma", "fd_eps": "jacobian_eps"}

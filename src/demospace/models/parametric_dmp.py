@@ -95,6 +95,13 @@ class ParametricDMP(LatentModel):
 
     family = "parametric_dmp"
     config_class = ParametricDMPConfig
+    config: ParametricDMPConfig
+    #: buffers (registered in __init__)
+    mean: torch.Tensor
+    components: torch.Tensor
+    whiten: torch.Tensor
+    rollout_matrix: torch.Tensor
+    rollout_offset: torch.Tensor
     trainable = False
     torch_decoder = False
 

@@ -27,6 +27,10 @@ class PCAModel(LatentModel):
 
     family = "pca"
     config_class = PCAConfig
+    config: PCAConfig
+    #: buffers (registered in __init__)
+    mean: torch.Tensor
+    components: torch.Tensor
     trainable = False
 
     def __init__(self, config: PCAConfig) -> None:

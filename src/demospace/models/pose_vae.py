@@ -96,6 +96,7 @@ class PoseVAE(LatentModel):
 
     family = "pose_vae"
     config_class = PoseVAEConfig
+    config: PoseVAEConfig
     decodes_any_time = True
     annealable = ("beta", "gamma")
 

@@ -47,6 +47,7 @@ class RateInvariantVAE(LatentModel):
 
     family = "rate_invariant_vae"
     config_class = RateInvariantConfig
+    config: RateInvariantConfig
     annealable = ("beta",)
 
     def __init__(self, config: RateInvariantConfig) -> None:

@@ -85,6 +85,7 @@ class TimewarpVAE(LatentModel):
 
     family = "timewarp_vae"
     config_class = TimewarpVAEConfig
+    config: TimewarpVAEConfig
     decodes_any_time = True
     annealable = ("beta", "lambda_warp", "gamma", "jacobian_gamma")
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 from torch import nn
@@ -49,7 +50,7 @@ class FactorizedDecoder(nn.Module):
         self._knot_cache: tuple[tuple[int, ...], torch.Tensor] | None = None
         self.g = mlp([1, *g_hidden, m])
         self.T = mlp([latent_dim, *t_hidden, n_channels * m])
-        init_time_layer(self.g[0], init_gain, init_margin)
+        init_time_layer(cast(nn.Linear, self.g[0]), init_gain, init_margin)  # mlp's first layer
 
     def time_features(self, s: torch.Tensor) -> torch.Tensor:
         """g(s), exact: (..., M) canonical times -> (..., M, m)."""
@@ -74,6 +75,8 @@ class FactorizedDecoder(nn.Module):
         # the poses T(z) g(knot): project once onto the knots (B, N, n), then gather.
         # Same values as interpolating g, without a (B, M, m) intermediate.
         n_k = self.g_grid
+        if n_k is None:
+            raise RuntimeError("_forward_gridded needs g_grid (the number of knots); it is None.")
         knots = self._knots(z)
         poses = torch.einsum("bnm,km->bkn", self.matrix(z), knots)
         b = z.shape[0]

@@ -9,11 +9,14 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any, cast
 
 import typer
 
 from demospace.cli_support import parse_floats, parse_latent, user_errors
+
+if TYPE_CHECKING:
+    from demospace.robot.retime import Boundary
 
 robot_app = typer.Typer(add_completion=False, no_args_is_help=True,
                         help="Run decoded motions on a (simulated) Kinova Gen3: IK, retiming, simulation, export.")
@@ -42,8 +45,7 @@ def plan_cmd(
         from demospace.robot.plan import model_poses, plan_path
 
         cen = parse_floats(center, "--center", 3) if center else list(DEFAULT_CENTER)
-        kw = {"c_warp": c_warp, "grid": grid, "boundary": boundary, "smooth": smooth,
-              "ik_options": IKOptions(seed=seed)}
+        ik_options = IKOptions(seed=seed)
         if source.is_dir():
             from demospace.trained import load_model
 
@@ -52,7 +54,7 @@ def plan_cmd(
             zz = parse_latent(z, dim) if z else [0.0] * dim
             poses = model_poses(tm, zz)
             placement = Placement.centered(model_poses(tm, [0.0] * dim), cen, math.radians(yaw))
-            src = {"model": str(source), "family": tm.family, "z": zz}
+            src: dict[str, Any] = {"model": str(source), "family": tm.family, "z": zz}
         else:
             from demospace.data import load
             from demospace.robot.errors import RobotError
@@ -63,7 +65,9 @@ def plan_cmd(
             poses = data.values[index].astype(float)
             placement = Placement.centered(data.values, cen, math.radians(yaw))
             src = {"data": str(source), "index": index}
-        plan = plan_path(poses, placement=placement, source=src, **kw)
+        # `retime` refuses a boundary other than free / rest with a RobotError
+        plan = plan_path(poses, placement=placement, c_warp=c_warp, grid=grid, boundary=cast("Boundary", boundary),
+                         smooth=smooth, ik_options=ik_options, source=src)
         plan.save(out, rate)
         if csv is not None:
             from demospace.robot.export import write_csv

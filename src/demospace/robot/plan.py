@@ -14,7 +14,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from demospace.robot.ik import IKOptions, IKResult, solve_path
 from demospace.robot.model import RobotModel
 from demospace.robot.placement import Placement, smooth_poses
 from demospace.robot.retime import Boundary, JointPath, Retimed, gen3_limits, retime
+
+if TYPE_CHECKING:
+    from demospace.trained import TrainedModel
 
 PLAN_FORMAT = "demospace-robot-plan"
 PLAN_VERSION = 1
@@ -175,7 +178,7 @@ def plan_path(poses: Any, robot: RobotModel | None = None, placement: Placement 
     return Plan(robot, placement, target, s_t, ik.q, jpath, timing, ik.summary(), dict(source or {}))
 
 
-def model_poses(model: Any, z: Any, times: Any | None = None) -> np.ndarray:
+def model_poses(model: TrainedModel | str | Path, z: Any, times: Any | None = None) -> np.ndarray:
     """Decode one latent through a TrainedModel (or its folder) to a pose path (T, 7), physical units."""
     from demospace.trained import TrainedModel, load_model
 
@@ -186,7 +189,8 @@ def model_poses(model: Any, z: Any, times: Any | None = None) -> np.ndarray:
     return tm.decode(np.asarray(z, dtype=np.float32).reshape(1, -1), times)[0].astype(np.float64)
 
 
-def plan_from_model(model: Any, z: Any, placement: Placement | None = None, **kwargs: Any) -> Plan:
+def plan_from_model(model: TrainedModel | str | Path, z: Any, placement: Placement | None = None,
+                    **kwargs: Any) -> Plan:
     """Plan the motion a TrainedModel (or model folder) decodes from latent z.
 
     The default placement centres the model's mean path (z = 0), so that every latent is placed

@@ -100,7 +100,10 @@ def combine(*terms: tuple[float, Objective]) -> Objective:
         raise ObjectiveError("combine: give at least one (weight, objective) pair.")
 
     def objective(x: torch.Tensor) -> torch.Tensor:
-        return sum(w * f(x) for w, f in terms)
+        total = 0 + terms[0][0] * terms[0][1](x)  # as sum(): 0 + first term + ...
+        for w, f in terms[1:]:
+            total = total + w * f(x)
+        return total
 
     return objective
 

@@ -201,6 +201,7 @@ def run_sweep(sweep: SweepSpec | str | Path | Mapping[str, Any], *, out: str | P
         finished = {t.id for t in plan.finished}
         for trial in spec.trials():
             folder = plan.folder(trial)
+            state: dict[str, Any] | None
             if trial.id in plan.invalid:
                 state = record_failure(task_for(trial, folder), plan.invalid[trial.id])
             else:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 from demospace.errors import DemospaceError
 from demospace.sweep.results import read_results
@@ -20,7 +20,7 @@ DEFAULT_METRICS = ("train_armse", "val_armse", "train_rate_bits", "val_rate_bits
 REPORT = "report.md"
 
 
-def _is_num(v: Any) -> bool:
+def _is_num(v: object) -> TypeGuard[int | float]:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
@@ -82,8 +82,9 @@ def plot_metric_vs_key(rows: Sequence[Mapping[str, Any]], key: str, metrics: Seq
     """Mean of each metric against `key` (one line per combination of `others`), ± one standard error."""
     plt = _plt()
     xs = sorted({r.get(key) for r in rows}, key=_order)
-    numeric = all(_is_num(x) for x in xs)
-    pos = {x: (x if numeric else i) for i, x in enumerate(xs)}
+    nums = [x for x in xs if _is_num(x)]
+    numeric = len(nums) == len(xs)  # then nums is xs
+    pos: dict[Any, int | float] = {x: x for x in nums} if numeric else {x: i for i, x in enumerate(xs)}
     ncol = min(len(metrics), 2)
     nrow = math.ceil(len(metrics) / ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(5.2 * ncol, 3.8 * nrow), squeeze=False)
@@ -107,7 +108,7 @@ def plot_metric_vs_key(rows: Sequence[Mapping[str, Any]], key: str, metrics: Seq
             else:  # categories: points with standard-error bars, side by side
                 shift = 0.3 * (i / max(1, len(lines) - 1) - 0.5) if len(lines) > 1 else 0.0
                 ax.errorbar([pos[g[key]] + shift for g in gs], m, yerr=se, fmt="o", capsize=4, label=name)
-        if numeric and all(x > 0 for x in xs) and len(xs) > 1 and max(xs) / min(xs) >= 50:
+        if numeric and all(x > 0 for x in nums) and len(nums) > 1 and max(nums) / min(nums) >= 50:
             ax.set_xscale("log")
         if not numeric:
             ax.set_xticks(range(len(xs)), [str(x) for x in xs])

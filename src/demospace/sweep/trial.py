@@ -57,7 +57,9 @@ def read_metrics(folder: Path) -> dict[str, Any] | None:
 def is_finished(folder: Path) -> bool:
     """A trial is finished when its metrics.json says training finished (or the model was fitted)."""
     metrics = read_metrics(folder)
-    return bool(metrics) and metrics.get("training", {}).get("status") in DONE
+    if not metrics:
+        return False
+    return metrics.get("training", {}).get("status") in DONE
 
 
 def checkpoint_step(folder: Path) -> int:

@@ -67,7 +67,8 @@ def read_model(folder: str | Path, kind: str | None = None) -> tuple[LatentModel
     if kind is not None and cls.data_kind != kind:
         raise CheckpointError(f"{folder}: a {cfg['family']} {cls.data_kind} model, not a {kind} model; load it "
                               f"with {_LOADERS.get(cls.data_kind, 'its own loader')}.")
-    params = {cls.legacy_keys.get(k, k): v for k, v in dict(cfg["model"]).items()}
+    written: dict[str, Any] = dict(cfg["model"])
+    params = {cls.legacy_keys.get(k, k): v for k, v in written.items()}
     try:
         model = build_model(cfg["family"], params, prefix="model")
     except Exception as exc:  # written by us, but by an incompatible version

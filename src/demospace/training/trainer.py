@@ -171,7 +171,7 @@ class Trainer:
                 step += 1
                 record = {"step": step, "time": round(time.perf_counter() - t0 + resumed_time, 3), **last}
                 if self.evaluate is not None and cfg.eval_every and step % cfg.eval_every == 0:
-                    record.update(self._evaluate())
+                    record.update(self._evaluate(self.evaluate))
                 if step % cfg.log_every == 0 or step == self.total:
                     log.write(record)
                     tb.write(record)
@@ -199,10 +199,10 @@ class Trainer:
                                 f"saved in {self.folder}. Resume with --resume.")
         return summary
 
-    def _evaluate(self) -> dict[str, float]:
+    def _evaluate(self, evaluate: Callable[[LatentModel], dict[str, float]]) -> dict[str, float]:
         self.model.eval()
         with torch.no_grad():
-            out = self.evaluate(self.model)
+            out = evaluate(self.model)
         self.model.train()
         return out
 
@@ -236,16 +236,16 @@ class Trainer:
         self.opt.step()
         values["grad_norm"] = float(norm)
         if self.aux_opt is not None:
-            values.update(self._aux_step(x, step))
+            values.update(self._aux_step(self.aux_opt, x, step))
         values.update({f"w_{k}": v for k, v in weights.items()})
         return values
 
-    def _aux_step(self, x: torch.Tensor, step: int) -> dict[str, float]:
-        """One step of the auxiliary optimiser on the same batch, after the main step."""
-        self.aux_opt.zero_grad(set_to_none=True)
+    def _aux_step(self, aux_opt: torch.optim.Optimizer, x: torch.Tensor, step: int) -> dict[str, float]:
+        """One step of the auxiliary optimiser `aux_opt` on the same batch, after the main step."""
+        aux_opt.zero_grad(set_to_none=True)
         terms = self.model.auxiliary_loss({"x": x})
         values = {f"aux_{k}": float(v.detach()) for k, v in terms.items()}
         self._check_finite(values, step)
         terms["loss"].backward()
-        self.aux_opt.step()
+        aux_opt.step()
         return values

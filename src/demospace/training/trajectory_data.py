@@ -29,7 +29,7 @@ def make_normalizer(cfg: DataConfig, train: Trajectories) -> Normalizer:
     if mode == "file" and stats is None:
         raise ConfigError(f"data.normalizer: 'file' asked, but {cfg.source} stores no "
                           "normalisation; use 'fit'.")
-    if mode == "file" or (mode == "auto" and stats is not None):
+    if stats is not None and mode in ("file", "auto"):  # "file" without stats was refused above
         return Normalizer.from_stats(stats["mean"], stats["scale"], train.channels, cfg.roles,
                                      cfg.length_scale)
     return Normalizer(cfg.roles, cfg.length_scale).fit(train)

@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 from demospace.data.channels import quat_rotate  # noqa: E402
 from demospace.errors import DemospaceError  # noqa: E402
 from demospace.search.objectives import FORK_AXIS, position_channels, quaternion_channels  # noqa: E402
+from demospace.trained import TrainedModel  # noqa: E402
 from demospace.viz.figure import save_figure
 from demospace.viz.sweeps import latent_range  # noqa: E402
 
@@ -57,7 +58,7 @@ def _equal_aspect(ax: Any, points: np.ndarray) -> None:
     ax.set_zlim(centre[2] - half, centre[2] + half)
 
 
-def plot_latent_poses(trained: Any, out: str | Path, n_values: int = 5, n_sigma: float = 2.0,
+def plot_latent_poses(trained: TrainedModel, out: str | Path, n_values: int = 5, n_sigma: float = 2.0,
                       times: Sequence[float] = (0.0,), axis: Sequence[float] = FORK_AXIS,
                       length: float | None = None, show_paths: bool = True, title: str | None = None) -> Path:
     """One 3-D panel per latent dimension with the poses decoded at normalised `times`

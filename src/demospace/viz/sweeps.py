@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import matplotlib
 
@@ -30,7 +29,7 @@ def _xy_channels(channels: list[str]) -> tuple[int, int] | None:
     return None
 
 
-def plot_latent_sweeps(trained: Any, out: str | Path, n_values: int = 7,
+def plot_latent_sweeps(trained: TrainedModel, out: str | Path, n_values: int = 7,
                        n_sigma: float = 2.0, title: str | None = None) -> Path:
     """One row per latent dimension; each row shows the trajectories decoded while
     that latent moves across centre ± n_sigma·std (others at their centre),
@@ -73,7 +72,7 @@ def plot_latent_sweeps(trained: Any, out: str | Path, n_values: int = 7,
     return save_figure(fig, out, dpi=110)
 
 
-def plot_reconstructions(trained: Any, data: Trajectories, out: str | Path, n: int = 6,
+def plot_reconstructions(trained: TrainedModel, data: Trajectories, out: str | Path, n: int = 6,
                          title: str | None = None) -> Path:
     """Originals (black) against noiseless reconstructions (red) for `n` demonstrations."""
     n = min(n, data.n)

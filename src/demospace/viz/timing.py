@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import matplotlib
 
@@ -13,12 +12,13 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from demospace.data import Trajectories  # noqa: E402
+from demospace.trained import TrainedModel  # noqa: E402
 from demospace.viz.figure import save_figure
 from demospace.viz.sweeps import _xy_channels  # noqa: E402
 
 
 @torch.no_grad()
-def plot_warps(trained: Any, data: Trajectories, out: str | Path, n: int = 12) -> Path:
+def plot_warps(trained: TrainedModel, data: Trajectories, out: str | Path, n: int = 12) -> Path:
     """phi(t) that the temporal encoder assigns to `n` demonstrations (identity = no re-timing)."""
     n = min(n, data.n)
     x = trained.normalize(data.subset(range(n)))
@@ -40,7 +40,7 @@ def plot_warps(trained: Any, data: Trajectories, out: str | Path, n: int = 12) -
 
 
 @torch.no_grad()
-def plot_interpolation(trained: Any, data: Trajectories, out: str | Path, i: int = 0, j: int = 1) -> Path:
+def plot_interpolation(trained: TrainedModel, data: Trajectories, out: str | Path, i: int = 0, j: int = 1) -> Path:
     """Fig. 3.2 analogue: two demonstrations, their plain average (blurred by timing
     differences) and the model's decode of the mean of their spatial latents."""
     a, b = data.values[i], data.values[j]
