@@ -13,7 +13,10 @@ import difflib
 import types
 import typing
 from collections.abc import Mapping
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
+
+import yaml
 
 from demospace.errors import ConfigError
 
@@ -113,6 +116,36 @@ def from_mapping(cls: type[C], data: Mapping[str, Any] | None, prefix: str = "")
         except ConfigError as exc:
             raise ConfigError(f"{prefix + '.' if prefix else ''}{exc}") from None
     return obj
+
+
+def read_yaml(path: str | Path, what: str = "config file", error: type[Exception] = ConfigError) -> Any:
+    """The contents of a YAML (or JSON) file; a missing or malformed file is `error` naming it.
+    Never constructs Python objects (safe_load)."""
+    p = Path(path)
+    if not p.is_file():
+        raise error(f"{p}: {what} not found.")
+    try:
+        return yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise error(f"{p}: not valid YAML/JSON ({exc}).") from None
+
+
+def set_dotted(d: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set `a.b.c` in the nested dict `d`, creating sections as needed."""
+    keys = dotted.split(".")
+    for k in keys[:-1]:
+        d = d.setdefault(k, {})
+        if not isinstance(d, dict):
+            raise ConfigError(f"{dotted}: {k!r} is a value, not a section; check the key.")
+    d[keys[-1]] = value
+
+
+def parse_override(item: str, example: str = "model.beta=0.1") -> tuple[str, Any]:
+    """`key.path=value` as (key, value), the value parsed as YAML (safe_load)."""
+    if "=" not in item:
+        raise ConfigError(f"override {item!r}: write it as key.path=value, e.g. {example}.")
+    key, value = item.split("=", 1)
+    return key.strip(), yaml.safe_load(value)
 
 
 def to_dict(obj: Any) -> dict[str, Any]:

@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
+from demospace.config import read_yaml
 from demospace.data.channels import POSITION, QUATERNION, quat_rotate, quaternion_order, role_indices
 from demospace.library.errors import LimitsError
 
@@ -146,14 +146,8 @@ class SafetyLimits:
     @classmethod
     def load(cls, path: str | Path) -> SafetyLimits:
         """Read limits from a YAML or JSON file."""
-        p = Path(path)
-        if not p.is_file():
-            raise LimitsError(f"{p}: limits file not found.")
-        try:
-            raw = yaml.safe_load(p.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise LimitsError(f"{p}: not valid YAML/JSON ({exc}).") from None
-        return cls.from_dict(raw, where=str(p))
+        raw = read_yaml(path, "limits file", LimitsError) or {}
+        return cls.from_dict(raw, where=str(path))
 
     def __str__(self) -> str:
         return json.dumps(self.to_dict())

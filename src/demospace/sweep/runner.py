@@ -17,11 +17,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from demospace.config import set_dotted
 from demospace.errors import ConfigError, DemospaceError
 from demospace.sweep.backends import make_backend
 from demospace.sweep.progress import SweepProgress
 from demospace.sweep.results import trial_row, write_parquet, write_results
-from demospace.sweep.spec import SweepSpec, Trial, changed_keys, load_sweep, set_dotted
+from demospace.sweep.spec import SweepSpec, Trial, changed_keys, load_sweep
 from demospace.sweep.trial import (
     checkpoint_step,
     is_finished,

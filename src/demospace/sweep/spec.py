@@ -26,9 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
-
-from demospace.config import from_mapping, require
+from demospace.config import from_mapping, parse_override, read_yaml, require, set_dotted
 from demospace.errors import ConfigError
 from demospace.sweep.spaces import check_distribution, grid_points, random_points
 
@@ -156,16 +154,6 @@ class SweepSpec:
         return out
 
 
-def set_dotted(d: dict[str, Any], dotted: str, value: Any) -> None:
-    """Set `a.b.c` in nested dict `d`, creating sections as needed."""
-    keys = dotted.split(".")
-    for k in keys[:-1]:
-        d = d.setdefault(k, {})
-        if not isinstance(d, dict):
-            raise ConfigError(f"{dotted}: {k!r} is a value, not a section; check the key.")
-    d[keys[-1]] = value
-
-
 def get_dotted(d: Mapping[str, Any], dotted: str, default: Any = None) -> Any:
     """The value at `a.b.c` in nested mapping `d`, or `default`."""
     for k in dotted.split("."):
@@ -234,23 +222,12 @@ def trial_id(params: Mapping[str, Any], seed: int) -> str:
     return tid
 
 
-def _read_yaml(path: Path, what: str) -> Any:
-    if not path.is_file():
-        raise ConfigError(f"{path}: {what} not found.")
-    try:
-        return yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc}).") from None
-
-
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     """`key.path=value` strings (values parsed as YAML) as a mapping."""
     out = {}
     for item in items:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r}: write it as key.path=value, e.g. train.steps=200.")
-        key, value = item.split("=", 1)
-        out[key.strip()] = yaml.safe_load(value)
+        key, value = parse_override(item, "train.steps=200")
+        out[key] = value
     return out
 
 
@@ -261,7 +238,7 @@ def load_sweep(source: str | Path | Mapping[str, Any], out: str | Path | None = 
     `out` replaces the file's sweep folder, `overrides` (`key=value`) are applied to the base
     config after the file's `set`, and `options` replace top-level keys (backend, workers, seeds ...)."""
     where = str(source) if not isinstance(source, Mapping) else "sweep"
-    raw = _read_yaml(Path(source), "sweep file") if not isinstance(source, Mapping) else source
+    raw = read_yaml(Path(source), "sweep file") if not isinstance(source, Mapping) else source
     if not isinstance(raw, Mapping):
         raise ConfigError(f"{where}: expected a mapping with base, grid and/or random, seeds, out.")
     raw = {**raw, **{k: v for k, v in options.items() if v is not None}}
@@ -272,7 +249,7 @@ def load_sweep(source: str | Path | Mapping[str, Any], out: str | Path | None = 
         raise ConfigError(f"{where}: {exc}") from None
     try:
         if isinstance(sf.base, str):
-            base = _read_yaml(Path(sf.base), "base config (key `base`)") or {}
+            base = read_yaml(Path(sf.base), "base config (key `base`)") or {}
         elif isinstance(sf.base, Mapping):
             base = copy.deepcopy(dict(sf.base))
         else:

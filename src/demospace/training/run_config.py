@@ -14,9 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
-
-from demospace.config import from_mapping, require, to_dict
+from demospace.config import from_mapping, parse_override, read_yaml, require, set_dotted, to_dict
 from demospace.errors import ConfigError
 from demospace.models import model_class
 from demospace.training.trainer import TrainConfig
@@ -77,26 +75,9 @@ def parse_run_config(raw: Mapping[str, Any], where: str = "config") -> RunConfig
                      out=str(raw.get("out", "runs/model")))
 
 
-def _set_path(d: dict[str, Any], dotted: str, value: Any) -> None:
-    keys = dotted.split(".")
-    for k in keys[:-1]:
-        d = d.setdefault(k, {})
-        if not isinstance(d, dict):
-            raise ConfigError(f"override {dotted}: {k} is not a section.")
-    d[keys[-1]] = value
-
-
 def load_run_config(path: str | Path | None, overrides: Sequence[str] = ()) -> RunConfig:
     """Read YAML/JSON and apply `key.path=value` overrides (values parsed as YAML)."""
-    raw: dict[str, Any] = {}
-    if path is not None:
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"{p}: config file not found.")
-        try:
-            raw = yaml.safe_load(p.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{p}: not valid YAML ({exc}).") from None
+    raw = {} if path is None else read_yaml(path) or {}
     return parse_run_config(apply_overrides(raw, overrides), str(path or "config"))
 
 
@@ -104,8 +85,5 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Sequence[str]) -> dict[st
     """A copy of `raw` with `key.path=value` overrides applied (values parsed as YAML)."""
     out = copy.deepcopy(dict(raw))
     for item in overrides:
-        if "=" not in item:
-            raise ConfigError(f"override {item!r}: write it as key.path=value, e.g. model.beta=0.1.")
-        key, value = item.split("=", 1)
-        _set_path(out, key.strip(), yaml.safe_load(value))
+        set_dotted(out, *parse_override(item))
     return out
