@@ -77,7 +77,7 @@ def evaluate_folder_model(folder: str | Path, splits: Mapping[str, Trajectories 
 
 def latent_stats(trained: TrainedModel, data: Trajectories) -> dict[str, list[float]]:
     """Mean, std, min and max per latent of the encoder means of `data` (the
-    default sweep range and, later, the candidate latent box)."""
+    default latent box of `demospace.latent_box.default_box`)."""
     mu, _ = trained.encode(data)
     return {"mean": mu.mean(0).tolist(), "std": mu.std(0).tolist(),
             "min": mu.min(0).tolist(), "max": mu.max(0).tolist()}

@@ -1,7 +1,7 @@
 """Dynamic time warping (DTW), compiled with numba.
 
 Why our own: the aligned RMSE of the dissertation (section 3.5.3) runs DTW once
-per trajectory, for every evaluation and, later, for a DTW-based training loss;
+per trajectory, for every evaluation and in the TimewarpVAE-DTW training loss (A.10);
 a Python loop over a general DTW package is too slow for that, and the
 reference package (dtw-python) is GPL. This module depends on numpy and numba
 only.
