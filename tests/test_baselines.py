@@ -13,7 +13,7 @@ from demospace.data import Normalizer, load
 from demospace.metrics import aligned_rmse
 from demospace.models import build_model
 from demospace.trained import load_model
-from demospace.training.run import parse_run_config
+from demospace.training.run_config import parse_run_config
 
 
 def _curves(n: int = 12) -> torch.Tensor:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from demospace.errors import ConfigError
-from demospace.training.run import load_run_config, parse_run_config
+from demospace.training.run_config import load_run_config, parse_run_config
 
 BASE = {"data": {"source": "x.npz"}, "model": {"family": "beta_vae"}, "train": {"steps": 3}}
 

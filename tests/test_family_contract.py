@@ -4,6 +4,7 @@ declared capabilities true to behaviour. A new family in `models.REGISTRY` is ch
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from demospace.images import load_image_model
 from demospace.models import families, model_class
 from demospace.models.base import LatentModel, grid, grid_at_times
 from demospace.trained import load_model
+from demospace.training import checkpoint as ckpt
 
 N_STEPS, B = 200, 5
 #: image families train on a small three-dots set
@@ -80,6 +82,9 @@ def test_declared_capabilities_are_true_to_behaviour(family: str, folders: dict[
         t = torch.rand(11)
         if not model.decodes_any_time:  # a grid decoder is its grid output, interpolated
             assert torch.allclose(model.decode(mu, t), grid_at_times(model.decode(mu), t), atol=1e-5)
+        else:  # the decoder itself at each time: one time alone gives that time's row
+            alone = torch.cat([model.decode(mu, t[k:k + 1]) for k in range(len(t))], dim=1)
+            assert torch.allclose(alone, model.decode(mu, t), atol=1e-5)
     z = mu.clone().requires_grad_(True)
     if model.torch_decoder:
         model.decode(z).sum().backward()
@@ -108,16 +113,25 @@ def test_declared_capabilities_are_true_to_behaviour(family: str, folders: dict[
 
 
 @pytest.mark.parametrize("family", families())
-def test_folder_round_trip_and_the_physical_decoder(family: str, folders: dict[str, Path]) -> None:
-    """Loading twice gives the same decoder; for trajectory models `physical_decoder` (search,
+def test_folder_round_trip_and_the_physical_decoder(family: str, folders: dict[str, Path], tmp_path: Path) -> None:
+    """Weights written into a model folder come back exactly (checked on perturbed weights, so a
+    reader that ignored the file would fail); for trajectory models `physical_decoder` (search,
     ONNX) equals `TrainedModel.decode` at the grid and at other times."""
-    folder = folders[family]
-    a, x = _load(family, folder)
-    b, _ = _load(family, folder)
+    folder = tmp_path / family
+    shutil.copytree(folders[family], folder)
+    model, _ = _load(family, folder)
+    with torch.no_grad():
+        for tensor in model.state_dict().values():
+            if tensor.is_floating_point():
+                tensor.add_(0.01 * torch.randn_like(tensor))
+    ckpt.save_tensors(folder / ckpt.WEIGHTS, model.state_dict())
+    again, _ = _load(family, folder)
+    before, _ = _load(family, folders[family])
     z = torch.randn(B, 2)
     with torch.no_grad():
-        assert torch.equal(a.decode(z), b.decode(z))
-    if a.data_kind != "trajectory" or not a.torch_decoder:
+        assert torch.equal(again.decode(z), model.decode(z))
+        assert not torch.equal(before.decode(z), model.decode(z))
+    if model.data_kind != "trajectory" or not model.torch_decoder:
         return
     trained = load_model(folder)
     dec = trained.physical_decoder()

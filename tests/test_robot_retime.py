@@ -224,3 +224,16 @@ def test_a_new_limit_is_one_constraint_class(robot: RobotModel) -> None:
     assert limited.warp_cost() <= 0.05 * (1 + 1e-6)
     with pytest.raises(RobotError, match="unknown retiming constraint"):
         retime(path, [*speed, object()])  # type: ignore[list-item]
+
+
+def test_every_torque_limit_counts(robot: RobotModel) -> None:
+    """Two torque limits: the tighter one binds whichever comes first (the solver once kept only the last)."""
+    path = _smooth_path(7)
+    speed = JointSpeedLimit(tuple(robot.velocity_limits))
+    loose = JointTorqueLimit(robot, tuple(robot.torque_limits))
+    tight = JointTorqueLimit(robot, tuple(0.7 * np.asarray(robot.torque_limits)))
+    alone = retime(path, [speed, tight], grid=30)
+    for limits in ([speed, tight, loose], [speed, loose, tight]):
+        both = retime(path, limits, grid=30)
+        assert both.duration == pytest.approx(alone.duration, rel=1e-6)
+    assert alone.duration > retime(path, [speed, loose], grid=30).duration

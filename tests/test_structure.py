@@ -22,7 +22,8 @@ FEATURES = ("demospace.explore", "demospace.library", "demospace.robot", "demosp
 #: core modules: everything a model folder needs to be trained, loaded and decoded
 CORE = ("demospace.config", "demospace.errors", "demospace.data", "demospace.models", "demospace.nn",
         "demospace.regularizers", "demospace.metrics", "demospace.training", "demospace.trained",
-        "demospace.scoring", "demospace.latent_box", "demospace.io_atomic")
+        "demospace.scoring", "demospace.latent_box", "demospace.io_atomic", "demospace.viz", "demospace.api",
+        "demospace.evaluation", "demospace.sampling", "demospace.model_report")
 
 
 def modules(root: Path = SRC) -> dict[str, Path]:

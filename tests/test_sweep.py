@@ -26,7 +26,8 @@ from demospace.sweep import aggregate, load_sweep, plan_sweep, read_results, run
 from demospace.sweep.commands import parse_seeds, register
 from demospace.sweep.spaces import random_points
 from demospace.sweep.spec import trial_id
-from demospace.training.run import parse_run_config, train_run
+from demospace.training.run import train_run
+from demospace.training.run_config import parse_run_config
 
 KEYS = ["model.beta", "model.latent_dim"]
 METRICS = ["train_armse", "val_armse", "train_rate_bits", "val_rate_bits"]

@@ -17,7 +17,7 @@ from demospace.errors import CheckpointError, TrainingError
 from demospace.models import build_model
 from demospace.trained import load_model
 from demospace.training import checkpoint as ckpt
-from demospace.training.run import parse_run_config
+from demospace.training.run_config import parse_run_config
 from demospace.training.trainer import TrainConfig, Trainer, batch_indices
 
 

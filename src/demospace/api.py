@@ -10,7 +10,8 @@ from demospace.data import Trajectories, load
 from demospace.errors import ConfigError
 from demospace.scoring import evaluate_trained
 from demospace.trained import TrainedModel, load_model
-from demospace.training.run import RunConfig, apply_overrides, load_run_config, parse_run_config, train_run
+from demospace.training.run import train_run
+from demospace.training.run_config import RunConfig, apply_overrides, load_run_config, parse_run_config
 
 
 def train(config: RunConfig | Mapping[str, Any] | str | Path, resume: bool = False,

@@ -122,7 +122,7 @@ class LatentBox:
             raise LatentBoxError(f"{where}: expected {{lower: [...], upper: [...]}} ({exc}).") from None
 
 
-def latent_stats(folder: str | Path | None) -> dict[str, list[float]] | None:
+def read_latent_stats(folder: str | Path | None) -> dict[str, list[float]] | None:
     """The ``latent`` block (mean, std, min, max) of a model folder's metrics.json, if any."""
     if folder is None:
         return None
@@ -142,7 +142,7 @@ def default_box(folder: str | Path | None, latent_dim: int, sigma: float = 3.0) 
     Returns the box and a note saying where it came from."""
     if not (np.isfinite(sigma) and sigma > 0):
         raise LatentBoxError(f"sigma={sigma}: must be a positive number of standard deviations.")
-    stats = latent_stats(folder)
+    stats = read_latent_stats(folder)
     if stats is not None and len(stats["mean"]) == latent_dim:
         mean, std = np.asarray(stats["mean"], float), np.asarray(stats["std"], float)
         std = np.where(np.isfinite(std) & (std > MIN_STD), std, MIN_STD)

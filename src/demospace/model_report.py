@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from demospace.data import Trajectories
+from demospace.io_atomic import atomic_write_json
 from demospace.training import checkpoint as ckpt
 from demospace.training.sinks import read_log
 
@@ -47,8 +48,8 @@ def write_report(model_folder: str | Path, out: str | Path,
                  data: Trajectories | None = None) -> Path:
     """Write metrics.json, latent_sweeps.png, reconstructions.png, training.png and
     index.html into `out`; returns the HTML path."""
+    from demospace.data.training_demos import load_training_splits
     from demospace.trained import load_model
-    from demospace.training.run import DataConfig, load_data, split_data
     from demospace.viz import plot_interpolation, plot_latent_sweeps, plot_reconstructions, plot_warps
 
     folder, out = Path(model_folder), Path(out)
@@ -56,15 +57,11 @@ def write_report(model_folder: str | Path, out: str | Path,
     trained = load_model(folder)
     metrics: dict[str, Any] = ckpt.read_json(folder / ckpt.METRICS, "metrics") if (
         folder / ckpt.METRICS).exists() else {}
-    ckpt.atomic_write_json(out / "metrics.json", metrics)
+    atomic_write_json(out / "metrics.json", metrics)
     pictures = [("Latent sweeps", plot_latent_sweeps(trained, out / "latent_sweeps.png"))]
     if data is None:
-        dcfg = trained.config["data"]
-        known = {k: dcfg[k] for k in ("source", "format", "options", "n_steps", "val_fraction",
-                                      "split_seed") if k in dcfg}
-        full = load_data(DataConfig(**known))
-        _, val = split_data(DataConfig(**known), full)
-        data = val if val is not None else full
+        train, val = load_training_splits(trained.config["data"])
+        data = val if val is not None else train
     pictures.append(("Validation reconstructions",
                      plot_reconstructions(trained, data, out / "reconstructions.png")))
     if trained.model.has_timing:
@@ -124,7 +121,7 @@ def write_reports(model_folders: list[str | Path], out: str | Path) -> Path:
         fam = ckpt.read_config(Path(folder))["family"]
         rows.append(f"<tr><td><a href='{html.escape(name)}/index.html'>{html.escape(name)}</a></td>"
                     f"<td>{html.escape(fam)}</td>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
-        ckpt.atomic_write_json(out / f"{name}.metrics.json", m)
+        atomic_write_json(out / f"{name}.metrics.json", m)
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>demospace reports</title>
 <style>body{{font-family:sans-serif;max-width:900px;margin:2em auto}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #ccc;padding:4px 10px}}</style></head><body><h1>demospace reports</h1>

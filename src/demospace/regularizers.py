@@ -177,20 +177,20 @@ def jacobian_fd(g: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, dire
 
     `z` (B, k), `directions` (B, m, k); one batched call of `g` on the B (m + 1) points;
     differentiable with respect to g's parameters (and to z). Returns (B, m, *out)."""
-    b, m, _ = directions.shape
-    out = g(fd_points(z, directions, eps))
-    return fd_columns(out.reshape(b, m + 1, *out.shape[1:]), eps)
+    return fd_columns(fd_evaluate(g, z, directions, eps), eps)
 
 
-def fd_points(z: torch.Tensor, directions: torch.Tensor, eps: float) -> torch.Tensor:
-    """The B (m + 1) points of one batched forward-difference call: each z, then z + eps v for its
-    m directions, as (B (m + 1), k)."""
+def fd_evaluate(g: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, directions: torch.Tensor,
+                eps: float) -> torch.Tensor:
+    """g at each z, then at z + eps v for its m directions, in one batched call: (B, m + 1, *out)."""
     b, m, k = directions.shape
-    return torch.cat([z.unsqueeze(1), z.unsqueeze(1) + eps * directions], dim=1).reshape(b * (m + 1), k)
+    points = torch.cat([z.unsqueeze(1), z.unsqueeze(1) + eps * directions], dim=1).reshape(b * (m + 1), k)
+    out = g(points)
+    return out.reshape(b, m + 1, *out.shape[1:])
 
 
 def fd_columns(values: torch.Tensor, eps: float) -> torch.Tensor:
-    """Columns (B, m, *out) from the outputs (B, m + 1, *out) at `fd_points`."""
+    """Forward-difference columns (B, m, *out) from the outputs (B, m + 1, *out) of `fd_evaluate`."""
     return (values[:, 1:] - values[:, :1]) / eps
 
 
@@ -282,11 +282,9 @@ def _jacobian(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, 
             # out_dims None: the output is not batched (torch's out_dims_t alias leaves None out)
             cols, out = vmap(column, in_dims=1, out_dims=(1, None))(directions)  # type: ignore[arg-type]
         return out, scale * _norm(cols, norm)
-    m = directions.shape[1]
     if detach and want_output:
         out = decoder(z)
-    raw = decoder(fd_points(at, directions, eps))  # z (or z.detach()) is the first of the m + 1 points
-    raw = raw.reshape(b, m + 1, *raw.shape[1:])
+    raw = fd_evaluate(decoder, at, directions, eps)  # z (or z.detach()) is the first of the m + 1 points
     if not detach:
         out = raw[:, 0]
     return out, scale * _norm(fd_columns(mean(raw), eps), norm)

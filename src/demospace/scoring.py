@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -66,13 +65,6 @@ def evaluate_trained(trained: TrainedModel, splits: Mapping[str, Trajectories | 
         x = data if torch.is_tensor(data) else trained.normalize(data)
         out[name] = score_model(trained.model, x, step_pattern)
     return {"units": "normalized", "step_pattern": step_pattern, "splits": out}
-
-
-def evaluate_folder_model(folder: str | Path, splits: Mapping[str, Trajectories | torch.Tensor],
-                          step_pattern: str = "symmetric1") -> dict[str, Any]:
-    from demospace.trained import load_model
-
-    return evaluate_trained(load_model(folder), splits, step_pattern)
 
 
 def latent_stats(trained: TrainedModel, data: Trajectories) -> dict[str, list[float]]:

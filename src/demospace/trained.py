@@ -40,8 +40,7 @@ class PhysicalDecoder(nn.Module):
             raise CapabilityError(f"{model.family} decodes with numpy, not torch, so it has no differentiable "
                                   "(or exportable) decoder; use a VAE or PCA model.")
         self.model = model
-        self.latent_dim, self.n_steps = model.latent_dim, int(model.config.n_steps)
-        self.channels = list(normalizer.channels_ or [])
+        self.latent_dim = model.latent_dim
         self.register_buffer("scale", torch.as_tensor(np.asarray(normalizer.scale_), dtype=torch.float32))
         self.register_buffer("mean", torch.as_tensor(np.asarray(normalizer.mean_), dtype=torch.float32))
 

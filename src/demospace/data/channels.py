@@ -22,6 +22,8 @@ POSITION, QUATERNION, OTHER = "position", "quaternion", "other"
 ROLES = (POSITION, QUATERNION, OTHER)
 #: a tool pose: position (m) and unit quaternion, scalar first (plans, robot paths, exports)
 POSE_CHANNELS = ("x", "y", "z", "rw", "rx", "ry", "rz")
+#: the body axis of the tool that the fork demonstrations point along (the fork is body y)
+FORK_AXIS = (0.0, 1.0, 0.0)
 
 #: suffixes of four quaternion channels, scalar-first (wxyz) or scalar-last (xyzw, ROS / scipy order)
 _QUAT_SETS = [("rw", "rx", "ry", "rz"), ("qw", "qx", "qy", "qz"), ("rx", "ry", "rz", "rw"), ("qx", "qy", "qz", "qw")]

@@ -38,16 +38,21 @@ def training_split(data: Trajectories, val_fraction: float, seed: int) -> tuple[
     return data.split(val_fraction, seed)
 
 
-def load_training_split(section: Mapping[str, Any]) -> Trajectories:
-    """The training split described by a config's ``data`` section; keys it lacks take the
-    loaders' and `Trajectories.split`'s defaults. Raises what the loader raises."""
+def load_training_splits(section: Mapping[str, Any]) -> tuple[Trajectories, Trajectories | None]:
+    """(training, validation or None) split described by a config's ``data`` section; keys it
+    lacks take the loaders' and `Trajectories.split`'s defaults. Raises what the loader raises."""
     source = section.get("source")
     if not source:
         raise DemospaceError("the data section names no source.")
     load_kw = {k: section[k] for k in ("format", "n_steps") if k in section}
     data = load(str(source), **load_kw, **dict(section.get("options") or {}))
     val_fraction, seed = section.get("val_fraction", 0.25), section.get("split_seed", 0)  # split()'s defaults
-    return training_split(data, float(val_fraction), int(seed))[0]
+    return training_split(data, float(val_fraction), int(seed))
+
+
+def load_training_split(section: Mapping[str, Any]) -> Trajectories:
+    """The training split of `load_training_splits`."""
+    return load_training_splits(section)[0]
 
 
 def load_training_demos(model: TrainedOn) -> tuple[np.ndarray, list[str]] | None:

@@ -12,7 +12,8 @@ from typing import Any
 
 from demospace.models.image_vae import ImageVAE
 from demospace.training.model_folder import read_model
-from demospace.training.run import parse_run_config, train_run
+from demospace.training.run import train_run
+from demospace.training.run_config import parse_run_config
 
 __all__ = ["load_image_model", "train_image_vae"]
 

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from demospace.errors import CapabilityError
 from demospace.library.errors import ExportError
 from demospace.library.registry import Library
 from demospace.library.source import ModelSource, open_source
@@ -51,10 +52,10 @@ def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
     except ImportError:
         raise ExportError("ONNX export needs the onnx and onnxscript packages: pip install "
                           "'demospace[explore]' (or pip install onnx onnxscript).") from None
-    if not trained.model.torch_decoder:
-        raise ExportError(f"{trained.family} decodes with numpy (DMP rollouts), not torch, so it cannot be "
-                          "exported to ONNX; export a VAE or PCA model instead.")
-    module = trained.physical_decoder().eval()
+    try:
+        module = trained.physical_decoder().eval()
+    except CapabilityError as exc:
+        raise ExportError(f"{exc} It cannot be exported to ONNX.") from None
     z0 = torch.as_tensor(np.tile(src.box.centre, (2, 1)), dtype=torch.float32)
     t0 = torch.linspace(0.0, 1.0, trained.n_steps)
     batch, steps = torch.export.Dim("batch", min=1), torch.export.Dim("steps", min=2)

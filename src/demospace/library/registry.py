@@ -30,8 +30,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from demospace.data.training_demos import load_training_demos
-from demospace.io_atomic import find_intact, replace_folder
-from demospace.latent_box import LatentBox, default_box
+from demospace.io_atomic import atomic_write_json, find_intact, replace_folder
+from demospace.latent_box import LatentBox, LatentBoxError, default_box
 from demospace.library.errors import LibraryError
 from demospace.library.safety import SafetyLimits
 from demospace.library.validate import ValidationResult, validate_model
@@ -102,7 +102,10 @@ class LibraryEntry:
         """The validated box, or the default candidate box when not validated."""
         rep = self.report()
         if rep is not None:
-            return LatentBox.from_dict(rep["validated_box"], f"{self.report_path}: validated_box")
+            try:
+                return LatentBox.from_dict(rep["validated_box"], f"{self.report_path}: validated_box")
+            except LatentBoxError as exc:  # a damaged report is the library's problem, named as such
+                raise LibraryError(f"{exc} Run `demospace library validate {self.name}` again.") from None
         return default_box(self.model_folder, self.latent_dim, sigma)[0]
 
     def limits(self) -> SafetyLimits | None:
@@ -130,7 +133,7 @@ class LibraryEntry:
         return cls(name=str(d.get("name", folder.name)), path=folder, **{k: d[k] for k in keys if k in d})
 
     def write(self) -> None:
-        ckpt.atomic_write_json(self.path / ENTRY_JSON, self.to_dict())
+        atomic_write_json(self.path / ENTRY_JSON, self.to_dict())
 
     def summary(self) -> str:
         state = "validated" if self.validated else "not validated"

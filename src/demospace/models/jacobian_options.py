@@ -1,4 +1,4 @@
-"""The JL1 penalty's options, shared by the trajectory models' configs (beta-VAE, TimewarpVAE)."""
+"""The JL1 penalty's options, shared by the configs of beta-VAE, TimewarpVAE and the image VAE."""
 
 from __future__ import annotations
 
@@ -28,5 +28,7 @@ class JacobianOptions(ModelConfig):
         require(self.jacobian_gamma >= 0, "jacobian_gamma", f"must be >= 0, got {self.jacobian_gamma}.")
         require(self.jacobian_eps > 0, "jacobian_eps", f"must be > 0, got {self.jacobian_eps}.")
         k = self.jacobian_columns
-        require(k is None or (1 <= k <= self.latent_dim and self.jacobian == "sampled"), "jacobian_columns",
-                f"must be in 1..latent_dim ({self.latent_dim}) with jacobian: sampled, or null; got {k}.")
+        require(k is None or 1 <= k <= self.latent_dim, "jacobian_columns",
+                f"must be in 1..latent_dim ({self.latent_dim}) or null, got {k}.")
+        require(k is None or self.jacobian == "sampled", "jacobian_columns",
+                "only applies to jacobian: sampled; remove it or set jacobian: sampled.")

@@ -11,16 +11,13 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from demospace.data.channels import POSITION, infer_roles, quat_rotate_torch, quaternion_order
+from demospace.data.channels import FORK_AXIS, POSITION, infer_roles, quat_rotate_torch, quaternion_order
 from demospace.errors import DemospaceError
 
 Objective = Callable[[torch.Tensor], torch.Tensor]
 
 #: the body axis along the fork in the fork_yarn data: at the start of the 240
 #: demonstrations it is 19 ± 8 degrees off vertical (body x: 89 ± 6, body z: 108 ± 8)
-FORK_AXIS = (0.0, 1.0, 0.0)
-
-
 class ObjectiveError(DemospaceError, ValueError):
     """An objective cannot be built for these channels, or returned something unusable."""
 

@@ -4,9 +4,9 @@
     result = run_sweep(spec)                             # resumable; results.csv, one row per trial
     write_sweep_report(result.folder)                    # report.md + PNG plots
 
-Modules: `spec` (SWEEP.yaml), `search` (grid, random), `trial` (one trial on disk, the worker
+Modules: `spec` (SWEEP.yaml), `spaces` (grid, random), `trial` (one trial on disk, the worker
 code), `backends` (local pool / Ray), `runner` (resume, failures), `results` (results.csv),
-`report` (tables, plots), `progress` (live counts, ETA), `commands` (the CLI).
+`summary` (sweep-report tables, plots), `progress` (live counts, ETA), `commands` (the CLI).
 """
 
 from demospace.sweep.results import read_results

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from demospace.errors import DemospaceError
-from demospace.training import checkpoint as ckpt
+from demospace.io_atomic import atomic_write_bytes
 
 RESULTS = "results.csv"
 PARQUET = "results.parquet"
@@ -77,7 +77,7 @@ def write_results(folder: Path, rows: Sequence[Mapping[str, Any]], keys: Sequenc
     for row in rows:
         writer.writerow({c: "" if row.get(c) is None else row.get(c) for c in cols})
     path = Path(folder) / RESULTS
-    ckpt.atomic_write_bytes(path, buf.getvalue().encode())
+    atomic_write_bytes(path, buf.getvalue().encode())
     return path
 
 

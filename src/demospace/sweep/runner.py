@@ -19,6 +19,7 @@ from typing import Any
 
 from demospace.config import set_dotted
 from demospace.errors import ConfigError, DemospaceError
+from demospace.io_atomic import atomic_write_json
 from demospace.sweep.backends import make_backend
 from demospace.sweep.progress import SweepProgress
 from demospace.sweep.results import trial_row, write_parquet, write_results
@@ -95,7 +96,7 @@ def task_for(trial: Trial, folder: Path) -> dict[str, Any]:
 
 def plan_sweep(spec: SweepSpec, retry_failed: bool = False) -> SweepPlan:
     """Decide, from the sweep folder on disk, what each trial needs; writes nothing."""
-    from demospace.training.run import parse_run_config
+    from demospace.training.run_config import parse_run_config
 
     plan = SweepPlan(spec)
     trials = spec.trials()
@@ -164,7 +165,7 @@ def _write_sweep_json(spec: SweepSpec) -> None:
             "random": None if spec.random is None else {"samples": spec.random.samples, "seed": spec.random.seed,
                                                          "params": spec.random.params},
             "trials": [{"id": t.id, "params": t.params, "seed": t.seed} for t in trials]}
-    ckpt.atomic_write_json(spec.out / SWEEP_JSON, info)
+    atomic_write_json(spec.out / SWEEP_JSON, info)
 
 
 def read_sweep_json(folder: Path) -> dict[str, Any]:

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from demospace.errors import DemospaceError
+from demospace.io_atomic import atomic_write_json
 from demospace.training import checkpoint as ckpt
 
 STATE = "trial.json"
@@ -42,7 +43,7 @@ def read_state(folder: Path) -> dict[str, Any] | None:
 
 def write_state(folder: Path, state: Mapping[str, Any]) -> None:
     """Write trial.json atomically (a kill leaves the old or the new file)."""
-    ckpt.atomic_write_json(Path(folder) / STATE, dict(state))
+    atomic_write_json(Path(folder) / STATE, dict(state))
 
 
 def read_metrics(folder: Path) -> dict[str, Any] | None:
@@ -90,7 +91,8 @@ def execute_trial(task: Mapping[str, Any]) -> dict[str, Any]:
 
     Returns the trial's final state (as written to trial.json) with the metrics added, so
     a backend whose workers do not share the sweep folder can still stream results back."""
-    from demospace.training.run import parse_run_config, train_run
+    from demospace.training.run import train_run
+    from demospace.training.run_config import parse_run_config
 
     folder = Path(task["folder"])
     folder.mkdir(parents=True, exist_ok=True)

@@ -21,9 +21,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from demospace.errors import CheckpointError
-from demospace.io_atomic import atomic_path, find_intact, replace_folder
-from demospace.io_atomic import atomic_write_bytes as atomic_write_bytes  # re-exported: callers use ckpt.atomic_*
-from demospace.io_atomic import atomic_write_json as atomic_write_json
+from demospace.io_atomic import atomic_path, atomic_write_json, find_intact, replace_folder
 
 FORMAT = "demospace-model"
 FORMAT_VERSION = 1

@@ -15,6 +15,7 @@ from typing import Any
 import demospace
 from demospace.config import to_dict
 from demospace.errors import CheckpointError, ConfigError
+from demospace.io_atomic import atomic_write_json
 from demospace.models import build_model, model_class
 from demospace.models.base import LatentModel
 from demospace.training import checkpoint as ckpt
@@ -41,7 +42,7 @@ def write_model_config(folder: Path, run: RunConfig, model: LatentModel, data_fa
            "model": to_dict(model.config), "data": {**to_dict(run.data), **dict(data_facts)},
            "train": to_dict(run.train), "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
            **dict(extra or {})}
-    ckpt.atomic_write_json(folder / ckpt.CONFIG, cfg)
+    atomic_write_json(folder / ckpt.CONFIG, cfg)
 
 
 def folder_kind(folder: str | Path) -> str:

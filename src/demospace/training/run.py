@@ -13,22 +13,13 @@ from typing import Any
 import torch
 
 from demospace.errors import ConfigError
+from demospace.io_atomic import atomic_write_json
 from demospace.models import build_model, families, model_class
 from demospace.training import checkpoint as ckpt
 from demospace.training.adapter import adapter_class
 from demospace.training.model_folder import claim_folder, write_model_config
-from demospace.training.run_config import (
-    DataConfig,
-    RunConfig,
-    apply_overrides,
-    load_run_config,
-    parse_run_config,
-)
+from demospace.training.run_config import RunConfig
 from demospace.training.trainer import Trainer
-from demospace.training.trajectory_data import load_data, split_data
-
-__all__ = ["DataConfig", "RunConfig", "apply_overrides", "load_data", "load_run_config", "parse_run_config",
-           "split_data", "train_run"]
 
 
 def train_run(run: RunConfig, resume: bool = False, out: str | Path | None = None) -> Path:
@@ -37,7 +28,7 @@ def train_run(run: RunConfig, resume: bool = False, out: str | Path | None = Non
     model_kind = model_class(run.model["family"]).data_kind
     if model_kind != adapter.kind:
         fitting = [f for f in families() if model_class(f).data_kind == adapter.kind]
-        raise ConfigError(f"model.family: {run.model['family']} is a {model_kind} model; {adapter.what} "
+        raise ConfigError(f"model.family: {run.model['family']} is a model for {model_kind} data; {adapter.what} "
                           f"need {', '.join(fitting)} (data.source is {run.data.source!r}).")
     folder = claim_folder(Path(out or run.out), resume)
     train, val = adapter.load()
@@ -52,5 +43,5 @@ def train_run(run: RunConfig, resume: bool = False, out: str | Path | None = Non
         summary: dict[str, Any] = {"steps": 0, "status": "fitted"}
     else:
         summary = Trainer(model, train, run.train, folder, evaluate=adapter.validation()).fit(resume=resume)
-    ckpt.atomic_write_json(folder / ckpt.METRICS, adapter.metrics(folder, model, summary))
+    atomic_write_json(folder / ckpt.METRICS, adapter.metrics(folder, model, summary))
     return folder

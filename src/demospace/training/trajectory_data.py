@@ -89,9 +89,9 @@ class TrajectoryData(DataAdapter):
 
     def metrics(self, folder: Path, model: LatentModel, summary: dict[str, Any]) -> dict[str, Any]:
         from demospace.scoring import evaluate_trained, latent_stats
-        from demospace.trained import load_model
+        from demospace.trained import TrainedModel
 
-        trained = load_model(folder)
+        trained = TrainedModel(model, self.normalizer, ckpt.read_config(folder), folder)
         splits = {"train": self.train, **({"val": self.val} if self.val else {})}
         return {**evaluate_trained(trained, splits), "training": summary,
                 "latent": latent_stats(trained, self.train)}

@@ -19,9 +19,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from demospace.data.channels import quat_rotate  # noqa: E402
+from demospace.data.channels import FORK_AXIS, POSITION, infer_roles, quat_rotate, quaternion_order, role_indices  # noqa: E402
 from demospace.errors import DemospaceError  # noqa: E402
-from demospace.search.objectives import FORK_AXIS, position_channels, quaternion_channels  # noqa: E402
 from demospace.trained import TrainedModel  # noqa: E402
 from demospace.viz.figure import save_figure
 from demospace.viz.sweeps import latent_range  # noqa: E402
@@ -68,7 +67,10 @@ def plot_latent_poses(trained: TrainedModel, out: str | Path, n_values: int = 5,
     if n_values < 2 or n_sigma <= 0:
         raise DemospaceError("plot_latent_poses: need n_values >= 2 and n_sigma > 0.")
     channels = trained.channels
-    pi, qi = position_channels(channels), quaternion_channels(channels)
+    pi, qi = role_indices(infer_roles(channels), POSITION), quaternion_order(channels)
+    if len(pi) != 3 or qi is None:
+        raise DemospaceError(f"plot_latent_poses: needs x, y, z and a quaternion (rw, rx, ry, rz); the model's "
+                             f"channels are {channels}.")
     centre, half = latent_range(trained, n_sigma)
     grid_t = np.linspace(0.0, 1.0, trained.n_steps)
     colours = plt.cm.coolwarm(np.linspace(0, 1, n_values))
