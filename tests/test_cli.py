@@ -50,7 +50,8 @@ def test_end_to_end(tmp_path: Path, config: Path, wavy_npz: Path) -> None:
 
     cli("sample", str(model), "--z", "0,0", "--z", "1,-1", "--out", str(tmp_path / "s.csv"))
     rows = (tmp_path / "s.csv").read_text().splitlines()
-    assert rows[0] == "sample,time,x,y,z1,z2" and len(rows) == 1 + 2 * 200
+    # issue 18: time in seconds, with the duration it assumed (1 s for a plain model folder) in the column name
+    assert rows[0] == "sample,time_s(duration=1s),x,y,z1,z2" and len(rows) == 1 + 2 * 200
     cli("sample", str(model), "--random", "3", "--steps", "50", "--out", str(tmp_path / "s.npz"))
     with np.load(tmp_path / "s.npz") as f:
         assert f["trajectories"].shape == (3, 50, 2)

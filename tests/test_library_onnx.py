@@ -90,6 +90,36 @@ def test_onnx_of_a_validated_pose_entry_carries_its_box(root: Path) -> None:
     assert meta["demospace.task"] == "pick up yarn with a fork"
 
 
+def test_onnx_graph_flags_latents_outside_the_box(root: Path) -> None:
+    """The box is in the graph: inside_box (batch,) is False for z = 100, for NaN and just outside a
+    bound, True inside; the trajectory is not clamped (z = 100 decodes far away, hence the flag)."""
+    folder = train({"data": {"source": str(root / "wavy.npz"), "val_fraction": 0.25},
+                    "model": {"family": "pca", "latent_dim": 2}, "train": {"progress": False},
+                    "out": str(root / "pca")})
+    lib = Library(root / "lib_pca")
+    lib.add(folder, task="draw a wave", name="wave", demos=False)
+    entry, _ = lib.validate("wave", SafetyLimits(workspace={"x": (-100.0, 100.0)}), n_samples=500)
+    box = entry.box()
+    path = export_onnx(entry.path / "model", root / "pca.onnx")  # the inner folder: the entry's validated box
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert [o.name for o in sess.get_outputs()] == ["trajectory", "inside_box"]
+    lo, hi = box.lo.astype(np.float32), box.hi.astype(np.float32)
+    z = np.stack([box.centre, box.lo, box.hi, [100.0, 100.0], [np.nan, 0.0],
+                  [np.nextafter(hi[0], np.float32(np.inf)), box.centre[1]],
+                  [np.nextafter(lo[0], np.float32(-np.inf)), box.centre[1]]]).astype(np.float32)
+    t = np.linspace(0, 1, 50, dtype=np.float32)
+    traj, inside = sess.run(["trajectory", "inside_box"], {"z": z, "t": t})
+    assert inside.dtype == np.bool_ and inside.shape == (7,)
+    np.testing.assert_array_equal(inside[[0, 3, 4, 5, 6]], [True, False, False, False, False])
+    assert (inside[1:3] == box.contains(z[1:3].astype(float))).all()  # bounds rounded inwards, never outwards
+    clamped = load_model(folder).decode(np.clip(z[3], box.lo, box.hi), t)[0]
+    assert np.abs(traj[3] - clamped).max() > 1.0  # not clamped: z = 100 decodes far from anything in the box
+    meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert "inside_box" in meta["demospace.box_output"] and "not clamped" in meta["demospace.box_output"]
+    assert json.loads(meta["demospace.latent_box"]) == box.to_dict()
+    assert meta["demospace.latent_box_validated"] == "true"
+
+
 def test_onnx_export_refuses_bad_names(root: Path) -> None:
     folder = root / "timewarp_vae_exact"
     if not folder.exists():

@@ -8,7 +8,7 @@ from typing import Annotated, Any
 
 import typer
 
-from demospace.cli_support import echo_json, parse_latent, user_errors
+from demospace.cli_support import MODEL_HELP, LibraryOpt, echo_json, parse_latent, user_errors, warn
 from demospace.errors import DemospaceError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -36,7 +36,7 @@ def train(
         folder = api_train(config, resume=resume, out=out, overrides=tuple(overrides))
         metrics = json.loads((folder / "metrics.json").read_text())
         typer.echo(f"model folder: {folder}")
-        _print_scores(metrics)
+        _print_scores(_in_mm(metrics, folder))
 
 
 def _print_scores(metrics: dict[str, Any]) -> None:
@@ -48,40 +48,59 @@ def _print_scores(metrics: dict[str, Any]) -> None:
         typer.echo("(recon: Bernoulli NLL per image of the encoder-mean reconstruction)")
         return
     warped = any("armse_warped" in r for r in rows.values())
+    mm = any("armse_mm" in r for r in rows.values())
     head = f"{'split':<8}{'n':>6}{'A-RMSE':>10}{'RMSE':>10}{'rate bits':>11}{'KL nats':>10}{'log2 KL':>9}"
-    typer.echo(head + (f"{'A-RMSE warped':>15}" if warped else ""))
+    typer.echo(head + (f"{'A-RMSE warped':>15}" if warped else "") + (f"{'A-RMSE mm':>11}" if mm else ""))
     for name, r in rows.items():
         def f(k: str, w: int, r: dict = r) -> str:
             return f"{r[k]:>{w}.4f}" if k in r else f"{'n/a':>{w}}"
         typer.echo(f"{name:<8}{r['n']:>6}{f('armse', 10)}{f('rmse', 10)}{f('rate_bits', 11)}"
-                   f"{f('kl_nats', 10)}{f('log2_kl_nats', 9)}" + (f('armse_warped', 15) if warped else ""))
+                   f"{f('kl_nats', 10)}{f('log2_kl_nats', 9)}" + (f('armse_warped', 15) if warped else "")
+                   + (f"{r['armse_mm']:>11.2f}" if "armse_mm" in r else (f"{'n/a':>11}" if mm else "")))
     typer.echo("(A-RMSE/RMSE in the model's normalised units; A-RMSE scores the canonical reconstruction, "
                "'warped' the one under the model's own timing; rate in true bits = KL/ln 2; log2 KL is what "
                "the dissertation's Table 3.1 'Rate' column shows)")
+    if mm:
+        typer.echo(f"(A-RMSE mm: the same A-RMSE in millimetres, {metrics['mm_per_unit']:.4g} mm per normalised "
+                   "unit: positions in metres, an orientation error as the displacement at the normaliser's "
+                   "length_scale lever arm)")
+
+
+def _in_mm(metrics: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """`metrics` with the distances also in mm, when the folder's normaliser knows the position scale."""
+    from demospace.data import Normalizer
+    from demospace.evaluation import with_millimetres
+    from demospace.training import checkpoint as ckpt
+
+    if metrics.get("kind") == "image" or not (folder / ckpt.NORMALIZER).is_file():
+        return metrics
+    return with_millimetres(metrics, Normalizer.load(folder / ckpt.NORMALIZER))
 
 
 @app.command()
 def evaluate(
-    model: Annotated[Path, typer.Argument(help="Model folder.")],
+    model: Annotated[str, typer.Argument(help=MODEL_HELP)],
     data: Annotated[str, typer.Argument(help="Data file, folder or lasa:<Shape>.")],
     key: Annotated[str | None, typer.Option(help="Array key for .npz files (e.g. test).")] = None,
     format: Annotated[str | None, typer.Option(help="Loader name when not auto-detected.")] = None,  # noqa: A002
     units: Annotated[str, typer.Option(help="auto | physical | normalized (already in the model's units).")] = "auto",
     step_pattern: Annotated[str, typer.Option(help="DTW step pattern: symmetric1 | symmetric2.")] = "symmetric1",
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the scores here.")] = None,
+    library: LibraryOpt = None,
 ) -> None:
-    """A-RMSE and rate of MODEL on DATA (train/validation splits when DATA is the training set)."""
-    from demospace.evaluation import evaluation_data
+    """A-RMSE and rate of MODEL on DATA (train/validation splits when DATA is the training set); A-RMSE also
+    in millimetres when the normaliser knows the position scale."""
+    from demospace.evaluation import evaluation_data, with_millimetres
+    from demospace.library.source import load_source
     from demospace.scoring import evaluate_trained
-    from demospace.trained import load_model
 
     with user_errors():
-        trained = load_model(model)
+        src, trained = load_source(model, library)
         chosen = evaluation_data(trained, data, key, format, units)
         if chosen.note:
             typer.secho(f"note: {chosen.note}", err=True, fg=typer.colors.YELLOW)
-        result = evaluate_trained(trained, chosen.splits, step_pattern)
-        result.update({"model": str(model), "data": str(data)})
+        result = with_millimetres(evaluate_trained(trained, chosen.splits, step_pattern), trained.normalizer)
+        result.update({"model": src.model_id, "data": str(data)})
         _print_scores(result)
         typer.echo(json.dumps(result))
         if json_out is not None:
@@ -95,7 +114,7 @@ def _latents(texts: list[str] | None, dim: int) -> list[list[float]]:
 
 @app.command()
 def sample(
-    model: Annotated[str, typer.Argument(help="Model folder, library entry folder or entry name.")],
+    model: Annotated[str, typer.Argument(help=MODEL_HELP)],
     z: Annotated[list[str] | None, typer.Option(help="Latent as comma-separated numbers; repeat for several.")] = None,
     random: Annotated[int, typer.Option(
         help="Also draw this many latents (uniform in a validated box, else N(0, I)).")] = 0,
@@ -104,19 +123,25 @@ def sample(
     out: Annotated[Path | None, typer.Option(
         help="Output .csv or .npz (trajectory models; default sample.csv), .png grid or .npz (image models; "
              "default sample.png).")] = None,
+    duration: Annotated[float | None, typer.Option(
+        help="Seconds the motion is assumed to take, for the time column (default: the validated entry's "
+             "duration, else 1 s); the CSV's time column names it, e.g. time_s(duration=4s).")] = None,
+    library: LibraryOpt = None,
 ) -> None:
-    """Decode latents into trajectories in physical units (CSV or NPZ), or, for an image model, into images."""
-    import numpy as np
+    """Decode latents into trajectories in physical units (CSV or NPZ, time in seconds), or, for an image
+    model, into images."""
+    import math
 
-    from demospace.trained import load_model
+    import numpy as np
 
     with user_errors():
         from demospace.data.writers import write_trajectories
         from demospace.images.folder import is_image_folder
         from demospace.library import check_latent, open_source
         from demospace.sampling import sample_latents
+        from demospace.trained import load_model
 
-        src = open_source(model)  # a model folder, a library entry folder or an entry name
+        src = open_source(model, library)  # a model folder, a library entry folder or an entry name
         if is_image_folder(src.model_folder):
             _sample_images(src.model_folder, z, random, seed, out or Path("sample.png"))
             return
@@ -128,9 +153,16 @@ def sample(
         check_latent(src, zs, trained=trained)  # refuses latents outside a validated box
         if steps is not None and steps < 2:
             raise DemospaceError(f"--steps {steps}: need at least 2 timesteps.")
+        if duration is not None and not (math.isfinite(duration) and duration > 0):
+            raise DemospaceError(f"--duration {duration}: give a positive number of seconds.")
+        seconds = duration or (src.limits.duration if src.limits is not None else None) or 1.0
         times = np.linspace(0, 1, steps or trained.n_steps)
-        write_trajectories(out, times, trained.decode(zs, times), trained.channels, zs)
-        typer.echo(f"wrote {len(zs)} trajectories x {len(times)} steps to {out}")
+        traj = trained.decode(zs, times)
+        if not np.isfinite(traj).all():  # fails closed: a NaN motion is never written
+            raise DemospaceError(f"{src.model_id} decodes NaN or inf for these latents; nothing was written.")
+        write_trajectories(out, times * seconds, traj, trained.channels, zs, duration=seconds)
+        typer.echo(f"wrote {len(zs)} trajectories x {len(times)} steps to {out} (time in seconds over an assumed "
+                   f"{seconds:g} s)")
 
 
 def _sample_images(folder: Path, z: list[str] | None, random: int, seed: int, out: Path) -> None:
@@ -150,45 +182,62 @@ def _sample_images(folder: Path, z: list[str] | None, random: int, seed: int, ou
 
 @app.command("sweep-latent")
 def sweep_latent(
-    model: Annotated[Path, typer.Argument(help="Model folder.")],
-    out: Annotated[Path | None, typer.Option(help="PNG path (default MODEL/latent_sweeps.png).")] = None,
+    model: Annotated[str, typer.Argument(help=MODEL_HELP)],
+    out: Annotated[Path | None, typer.Option(help="PNG path (default MODEL/latent_sweeps.png for a model folder, "
+                                                  "NAME_latent_sweeps.png here for a library entry).")] = None,
     values: Annotated[int, typer.Option(help="Values per latent.")] = 7,
     sigma: Annotated[float, typer.Option(help="Sweep ± this many std of the training latents.")] = 2.0,
+    library: LibraryOpt = None,
 ) -> None:
     """PNG grid of latent sweeps: one row per latent dimension."""
-    from demospace.trained import load_model
+    from demospace.library.source import load_source
     from demospace.viz import plot_latent_sweeps
 
     with user_errors():
         if values < 2 or sigma <= 0:
             raise DemospaceError("--values must be >= 2 and --sigma > 0.")
-        trained = load_model(model)
-        path = plot_latent_sweeps(trained, out or Path(model) / "latent_sweeps.png", values, sigma)
+        src, trained = load_source(model, library)
+        default = (Path(f"{src.entry.name}_latent_sweeps.png") if src.entry is not None  # not into the library
+                   else src.model_folder / "latent_sweeps.png")
+        path = plot_latent_sweeps(trained, out or default, values, sigma)
         typer.echo(f"wrote {path}")
 
 
 @app.command()
 def info(
-    model: Annotated[Path, typer.Argument(help="Model folder.")],
+    model: Annotated[str, typer.Argument(help=MODEL_HELP)],
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    library: LibraryOpt = None,
 ) -> None:
-    """What a model folder holds: family, latent size, data, training, scores."""
+    """What a model holds: family, latent size, data, training, scores, and its library entry and box."""
+    from demospace.evaluation import with_millimetres
     from demospace.trained import load_model
     from demospace.training import checkpoint as ckpt
 
     with user_errors():
         from demospace.images.folder import image_info, is_image_folder
+        from demospace.library.source import open_source
 
-        image = is_image_folder(model)
+        src = open_source(model, library)
+        folder = src.model_folder
+        image = is_image_folder(folder)
         if image:
-            facts = image_info(model)
+            facts = image_info(folder)
         else:
-            facts = load_model(model).info()
-            mpath = Path(model) / ckpt.METRICS
-            facts["metrics"] = ckpt.read_json(mpath, "metrics") if mpath.exists() else None
+            trained = load_model(folder)
+            facts = trained.info()
+            mpath = folder / ckpt.METRICS
+            facts["metrics"] = (with_millimetres(ckpt.read_json(mpath, "metrics"), trained.normalizer)
+                                if mpath.exists() else None)
+        facts["model_id"] = src.model_id
+        facts["library_entry"] = None if src.entry is None else {
+            "name": src.entry.name, "path": str(src.entry.path), "task": src.entry.task,
+            "validated": src.validated, "box": src.box.to_dict(), "box_note": src.box_note}
         if as_json:
             echo_json(facts)
             return
+        if src.entry is not None:
+            typer.echo(f"library entry {src.entry.name!r}: {src.entry.task}  ({src.box_note}: {src.box.describe()})")
         d = facts["data"] or {}
         objective = f" (objective {facts['objective']})" if image else ""
         typer.echo(f"{facts['family']}{objective}  latent_dim={facts['latent_dim']}  "
@@ -208,15 +257,19 @@ def info(
 
 @app.command()
 def report(
-    models: Annotated[list[Path], typer.Argument(help="One or more model folders.")],
+    models: Annotated[list[str], typer.Argument(help="One or more models: " + MODEL_HELP)],
     out: Annotated[Path, typer.Option(help="Report folder.")] = Path("report"),
+    library: LibraryOpt = None,
 ) -> None:
     """Write a report folder: metrics JSON, latent sweeps, reconstructions, an HTML page
     (one per model and a comparison page when several are given)."""
+    from demospace.library.source import open_source
     from demospace.model_report import write_reports
 
     with user_errors():
-        page = write_reports(list(models), out)
+        sources = [open_source(m, library) for m in models]
+        page = write_reports([s.model_folder for s in sources], out, warn=warn,
+                             names=[s.entry.name if s.entry is not None else s.model_folder.name for s in sources])
         typer.echo(f"report: {page}")
 
 

@@ -1,16 +1,23 @@
 """Shared by the CLI and the command modules that extend it: user errors as one line,
-comma-separated numbers, JSON output."""
+warnings as one line, comma-separated numbers, JSON output."""
 
 from __future__ import annotations
 
 import contextlib
 import json
 from collections.abc import Iterator
-from typing import Any
+from pathlib import Path
+from typing import Annotated, Any
 
 import typer
 
 from demospace.errors import DemospaceError
+
+#: the --library option of every command that takes a model (a folder, an entry folder or an entry name)
+LibraryOpt = Annotated[Path | None, typer.Option("--library", help="Library folder for entry names (default "
+                                                 "$DEMOSPACE_LIBRARY or ~/.demospace/library).")]
+#: help of a model argument resolved by `demospace.library.source.open_source`
+MODEL_HELP = "Model folder, library entry folder, or library entry name (see --library)."
 
 
 @contextlib.contextmanager
@@ -31,6 +38,11 @@ def user_errors(interrupted: str | None = None) -> Iterator[None]:
             raise
         typer.secho(interrupted, fg=typer.colors.YELLOW, err=True)
         raise typer.Exit(130) from None
+
+
+def warn(message: str) -> None:
+    """One yellow ``warning: ...`` line on stderr (e.g. training data that cannot be found)."""
+    typer.secho(f"warning: {message}", fg=typer.colors.YELLOW, err=True)
 
 
 def parse_floats(text: str, flag: str, n: int | None = None, *, why: str = "",

@@ -7,6 +7,9 @@ Two guesses, both made here so every caller makes them the same way:
 * splits: the very dataset the model was trained on (same file and array key, or the
   same ``lasa:`` shape) is split as training split it, so the scores are the model's
   train and validation scores (`is_training_data`); any other data is one split ``data``.
+
+Scores are in the model's normalised units; `with_millimetres` adds them in millimetres
+where the normaliser knows the position scale (`mm_per_unit`).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import numpy as np
 import torch
 
 from demospace.data import Trajectories, load
+from demospace.data.channels import POSITION, QUATERNION
 from demospace.data.training_demos import training_split
 from demospace.errors import DemospaceError
 
@@ -90,3 +94,42 @@ def evaluation_data(trained: TrainedModel, data: str | Path, key: str | None = N
         if val is not None:
             return EvaluationData({"train": train, "val": val})
     return EvaluationData({"data": traj})
+
+
+#: score keys that are distances in normalised units (and get a ``*_mm`` twin)
+DISTANCES = ("armse", "rmse", "armse_warped", "rmse_warped")
+
+
+def mm_per_unit(normalizer: Any) -> float | None:
+    """Millimetres per normalised unit of A-RMSE / RMSE, or None when the normaliser does not know it.
+
+    Known when every channel is a position or a quaternion and they share the normaliser's
+    one position factor (quaternions times its length_scale, so an orientation error counts
+    as the displacement of a point at that lever arm): a distance d in normalised units is
+    d / factor in position units, metres by demospace's convention (`POSE_CHANNELS`, the
+    length_scale), so 1000 / factor mm."""
+    roles = list(getattr(normalizer, "roles_", None) or [])
+    scale = np.asarray(getattr(normalizer, "scale_", []), dtype=float)
+    if POSITION not in roles or any(r not in (POSITION, QUATERNION) for r in roles) or scale.shape != (len(roles),):
+        return None
+    pos = scale[[j for j, r in enumerate(roles) if r == POSITION]]
+    quat = scale[[j for j, r in enumerate(roles) if r == QUATERNION]]
+    factor = float(pos[0])
+    lever = float(getattr(normalizer, "length_scale", 0.0))
+    if not (np.isfinite(factor) and factor > 0 and np.allclose(pos, factor, rtol=1e-6)
+            and np.allclose(quat, factor * lever, rtol=1e-6)):
+        return None
+    return 1000.0 / factor
+
+
+def with_millimetres(scores: Mapping[str, Any], normalizer: Any) -> dict[str, Any]:
+    """A copy of `scores` (``{"splits": {name: {"armse": ...}}}``) with ``armse_mm`` (and the
+    other distances in mm) in each split and ``mm_per_unit`` at the top, when `mm_per_unit` knows it."""
+    factor = mm_per_unit(normalizer)
+    out = dict(scores)
+    if factor is None:
+        return out
+    out["splits"] = {name: {**row, **{f"{k}_mm": row[k] * factor for k in DISTANCES if k in row}}
+                     for name, row in (scores.get("splits") or {}).items()}
+    out["mm_per_unit"] = factor
+    return out

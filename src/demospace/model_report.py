@@ -1,13 +1,21 @@
-"""A report folder for a trained model: metrics JSON, pictures and an HTML page linking them."""
+"""A report folder for a trained model: metrics JSON, pictures and an HTML page linking them.
+
+When the training data named by the model folder cannot be loaded (e.g. the file moved),
+the report is still written, without the pictures that need the data, and `warn` gets
+one line naming the path.
+"""
 
 from __future__ import annotations
 
 import html
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from demospace.data import Trajectories
+from demospace.data.training_demos import Warn, source_problem, warn_user
+from demospace.errors import DemospaceError
 from demospace.io_atomic import atomic_write_json
 from demospace.training import checkpoint as ckpt
 from demospace.training.sinks import read_log
@@ -44,11 +52,26 @@ def _plot_curve(folder: Path, out: Path) -> Path | None:
     return out
 
 
-def write_report(model_folder: str | Path, out: str | Path,
-                 data: Trajectories | None = None) -> Path:
-    """Write metrics.json, latent_sweeps.png, reconstructions.png, training.png and
-    index.html into `out`; returns the HTML path."""
+def _report_data(section: dict[str, Any], warn: Warn) -> tuple[Trajectories | None, str]:
+    """(validation split, else training split, of the model's data; or None and the reason)."""
     from demospace.data.training_demos import load_training_splits
+
+    try:
+        train, val = load_training_splits(section)
+    except (DemospaceError, OSError, ValueError, KeyError, TypeError) as exc:
+        why = source_problem(section, exc)
+        warn(f"{why}; the report is written without reconstructions, warps and interpolations.")
+        return None, why
+    return (val if val is not None else train), ""
+
+
+def write_report(model_folder: str | Path, out: str | Path,
+                 data: Trajectories | None = None, warn: Warn | None = None) -> Path:
+    """Write metrics.json, latent_sweeps.png, reconstructions.png, training.png and
+    index.html into `out`; returns the HTML path. Without `data`, the model's own data
+    (validation split) is loaded; when it cannot be, `warn` (default: a `DataSourceWarning`)
+    gets one line naming the path and the pictures that need data are left out."""
+    from demospace.evaluation import with_millimetres
     from demospace.trained import load_model
     from demospace.viz import plot_interpolation, plot_latent_sweeps, plot_reconstructions, plot_warps
 
@@ -57,28 +80,36 @@ def write_report(model_folder: str | Path, out: str | Path,
     trained = load_model(folder)
     metrics: dict[str, Any] = ckpt.read_json(folder / ckpt.METRICS, "metrics") if (
         folder / ckpt.METRICS).exists() else {}
+    metrics = with_millimetres(metrics, trained.normalizer) if metrics else metrics
     atomic_write_json(out / "metrics.json", metrics)
     pictures = [("Latent sweeps", plot_latent_sweeps(trained, out / "latent_sweeps.png"))]
+    missing = ""
     if data is None:
-        train, val = load_training_splits(trained.config["data"])
-        data = val if val is not None else train
-    pictures.append(("Validation reconstructions",
-                     plot_reconstructions(trained, data, out / "reconstructions.png")))
-    if trained.model.has_timing:
-        pictures.append(("Learned time warps", plot_warps(trained, data, out / "warps.png")))
-    if data.n >= 2:
-        interp_png = plot_interpolation(trained, data, out / "interpolation.png")
-        pictures.append(("Interpolating two demonstrations", interp_png))
+        data, missing = _report_data(dict(trained.config.get("data") or {}), warn_user if warn is None else warn)
+    if data is not None:
+        pictures.append(("Validation reconstructions",
+                         plot_reconstructions(trained, data, out / "reconstructions.png")))
+        if trained.model.has_timing:
+            pictures.append(("Learned time warps", plot_warps(trained, data, out / "warps.png")))
+        if data.n >= 2:
+            interp_png = plot_interpolation(trained, data, out / "interpolation.png")
+            pictures.append(("Interpolating two demonstrations", interp_png))
     curve = _plot_curve(folder, out / "training.png")
     if curve is not None:
         pictures.append(("Training", curve))
+    mm = "mm_per_unit" in metrics
     rows = "".join(
         f"<tr><td>{html.escape(k)}</td><td>{v['n']}</td><td>{v['armse']:.4f}</td>"
-        f"<td>{v['rmse']:.4f}</td><td>{v.get('rate_bits', float('nan')):.3f}</td>"
+        + (f"<td>{v['armse_mm']:.2f}</td>" if mm else "")
+        + f"<td>{v['rmse']:.4f}</td><td>{v.get('rate_bits', float('nan')):.3f}</td>"
         f"<td>{v.get('kl_nats', float('nan')):.3f}</td></tr>"
         for k, v in metrics.get("splits", {}).items())
     figs = "".join(f"<h2>{html.escape(t)}</h2><img src='{p.name}' alt='{html.escape(t)}'>"
                    for t, p in pictures)
+    if missing:
+        figs = f"<p><strong>Warning:</strong> {html.escape(missing)}; no reconstructions are shown.</p>" + figs
+    units = ("A-RMSE and RMSE in the model's normalised units" + (
+        f"; A-RMSE (mm) in millimetres ({metrics['mm_per_unit']:.4g} mm per normalised unit)" if mm else ""))
     info = trained.info()
     page = f"""<!doctype html><html><head><meta charset="utf-8">
 <title>demospace report: {html.escape(info['family'])}</title>
@@ -87,29 +118,31 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:4px 10px}}
 <body><h1>{html.escape(info['family'])} on {html.escape(str(info['data'].get('source')))}</h1>
 <p>latent dimension {info['latent_dim']}, {info['parameters']:,} parameters, channels
 {html.escape(', '.join(info['channels']))}. Model folder: <code>{html.escape(str(folder))}</code>.</p>
-<table><tr><th>split</th><th>n</th><th>A-RMSE</th><th>RMSE</th><th>rate (bits)</th>
-<th>KL (nats)</th></tr>{rows}</table>
-<p>A-RMSE and RMSE in the model's normalised units. <a href="metrics.json">metrics.json</a></p>
+<table><tr><th>split</th><th>n</th><th>A-RMSE</th>{"<th>A-RMSE (mm)</th>" if mm else ""}<th>RMSE</th>
+<th>rate (bits)</th><th>KL (nats)</th></tr>{rows}</table>
+<p>{units}. <a href="metrics.json">metrics.json</a></p>
 {figs}
 <pre>{html.escape(json.dumps(metrics.get('training', {}), indent=2))}</pre></body></html>"""
     (out / "index.html").write_text(page)
     return out / "index.html"
 
 
-def write_reports(model_folders: list[str | Path], out: str | Path) -> Path:
-    """One report per model in `out/<folder name>/`, and `out/index.html` comparing them."""
+def write_reports(model_folders: Sequence[str | Path], out: str | Path, warn: Warn | None = None,
+                  names: Sequence[str] | None = None) -> Path:
+    """One report per model in `out/<name>/` (`names`, default the folder names), and
+    `out/index.html` comparing them; `warn` as for `write_report`."""
     out = Path(out)
     if len(model_folders) == 1:
-        return write_report(model_folders[0], out)
+        return write_report(model_folders[0], out, warn=warn)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[str] = []
     used: set[str] = set()
-    for folder in model_folders:
-        name = Path(folder).name
+    for k, folder in enumerate(model_folders):
+        name = names[k] if names is not None else Path(folder).name
         while name in used:  # two folders with one basename get distinct sub-reports
             name = f"{name}_{len(used)}"
         used.add(name)
-        write_report(folder, out / name)
+        write_report(folder, out / name, warn=warn)
         m = ckpt.read_json(out / name / "metrics.json", "metrics")
         cells = []
         for split in ("train", "val"):

@@ -64,7 +64,11 @@ class TrainedModel:
 
     @classmethod
     def load(cls, folder: str | Path) -> TrainedModel:
-        """Load config.json, normalizer.json and weights.safetensors from `folder`."""
+        """Load config.json, normalizer.json and weights.safetensors from `folder`.
+
+        Refuses (`CheckpointError`) weights holding NaN or inf, naming the file and the tensor,
+        and a normaliser whose statistics are not finite. A relative data.source in config.json
+        is read back against the folder (`demospace.training.model_folder.resolve_data_source`)."""
         folder = Path(folder)
         model, cfg = read_model(folder, kind="trajectory")
         normalizer = Normalizer.load(folder / ckpt.NORMALIZER)

@@ -3,11 +3,18 @@
 `demospace train` records the data section of the run (source, format, loader
 options, n_steps, val_fraction, split_seed) in the folder's config.json; loading
 that source again and splitting it the same way gives back the training split.
+
+When the data cannot be loaded (most often: the file moved), the readers here say so in
+one line naming the path, through a `warn` callback (default `warn_user`: a
+`DataSourceWarning`), and the caller carries on without the demonstrations.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import re
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -15,6 +22,38 @@ import numpy as np
 from demospace.data.loaders import load
 from demospace.data.trajectories import Trajectories
 from demospace.errors import DemospaceError
+
+#: a data source naming a loader scheme (lasa:Angle, images:three_dots), not a path
+_SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9_+.-]+:")
+
+#: where a one-line warning about the training data goes
+Warn = Callable[[str], None]
+
+
+class DataSourceWarning(UserWarning):
+    """The training data named by a model folder cannot be loaded (e.g. the file moved)."""
+
+
+def warn_user(message: str) -> None:
+    """The default `Warn`: a `DataSourceWarning`."""
+    warnings.warn(message, DataSourceWarning, stacklevel=3)
+
+
+def is_path_source(source: Any) -> bool:
+    """Whether a data.source names a file or folder (not ``lasa:<Shape>``, ``images:<set>`` ...)."""
+    return isinstance(source, str) and bool(source) and not _SCHEME.match(source)
+
+
+def source_problem(section: Mapping[str, Any], exc: BaseException | None = None) -> str:
+    """One line saying why the data of a config's ``data`` section cannot be used, naming it."""
+    source = section.get("source")
+    if not source:
+        return "the model's config.json names no training data (data.source)"
+    if is_path_source(source) and not Path(str(source)).exists():
+        return (f"the training data {Path(str(source)).absolute()} (data.source in the model's config.json) "
+                "does not exist")
+    why = f": {str(exc).splitlines()[0][:200]}" if exc is not None and str(exc) else ""
+    return f"the training data {source} (data.source in the model's config.json) cannot be loaded{why}"
 
 
 class TrainedOn(Protocol):
@@ -55,14 +94,22 @@ def load_training_split(section: Mapping[str, Any]) -> Trajectories:
     return load_training_splits(section)[0]
 
 
-def load_training_demos(model: TrainedOn) -> tuple[np.ndarray, list[str]] | None:
+def load_training_demos(model: TrainedOn, warn: Warn | None = None) -> tuple[np.ndarray, list[str]] | None:
     """(values (N, T, D) physical, labels) of the model's training split, or None when the
-    data named in its config cannot be loaded or no longer matches the model's grid and channels."""
+    data named in its config cannot be loaded or no longer matches the model's grid and channels;
+    then `warn` (when given) gets one line saying why, naming the data source."""
+    section = dict(model.config.get("data") or {})
     try:
-        train = load_training_split(dict(model.config.get("data") or {}))
-    except (DemospaceError, OSError, ValueError, KeyError, TypeError):
+        train = load_training_split(section)
+    except (DemospaceError, OSError, ValueError, KeyError, TypeError) as exc:
+        if warn is not None:
+            warn(source_problem(section, exc))
         return None
     if train.n_steps != model.n_steps or list(train.channels) != list(model.channels):
+        if warn is not None:
+            warn(f"the training data {section.get('source')} (data.source in the model's config.json) no longer "
+                 f"matches the model: {train.n_steps} steps, channels {list(train.channels)}; the model has "
+                 f"{model.n_steps} steps, channels {list(model.channels)}")
         return None
     labels = list(train.labels) if train.labels else [f"demo {i}" for i in range(train.n)]
     return np.asarray(train.values, dtype=np.float64), labels

@@ -21,9 +21,11 @@ SUFFIXES = (".csv", ".npz")
 
 
 def write_trajectories(out: str | Path, times: np.ndarray, trajectories: np.ndarray, channels: Sequence[str],
-                       z: np.ndarray | None = None) -> Path:
+                       z: np.ndarray | None = None, duration: float | None = None) -> Path:
     """Write `trajectories` ((N, T, D) or (T, D)) sampled at `times` (T,) to `out` (.csv or .npz);
-    returns the path. Any other suffix, or shapes that disagree, is a `DemospaceError`."""
+    returns the path. With `duration`, `times` are seconds over that assumed duration, which the
+    file states (CSV column ``time_s(duration=4s)``, NPZ ``duration_s`` and ``time_unit``). Any
+    other suffix, or shapes that disagree, is a `DemospaceError`."""
     out, traj, times = Path(out), np.asarray(trajectories), np.asarray(times)
     if out.suffix not in SUFFIXES:
         raise DemospaceError(f"--out {out}: use a .csv or .npz file name.")
@@ -38,13 +40,16 @@ def write_trajectories(out: str | Path, times: np.ndarray, trajectories: np.ndar
         if zs is not None:
             arrays["z"] = zs[0] if single else zs
         arrays["channels"] = np.asarray(channels)
+        if duration is not None:
+            arrays.update(duration_s=np.asarray(float(duration)), time_unit=np.asarray("s"))
         # numpy's stub lets **kwds fill its `allow_pickle: bool`; every key here names an array
         np.savez(out, **arrays)  # type: ignore[arg-type]
         return out
     zrows = None if single else zs  # a single trajectory's CSV has no latent columns
     zcols = [] if zrows is None else [f"z{i + 1}" for i in range(zrows.shape[1])]
     with out.open("w") as f:
-        f.write(",".join([*([] if single else ["sample"]), "time", *channels, *zcols]) + "\n")
+        time_col = "time" if duration is None else f"time_s(duration={duration:g}s)"
+        f.write(",".join([*([] if single else ["sample"]), time_col, *channels, *zcols]) + "\n")
         for k, rows in enumerate(batch):
             lead = "" if single else f"{k},"
             tail = "" if zrows is None else "," + ",".join(f"{v:.6g}" for v in zrows[k])

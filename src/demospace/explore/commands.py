@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from demospace.cli_support import user_errors
+from demospace.cli_support import MODEL_HELP, LibraryOpt, user_errors, warn
 
 
 def register(app: typer.Typer) -> None:
@@ -18,13 +18,12 @@ def register(app: typer.Typer) -> None:
 
     @app.command("explore")
     def explore(
-        source: Annotated[str, typer.Argument(help="Model folder, library entry folder, or entry name.")],
+        source: Annotated[str, typer.Argument(help=MODEL_HELP)],
         host: Annotated[str, typer.Option(help="Address to listen on (loopback unless --allow-remote).")] = "127.0.0.1",
         port: Annotated[int, typer.Option(help="Port (0 picks a free one).")] = 8765,
         allow_remote: Annotated[bool, typer.Option("--allow-remote", help="Allow a non-loopback --host (no "
                                                    "authentication: anyone who reaches it can use it).")] = False,
-        library: Annotated[Path | None, typer.Option(help="Library folder (default $DEMOSPACE_LIBRARY or "
-                                                     "~/.demospace/library).")] = None,
+        library: LibraryOpt = None,
         export_dir: Annotated[Path, typer.Option(help="Where Export writes CSV and JSON files.")] = Path("exports"),
         duration: Annotated[float | None, typer.Option(help="Execution time (s) for speeds and exported times "
                                                        "(default: the validation's).")] = None,
@@ -39,6 +38,8 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"demospace explorer for {ex.source.model_id} ({ex.trained.family}, "
                        f"{ex.trained.latent_dim} latents; {ex.source.box_note})")
             typer.echo(f"  open {url}   (Ctrl-C stops; exports go to {Path(export_dir).resolve()})")
+            for line in ex.warnings:
+                warn(line)
             if open_browser:
                 import webbrowser
 

@@ -28,6 +28,9 @@ from demospace.library.registry import DEMOS, Library
 from demospace.library.safety import path_speed, trajectory_failures
 from demospace.library.source import ModelSource, open_source
 
+#: the "kind" of an export's JSON document (read back by `demospace.explore.exports.read_export`)
+EXPORT_KIND = "demospace-trajectory"
+
 
 def _finite_list(arr: np.ndarray, digits: int = 9) -> list:
     return np.round(np.asarray(arr, dtype=float), digits).tolist()
@@ -58,6 +61,8 @@ class Explorer:
         self.demo_labels: list[str] = []
         self.demo_note = "demonstrations not loaded"
         self.demo_theta: np.ndarray | None = None
+        #: one-line warnings for the person starting the explorer (e.g. training data not found)
+        self.warnings: list[str] = []
         if demos:
             self._load_demos()
 
@@ -71,10 +76,11 @@ class Explorer:
                 self.demo_labels = [str(s) for s in f["labels"]]
             self.demo_note = f"{len(self.demo_labels)} training demonstrations (stored in the library entry)"
         else:
-            loaded = load_training_demos(self.trained)
+            loaded = load_training_demos(self.trained, self.warnings.append)
             if loaded is None:
-                self.demo_note = ("training demonstrations not found (the data named in the model's config "
-                                  "cannot be loaded); nearest-demonstration features are off")
+                why = self.warnings[-1] if self.warnings else "the data named in the model's config cannot be loaded"
+                self.demo_note = f"training demonstrations not loaded ({why}); nearest-demonstration features are off"
+                self.warnings[-1:] = [f"{why}; the explorer runs without the nearest training demonstration."]
                 return
             self.demo_values, self.demo_labels = loaded
             self.demo_latents = self.trained.encode(self.demo_values)[0].astype(np.float64)
@@ -142,21 +148,29 @@ class Explorer:
     def decode(self, z: np.ndarray) -> dict[str, Any]:
         """The trajectory of one latent (physical units) with its speed, timing, box and
         safety status and the nearest training demonstration."""
-        with self._lock:
-            traj = self.trained.decode(z[None])[0]
+        traj = self._decoded(z)
         out: dict[str, Any] = {"z": _finite_list(z), "times": _finite_list(self.grid, 6),
                                "trajectory": _finite_list(traj), "inside_box": bool(self.box.contains(z)[0]),
                                "box_violations": self.box.violations(z)}
         duration = self.duration or 1.0
         if POSITION in self.roles:
             out["speed"] = _finite_list(path_speed(traj, self.roles, duration), 6)
-            out["speed_unit"] = "units/s" if self.duration else "units per unit time"
+            out["speed_unit"] = "m/s" if self.duration else "m per unit time"
         out["safety"] = self._safety(traj)
         nearest = self.nearest(z)
         out["nearest"] = nearest
         if nearest is not None and self.demo_theta is not None:
             out["timing"] = self._timing(traj, nearest["index"], duration)
         return out
+
+    def _decoded(self, z: np.ndarray) -> np.ndarray:
+        """The trajectory (T, D) of one latent; RequestError 422 when it holds NaN or inf (fails closed:
+        such a motion is neither shown nor exported)."""
+        with self._lock:
+            traj = self.trained.decode(z[None])[0]
+        if not np.isfinite(traj).all():
+            raise RequestError(422, "the model decodes NaN or inf for this latent; it cannot be shown or exported.")
+        return traj
 
     def _safety(self, traj: np.ndarray) -> dict[str, Any]:
         if self.limits is None:
@@ -202,8 +216,7 @@ class Explorer:
         which = "validated box" if self.source.validated else "explorer's latent box (not validated)"
         if bad:
             raise RequestError(403, f"export refused: the latent lies outside the {which}: {'; '.join(bad)}.")
-        with self._lock:
-            traj = self.trained.decode(z[None])[0]
+        traj = self._decoded(z)
         safety = self._safety(traj)
         if safety["checked"] and not safety["ok"]:
             raise RequestError(403, f"export refused: the trajectory {'; '.join(safety['reasons'])}.")
@@ -230,8 +243,9 @@ class Explorer:
 
     def export_document(self, z: np.ndarray, traj: np.ndarray, safety: dict[str, Any]) -> dict[str, Any]:
         doc: dict[str, Any] = {
-            "kind": "demospace-trajectory", "version": 1, "model_id": self.source.model_id,
-            "model_folder": str(self.source.model_folder), "family": self.trained.family,
+            "kind": EXPORT_KIND, "version": 1, "model_id": self.source.model_id,
+            "model_folder": str(self.source.model_folder.absolute()), "family": self.trained.family,
+            "library": None if self.source.library_root is None else str(self.source.library_root),
             "task": self.source.entry.task if self.source.entry else "",
             "latent": _finite_list(z, 12), "channels": self.trained.channels,
             "validated": self.source.validated, "latent_box": self.box.to_dict(), "box_note": self.source.box_note,

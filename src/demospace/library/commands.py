@@ -11,13 +11,11 @@ from typing import Annotated, Any
 
 import typer
 
-from demospace.cli_support import echo_json, parse_floats, user_errors
+from demospace.cli_support import MODEL_HELP, LibraryOpt, echo_json, parse_floats, user_errors, warn
 
 library_app = typer.Typer(add_completion=False, no_args_is_help=True,
                           help="A library of trained models with task descriptions and validated latent boxes.")
 
-LibraryOpt = Annotated[Path | None, typer.Option("--library", help="Library folder (default $DEMOSPACE_LIBRARY "
-                                                 "or ~/.demospace/library).")]
 
 
 def _axis(text: str | None, flag: str) -> list[float] | None:
@@ -55,11 +53,8 @@ def add(
 
     with user_errors():
         tags = [t for item in (tag or []) for t in item.split(",")]
-        entry = Library(library).add(model, task=task, tags=tags, name=name, dataset=dataset)
+        entry = Library(library).add(model, task=task, tags=tags, name=name, dataset=dataset, warn=warn)
         typer.echo(f"added {entry.name!r} to {entry.path.parent} ({entry.family}, {entry.latent_dim} latents)")
-        if not (entry.path / "demos.npz").exists():
-            typer.secho("note: the training data could not be loaded, so the explorer will not show the nearest "
-                        "demonstration for this entry.", fg=typer.colors.YELLOW, err=True)
         typer.echo(f"next: demospace library validate {entry.name} --workspace ... --max-speed ... --duration ...")
 
 
@@ -85,7 +80,7 @@ def list_(library: LibraryOpt = None,
 def show(name: Annotated[str, typer.Argument(help="Entry name.")], library: LibraryOpt = None,
          as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False) -> None:
     """One entry: task, dataset, model, latent box and its validation report."""
-    from demospace.library import Library
+    from demospace.library import Library, SafetyLimits
 
     with user_errors():
         e = Library(library).get(name)
@@ -102,7 +97,9 @@ def show(name: Annotated[str, typer.Argument(help="Entry name.")], library: Libr
             return
         typer.echo(f"  validated box: {e.box().describe()}  ({100 * rep['volume_fraction']:.1f} % of the candidate "
                    f"box {json.dumps(rep['candidate_box'])})")
-        typer.echo(f"  limits: {json.dumps({k: v for k, v in rep['limits'].items() if v not in (None, {})})}")
+        limits = SafetyLimits.from_dict(rep["limits"], f"{e.report_path}: limits")
+        typer.echo(f"  limits: {limits.describe()}")
+        typer.echo(f"  timing: {limits.timing_summary()}")
         frac = ", ".join(f"{k} {100 * v:.2f} %" for k, v in rep["failure_fraction"].items())
         typer.echo(f"  failures in the candidate box: {frac}")
         typer.echo(f"  rounds: {len(rep['rounds'])} x {rep['n_samples_per_round']} samples; report "
@@ -125,9 +122,13 @@ def validate(
     limits: Annotated[Path | None, typer.Option(help="YAML/JSON limits file (keys: workspace, max_speed, "
                                                 "max_accel, duration, cone_axis, cone_angle, tool_axis).")] = None,
     workspace: Annotated[str | None, typer.Option(help="Position limits, e.g. x=0.2:0.6,y=0.5:0.9,z=0:0.2.")] = None,
-    max_speed: Annotated[float | None, typer.Option(help="Max speed along the path (units/s).")] = None,
-    max_accel: Annotated[float | None, typer.Option(help="Max acceleration (units/s^2).")] = None,
-    duration: Annotated[float | None, typer.Option(help="Execution time (s) for speed/acceleration.")] = None,
+    max_speed: Annotated[float | None, typer.Option(help="Max speed along the path (m/s), at the nominal "
+                                                    "--duration.")] = None,
+    max_accel: Annotated[float | None, typer.Option(help="Max acceleration along the path (m/s^2), at the nominal "
+                                                    "--duration.")] = None,
+    duration: Annotated[float | None, typer.Option(help="Nominal uniform execution time (s) for the path's "
+                                                   "speed/acceleration; the executed timing is the planner's "
+                                                   "(`demospace robot plan`).")] = None,
     cone_axis: Annotated[str | None, typer.Option(help="Orientation cone axis, world frame, e.g. 0,0,-1.")] = None,
     cone_angle: Annotated[float | None, typer.Option(help="Orientation cone half-angle (degrees).")] = None,
     tool_axis: Annotated[str | None, typer.Option(help="Tool axis in the tool frame (default 0,0,1).")] = None,
@@ -136,7 +137,11 @@ def validate(
     sigma: Annotated[float, typer.Option(help="Candidate box: mean +- sigma std of the training latents.")] = 3.0,
     library: LibraryOpt = None,
 ) -> None:
-    """Sample the latent box, check the limits, shrink the box until every sample passes."""
+    """Sample the latent box, check the limits on the decoded paths, shrink the box until every sample passes.
+
+    Validates the path (workspace, orientation, and speed/acceleration at a nominal uniform
+    --duration); the executed timing is the planner's (`demospace robot plan` enforces the joint
+    limits). NaN or inf in a decoded path is a failure."""
     from demospace.library import Library, SafetyLimits
 
     with user_errors():
@@ -151,6 +156,8 @@ def validate(
                         fg=typer.colors.YELLOW, err=True)
         entry, result = Library(library).validate(name, lim, n_samples=samples, seed=seed, sigma=sigma)
         frac = ", ".join(f"{k} {100 * v:.2f} %" for k, v in result.failure_fraction.items())
+        typer.echo(f"limits: {lim.describe()}")
+        typer.echo(f"timing: {lim.timing_summary()}")
         typer.echo(f"candidate box: {result.candidate.describe()}")
         typer.echo(f"failures in it: {frac}")
         typer.echo(f"validated box: {result.validated.describe()} "
@@ -186,20 +193,21 @@ def register(app: typer.Typer) -> None:
 
     @app.command("export-onnx")
     def export_onnx_cmd(
-        source: Annotated[str, typer.Argument(help="Library entry name, entry folder or model folder.")],
+        source: Annotated[str, typer.Argument(help=MODEL_HELP)],
         out: Annotated[Path | None, typer.Option(help="Output .onnx file (default NAME.onnx).")] = None,
         library: LibraryOpt = None,
         opset: Annotated[int | None, typer.Option(help="ONNX opset (default: the exporter's).")] = None,
         check: Annotated[bool, typer.Option(help="Compare onnxruntime with PyTorch (1e-5).")] = True,
     ) -> None:
-        """The decoder (latent + time -> trajectory in physical units) as ONNX, latent box in its metadata."""
+        """The decoder (latent + time -> trajectory in physical units, and an inside_box flag per latent) as ONNX,
+        the latent box also in its metadata."""
         from demospace.library.onnx_export import export_onnx
         from demospace.library.source import open_source
 
         with user_errors():
             src = open_source(source, library)
             path = export_onnx(src, out, opset=opset, check=check)
-            typer.echo(f"wrote {path} (inputs z [batch, {src.box.dim}] and t [steps] in [0, 1]; output trajectory "
-                       f"[batch, steps, channels] in physical units)")
-            typer.echo(f"latent box in its metadata ({'validated' if src.validated else 'NOT validated'}): "
-                       f"{src.box.describe()}")
+            typer.echo(f"wrote {path} (inputs z [batch, {src.box.dim}] and t [steps] in [0, 1]; outputs trajectory "
+                       f"[batch, steps, channels] in physical units and inside_box [batch]: false for a latent "
+                       f"outside the box, whose trajectory must not be used)")
+            typer.echo(f"latent box ({'validated' if src.validated else 'NOT validated'}): {src.box.describe()}")

@@ -1,14 +1,21 @@
-"""`export_onnx`: the decoder as an ONNX file, normalisation folded in.
+"""`export_onnx`: the decoder as an ONNX file, normalisation folded in, with a box flag.
 
 Inputs ``z`` (B, latent_dim) float32 and ``t`` (M,) float32 normalised times in
-[0, 1] (the model's own grid is ``linspace(0, 1, n_steps)``); output
-``trajectory`` (B, M, D) float32 in physical units. The graph is `TrainedModel.physical_decoder`:
-models that decode at any time (TimewarpVAE, CurvVAE) evaluate t themselves (for
-TimewarpVAE, canonical time: the decoder f(s, z), no warper); decoders that produce
-a fixed grid (beta-VAE, PCA, RIVAE) are interpolated linearly at t. The metadata carries the latent
-box (validated or the default +-3 sigma, and which), the channels, the limits
-and the model id, so a robot computer can generate motions with onnxruntime
-only and still honour the box.
+[0, 1] (the model's own grid is ``linspace(0, 1, n_steps)``); outputs
+``trajectory`` (B, M, D) float32 in physical units and ``inside_box`` (B,) bool. The
+decoder is `TrainedModel.physical_decoder`: models that decode at any time (TimewarpVAE,
+CurvVAE) evaluate t themselves (for TimewarpVAE, canonical time: the decoder f(s, z), no
+warper); decoders that produce a fixed grid (beta-VAE, PCA, RIVAE) are interpolated linearly at t.
+
+The box is in the graph, not only in the metadata: ``inside_box[b]`` is true exactly when
+every ``lower[j] <= z[b, j] <= upper[j]`` (NaN gives false; the float32 bounds are rounded
+inwards). z is NOT clamped: a latent outside still decodes (z = 100 gives a path metres
+away), so a consumer must refuse every row whose flag is false. A flag was chosen over
+clamping because clamping would silently run a different motion than the one asked for.
+The box is the validated one for a validated library entry, else the default +-3 sigma
+box (the metadata says which). The metadata also carries the channels, the limits, the
+model id and ``demospace.box_output`` describing the flag, so a robot computer can
+generate motions with onnxruntime only and still honour the box.
 """
 
 from __future__ import annotations
@@ -24,12 +31,43 @@ import numpy as np
 import torch
 
 from demospace.errors import CapabilityError
+from demospace.latent_box import LatentBox
 from demospace.library.errors import ExportError
 from demospace.library.registry import Library
 from demospace.library.source import ModelSource, open_source
 
 if TYPE_CHECKING:
-    from demospace.trained import TrainedModel
+    from demospace.trained import PhysicalDecoder, TrainedModel
+
+#: what the second output means, also written into the metadata
+BOX_OUTPUT = ("inside_box (batch,) bool: true when every z_j lies in the latent box (lower <= z <= upper; NaN "
+              "gives false); z is not clamped, so refuse every row whose flag is false")
+
+
+def inward_float32(box: LatentBox) -> tuple[np.ndarray, np.ndarray]:
+    """The box's bounds as float32, each rounded towards the inside of the box."""
+    lo, hi = box.lo.astype(np.float32), box.hi.astype(np.float32)
+    lo = np.where(lo < box.lo, np.nextafter(lo, np.float32(np.inf)), lo).astype(np.float32)
+    hi = np.where(hi > box.hi, np.nextafter(hi, np.float32(-np.inf)), hi).astype(np.float32)
+    return lo, hi
+
+
+class BoxedDecoder(torch.nn.Module):
+    """(z, t) -> (trajectory, inside_box): a `PhysicalDecoder` and the box test of z."""
+
+    lower: torch.Tensor
+    upper: torch.Tensor
+
+    def __init__(self, decoder: PhysicalDecoder, box: LatentBox) -> None:
+        super().__init__()
+        self.decoder = decoder
+        lo, hi = inward_float32(box)
+        self.register_buffer("lower", torch.as_tensor(lo))
+        self.register_buffer("upper", torch.as_tensor(hi))
+
+    def forward(self, z: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        inside = ((z >= self.lower) & (z <= self.upper)).all(dim=1)
+        return self.decoder(z, t), inside
 
 
 def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
@@ -37,8 +75,11 @@ def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
                 check: bool = True) -> Path:
     """Write the physical-units decoder of a model folder or library entry as ONNX.
 
-    With `check` (default), runs the file with onnxruntime when it is installed and
-    refuses it unless the result equals PyTorch's within 1e-5."""
+    The graph returns the trajectory and the ``inside_box`` flag (see the module docstring).
+    A model whose weights are not finite is refused when it is loaded; one that decodes NaN
+    or inf at the box centre is refused here. With `check` (default), runs the file with
+    onnxruntime when it is installed and refuses it unless the trajectory equals PyTorch's
+    within 1e-5, is finite, and the flag agrees with the box."""
     from demospace.trained import load_model
 
     src = open_source(source, library)
@@ -53,11 +94,15 @@ def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
         raise ExportError("ONNX export needs the onnx and onnxscript packages: pip install "
                           "'demospace[explore]' (or pip install onnx onnxscript).") from None
     try:
-        module = trained.physical_decoder().eval()
+        module = BoxedDecoder(trained.physical_decoder(), src.box).eval()
     except CapabilityError as exc:
         raise ExportError(f"{exc} It cannot be exported to ONNX.") from None
     z0 = torch.as_tensor(np.tile(src.box.centre, (2, 1)), dtype=torch.float32)
     t0 = torch.linspace(0.0, 1.0, trained.n_steps)
+    with torch.no_grad():
+        if not torch.isfinite(module(z0, t0)[0]).all():
+            raise ExportError(f"{src.model_folder}: the decoder gives NaN or inf at the centre of the latent box; "
+                              "such a model is not exported.")
     batch, steps = torch.export.Dim("batch", min=1), torch.export.Dim("steps", min=2)
     quiet = logging.getLogger("torch.onnx")
     level = quiet.level
@@ -66,7 +111,7 @@ def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             program = torch.onnx.export(module, (z0, t0), dynamo=True, input_names=["z", "t"],
-                                        output_names=["trajectory"], opset_version=opset,
+                                        output_names=["trajectory", "inside_box"], opset_version=opset,
                                         dynamic_shapes={"z": {0: batch}, "t": {0: steps}}, verbose=False)
     except Exception as exc:  # the exporter's own errors are long; say what failed and for which model
         raise ExportError(f"torch.onnx could not export the {trained.family} decoder of {src.model_folder}: "
@@ -81,8 +126,8 @@ def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
         entry = proto.metadata_props.add()
         entry.key, entry.value = k, v
     proto.doc_string = ("demospace decoder: z (batch, latent_dim) and t (steps,) normalised times in [0, 1] -> "
-                        "trajectory (batch, steps, channels) in physical units. Only latents inside "
-                        "demospace.latent_box are safe.")
+                        "trajectory (batch, steps, channels) in physical units and " + BOX_OUTPUT + ". Only "
+                        "latents inside demospace.latent_box are safe.")
     out.parent.mkdir(parents=True, exist_ok=True)
     import onnx
 
@@ -100,6 +145,7 @@ def metadata(src: ModelSource, trained: TrainedModel) -> dict[str, str]:
             "demospace.latent_box": json.dumps(src.box.to_dict()),
             "demospace.latent_box_validated": json.dumps(src.validated),
             "demospace.latent_box_note": src.box_note,
+            "demospace.box_output": BOX_OUTPUT,
             "demospace.limits": json.dumps(None if src.limits is None else src.limits.to_dict()),
             "demospace.task": src.entry.task if src.entry else "",
             "demospace.time_input": "t: normalised time in [0, 1]" + (
@@ -108,22 +154,34 @@ def metadata(src: ModelSource, trained: TrainedModel) -> dict[str, str]:
 
 
 def verify(path: str | Path, trained: TrainedModel, src: ModelSource, n: int = 64, tol: float = 1e-5) -> float:
-    """Max |onnxruntime - PyTorch| on latents in the box and two time grids; raises
-    `ExportError` above `tol`. Returns the difference (nan when onnxruntime is absent)."""
+    """Max |onnxruntime - PyTorch| of the trajectory on latents in the box and two time grids,
+    and the ``inside_box`` flag against the box on latents inside, outside and NaN; raises
+    `ExportError` above `tol`, on a non-finite output or a wrong flag. Returns the difference
+    (nan when onnxruntime is absent)."""
     try:
         import onnxruntime as ort
     except ImportError:
         return float("nan")
     rng = np.random.default_rng(0)
-    z = rng.uniform(src.box.lo, src.box.hi, size=(n, src.box.dim)).astype(np.float32)
+    box = src.box
+    z = rng.uniform(box.lo, box.hi, size=(n, box.dim)).astype(np.float32)
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     worst = 0.0
     for t in (np.linspace(0, 1, trained.n_steps), np.sort(rng.uniform(0, 1, 37))):
         t = t.astype(np.float32)
-        got = sess.run(["trajectory"], {"z": z, "t": t})[0]
-        want = trained.decode(z, t)
-        worst = max(worst, float(np.abs(got - want).max()))
+        got, inside = sess.run(["trajectory", "inside_box"], {"z": z, "t": t})
+        if not np.isfinite(got).all():
+            raise ExportError(f"{path}: onnxruntime decodes NaN or inf inside the latent box; not exported.")
+        diff = float(np.abs(got - trained.decode(z, t)).max())
+        worst = max(worst, diff) if np.isfinite(diff) else float("inf")  # NaN must fail, not vanish in max()
+        if not inside.all():
+            raise ExportError(f"{path}: the graph's inside_box flag is false for latents inside the box.")
     if not worst <= tol:
         raise ExportError(f"{path}: onnxruntime differs from PyTorch by {worst:.3g} (> {tol:g}); the export is "
                           "not faithful, please report this with the model's family.")
+    away = np.stack([box.hi + np.maximum(box.widths, 1.0), box.lo - np.maximum(box.widths, 1.0),
+                     np.full(box.dim, np.nan)]).astype(np.float32)
+    flags = sess.run(["inside_box"], {"z": away, "t": np.linspace(0, 1, 4, dtype=np.float32)})[0]
+    if flags.any():
+        raise ExportError(f"{path}: the graph's inside_box flag is true for latents outside the box.")
     return worst

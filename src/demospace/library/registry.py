@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from demospace.data.training_demos import load_training_demos
+from demospace.data.training_demos import Warn, load_training_demos, warn_user
 from demospace.io_atomic import atomic_write_json, find_intact, replace_folder
 from demospace.latent_box import LatentBox, LatentBoxError, default_box
 from demospace.library.errors import LibraryError
@@ -174,12 +174,17 @@ class Library:
         return LibraryEntry.read(folder)
 
     def add(self, model: str | Path, task: str, tags: Iterable[str] = (), name: str | None = None,
-            dataset: str | None = None, demos: bool = True) -> LibraryEntry:
-        """Copy model folder `model` into the library with its task description and tags."""
+            dataset: str | None = None, demos: bool = True, warn: Warn | None = None) -> LibraryEntry:
+        """Copy model folder `model` into the library with its task description and tags.
+
+        Refuses folders that are missing, foreign or hold non-finite weights (naming the file
+        and tensor). The copy's config.json names its training data by absolute path; when that
+        data cannot be loaded, the entry is added without demonstrations and `warn` (default:
+        a `DataSourceWarning`) gets one line naming the path."""
         from demospace.trained import load_model
 
         folder = Path(model)
-        trained = load_model(folder)  # refuses missing or foreign folders with a clear message
+        trained = load_model(folder)  # refuses missing or foreign folders, and non-finite weights
         if not task or not task.strip():
             raise LibraryError("--task is required: say what the model does, e.g. \"pick up banana slice\".")
         name = name or slug(folder.resolve().name)
@@ -201,8 +206,9 @@ class Library:
             for f in _COPY:
                 if (folder / f).exists():
                     shutil.copy2(folder / f, tmp / MODEL_DIR / f)
+            _portable_config(tmp / MODEL_DIR, trained.config)
             if demos:
-                _store_demos(trained, tmp / DEMOS)
+                _store_demos(trained, tmp / DEMOS, warn_user if warn is None else warn)
             entry = LibraryEntry(name=name, path=tmp, task=task.strip(), tags=tag_list, dataset=dataset.strip(),
                                  family=trained.family, latent_dim=trained.latent_dim,
                                  channels=trained.channels, created=time.strftime("%Y-%m-%dT%H:%M:%S"),
@@ -239,7 +245,7 @@ class Library:
         entry.validation = {"validated_box": result.validated.to_dict(), "limits": limits.to_dict(),
                             "failure_fraction": result.failure_fraction,
                             "volume_fraction": result.validated.volume_fraction(result.candidate),
-                            "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+                            "timing": limits.timing()["mode"], "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
         entry.write()
         return entry, result
 
@@ -259,10 +265,21 @@ class Library:
         return out
 
 
-def _store_demos(trained: TrainedModel, path: Path) -> bool:
-    """Save the training split (physical units), its latents and labels; False when the
-    training data cannot be loaded from the model's config (e.g. the file moved)."""
-    loaded = load_training_demos(trained)
+def _portable_config(copy: Path, config: dict[str, Any]) -> None:
+    """Rewrite the copied config.json with the data source as the loaded model resolved it
+    (absolute), so the entry does not depend on where the original folder was."""
+    raw = ckpt.read_config(copy)
+    source = (config.get("data") or {}).get("source")
+    if isinstance(raw.get("data"), dict) and source is not None and raw["data"].get("source") != source:
+        atomic_write_json(copy / ckpt.CONFIG, {**raw, "data": {**raw["data"], "source": source}})
+
+
+def _store_demos(trained: TrainedModel, path: Path, warn: Warn) -> bool:
+    """Save the training split (physical units), its latents and labels; False (and one line
+    to `warn`) when the training data cannot be loaded from the model's config (e.g. the file moved)."""
+    loaded = load_training_demos(trained, lambda why: warn(f"{why}; the entry is added without its training "
+                                                           "demonstrations (the explorer will not show the "
+                                                           "nearest one)."))
     if loaded is None:
         return False
     values, labels = loaded

@@ -1,11 +1,22 @@
 """Safety limits in physical units and the checks of decoded trajectories (section 5.4).
 
-Limits: a workspace box on the position channels, a maximum speed and
-acceleration along the path when the trajectory is executed uniformly in time
+Limits: a workspace box on the position channels (metres), a maximum speed (m/s) and
+acceleration (m/s^2) along the path when the trajectory is played uniformly in time
 over ``duration`` seconds, and an optional orientation cone (the tool axis,
 rotated by the trajectory's quaternion, must stay within ``cone_angle`` degrees
 of ``cone_axis``). Quaternions are normalised before use; their scalar part is
 found by name (`demospace.data.channels.quaternion_order`), so wxyz and xyzw layouts both work.
+
+What is validated is the decoded *path* (``TIMING_MODE = "path"``): workspace and
+orientation are properties of the path; speed and acceleration are checked at the
+nominal uniform timing over ``duration`` only, a property of the path's shape. The
+timing a robot executes is the planner's: `demospace robot plan` retimes the path and
+enforces the robot's joint speed and acceleration limits itself (validating every
+retimed motion would mean an IK solve and a retiming per sample). `SafetyLimits.timing`
+says this in every validation report, so the two are never mixed silently.
+
+Checks fail closed: a trajectory holding NaN or inf anywhere fails the ``finite`` check
+and every active limit (NaN compares false with every bound, so it would otherwise pass).
 """
 
 from __future__ import annotations
@@ -25,6 +36,12 @@ from demospace.library.errors import LimitsError
 
 #: names of the limits, in report order
 LIMITS = ("workspace", "speed", "acceleration", "orientation")
+#: the check every trajectory gets, whatever the limits: every value finite
+FINITE = "finite"
+#: what validation checks: the decoded path (timing belongs to the planner)
+TIMING_MODE = "path"
+#: physical units of each limit, for what a person reads
+UNITS = {"workspace": "m", "speed": "m/s", "acceleration": "m/s^2", "orientation": "deg"}
 
 
 def _vec3(value: Any, name: str) -> tuple[float, float, float]:
@@ -56,9 +73,9 @@ class SafetyLimits:
 
     #: channel name -> (min, max), for position channels
     workspace: dict[str, tuple[float, float]] = field(default_factory=dict)
-    #: maximum speed of the position channels along the path (units/s)
+    #: maximum speed of the position channels along the path (m/s)
     max_speed: float | None = None
-    #: maximum acceleration magnitude (units/s^2)
+    #: maximum acceleration magnitude (m/s^2)
     max_accel: float | None = None
     #: execution duration (s) used for speed and acceleration; required with them
     duration: float | None = None
@@ -103,6 +120,37 @@ class SafetyLimits:
         on = {"workspace": bool(self.workspace), "speed": self.max_speed is not None,
               "acceleration": self.max_accel is not None, "orientation": self.cone_axis is not None}
         return [k for k in LIMITS if on[k]]
+
+    def timing(self) -> dict[str, Any]:
+        """How these checks relate to execution (the ``timing`` field of a validation report)."""
+        return {"mode": TIMING_MODE,
+                "path_checks": [FINITE, *(k for k in self.active if k in ("workspace", "orientation"))],
+                "nominal_timing_checks": [k for k in self.active if k in ("speed", "acceleration")],
+                "nominal_duration_s": self.duration,
+                "execution_timing": "not validated here: `demospace robot plan` retimes the path and enforces the "
+                                    "robot's joint speed and acceleration limits itself"}
+
+    def timing_summary(self) -> str:
+        """One line for people: which limits are checked on the path, and who owns timing."""
+        t = self.timing()
+        nominal = (f"; {' and '.join(t['nominal_timing_checks'])} at a nominal uniform {self.duration:g} s "
+                   "over the path" if t["nominal_timing_checks"] else "")
+        return (f"checked on the decoded path: {', '.join(t['path_checks'])}{nominal}. The executed timing is "
+                "not validated here: `demospace robot plan` retimes the motion and enforces the joint "
+                "speed/acceleration limits itself.")
+
+    def describe(self) -> str:
+        """The active limits with their units, e.g. ``workspace x [0.2, 0.6] m; max speed 0.5 m/s``."""
+        parts = [f"workspace {ch} [{lo:g}, {hi:g}] m" for ch, (lo, hi) in self.workspace.items()]
+        if self.max_speed is not None:
+            parts.append(f"max speed {self.max_speed:g} m/s")
+        if self.max_accel is not None:
+            parts.append(f"max acceleration {self.max_accel:g} m/s^2")
+        if self.duration is not None and (self.max_speed is not None or self.max_accel is not None):
+            parts.append(f"over a nominal {self.duration:g} s")
+        if self.cone_axis is not None and self.cone_angle is not None:
+            parts.append(f"tool axis {list(self.tool_axis)} within {self.cone_angle:g} deg of {list(self.cone_axis)}")
+        return "; ".join(parts) or "none"
 
     # --- fitting to a model ---------------------------------------------------------
     def check_channels(self, channels: Sequence[str], roles: Sequence[str]) -> None:
@@ -154,7 +202,7 @@ class SafetyLimits:
 
 
 def path_speed(traj: np.ndarray, roles: Sequence[str], duration: float) -> np.ndarray:
-    """Speed (N, T-1) of the position channels when (N, T, D) is played over `duration` s."""
+    """Speed (N, T-1) of the position channels (m/s) when (N, T, D) is played uniformly over `duration` s."""
     pos = traj[..., role_indices(roles, POSITION)]
     dt = duration / (traj.shape[-2] - 1)
     return np.linalg.norm(np.diff(pos, axis=-2), axis=-1) / dt
@@ -171,11 +219,16 @@ def evaluate_limits(traj: np.ndarray, channels: Sequence[str], roles: Sequence[s
                     limits: SafetyLimits) -> dict[str, np.ndarray]:
     """For each active limit, the worst excess ratio (N,) of each trajectory (N, T, D):
     value / limit for speed and acceleration, distance outside the workspace relative
-    to its size, angle / cone angle; a trajectory fails a limit where the ratio is > 1."""
+    to its size, angle / cone angle; a trajectory fails a limit where the ratio is > 1.
+
+    Fails closed: ``finite`` (always present, after the limits) is 0 for a trajectory whose
+    values are all finite and inf otherwise, and a non-finite trajectory, or a ratio that is
+    not a number, gets an infinite ratio for every limit."""
     traj = np.asarray(traj, dtype=float)
     if traj.ndim == 2:
         traj = traj[None]
     chans = list(channels)
+    finite = np.isfinite(traj).all(axis=(-2, -1))
     out: dict[str, np.ndarray] = {}
     if limits.workspace:
         worst = np.zeros(traj.shape[0])
@@ -194,6 +247,9 @@ def evaluate_limits(traj: np.ndarray, channels: Sequence[str], roles: Sequence[s
         axis = quat_rotate(traj[..., order], limits.tool_axis)
         cos = np.clip(axis @ np.asarray(limits.cone_axis), -1.0, 1.0)
         out["orientation"] = np.degrees(np.arccos(cos)).max(axis=-1) / limits.cone_angle
+    with np.errstate(invalid="ignore"):
+        out = {k: np.where(finite & np.isfinite(v), v, np.inf) for k, v in out.items()}
+    out[FINITE] = np.where(finite, 0.0, np.inf)
     return out
 
 
@@ -201,8 +257,10 @@ def trajectory_failures(traj: np.ndarray, channels: Sequence[str], roles: Sequen
                         limits: SafetyLimits) -> list[str]:
     """Readable reasons one trajectory (T, D) breaks the limits (empty when it meets them)."""
     ratios = evaluate_limits(traj, channels, roles, limits)
-    words = {"workspace": "leaves the workspace", "speed": f"exceeds max_speed {limits.max_speed:g}"
-             if limits.max_speed else "", "acceleration": f"exceeds max_accel {limits.max_accel:g}"
+    words = {"workspace": "leaves the workspace", "speed": f"exceeds max_speed {limits.max_speed:g} m/s"
+             if limits.max_speed else "", "acceleration": f"exceeds max_accel {limits.max_accel:g} m/s^2"
              if limits.max_accel else "", "orientation": f"leaves the {limits.cone_angle:g} deg orientation cone"
-             if limits.cone_angle else ""}
+             if limits.cone_angle else "", FINITE: "holds NaN or inf values"}
+    if ratios[FINITE][0] > 1:  # then every limit fails too; say the cause once
+        return [words[FINITE]]
     return [f"{words[k]} ({k} ratio {float(r[0]):.3g} > 1)" for k, r in ratios.items() if r[0] > 1]

@@ -9,6 +9,12 @@ Shrinking keeps the centre: first the largest scaled copy of the box around its
 centre that holds no failing sample, then each face is pushed back out as far
 as it goes without taking a failing sample in (round robin until no face moves),
 so a limit that only fails on one side of one latent costs only that side.
+
+Fails closed: a decoded trajectory holding NaN or inf fails (`evaluate_limits`); when
+the centre of the box fails (e.g. every sample, for a model decoding NaN) no validated
+box is produced and the `SafetyError` reports the failure fractions. What is validated
+is the path, at the limits' nominal timing; the executed timing is the planner's
+(`SafetyLimits.timing`, written into the report).
 """
 
 from __future__ import annotations
@@ -58,7 +64,8 @@ class ValidationResult:
                 "candidate_box": self.candidate.to_dict(), "validated_box": self.validated.to_dict(),
                 "volume_fraction": self.validated.volume_fraction(self.candidate),
                 "shrunk": self.shrunk, "limits": self.limits.to_dict(),
-                "active_limits": self.limits.active, "n_samples_per_round": self.n_samples,
+                "active_limits": self.limits.active, "timing": self.limits.timing(),
+                "n_samples_per_round": self.n_samples,
                 "seed": self.seed, "failure_fraction": self.failure_fraction, "rounds": self.rounds,
                 "passed_final_round": self.rounds[-1]["failures"]["any"] == 0,
                 "seconds": round(self.seconds, 3)}
@@ -138,6 +145,19 @@ def _check(decode: Decoder, z: np.ndarray, channels: Sequence[str], roles: Seque
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]} if parts else {}
 
 
+def failure_fractions(ratios: dict[str, np.ndarray]) -> dict[str, float]:
+    """Fraction of the samples failing each check (ratio > 1), and "any"."""
+    fails = {k: np.asarray(v) > 1 for k, v in ratios.items()}
+    n = max(len(next(iter(fails.values()))), 1) if fails else 1
+    out = {k: float(v.sum() / n) for k, v in fails.items()}
+    out["any"] = float(np.logical_or.reduce(list(fails.values())).sum() / n) if fails else 0.0
+    return out
+
+
+def _describe_failures(frac: dict[str, float]) -> str:
+    return ", ".join(f"{k} {100 * v:.2f} %" for k, v in frac.items())
+
+
 def validate_decoder(decode: Decoder, channels: Sequence[str], roles: Sequence[str], limits: SafetyLimits,
                      box: LatentBox, n_samples: int = 10_000, seed: int = 0, max_rounds: int = 12,
                      batch: int = 1000, margin: float = 0.01) -> ValidationResult:
@@ -167,14 +187,18 @@ def validate_decoder(decode: Decoder, channels: Sequence[str], roles: Sequence[s
             first_z, first_ratios = z, ratios
         if not any_fail.any():
             break
-        current = shrink_box(current, z[any_fail], centre=box.centre, margin=min(0.25, margin * 2 ** (round_no - 1)))
+        try:
+            current = shrink_box(current, z[any_fail], centre=box.centre,
+                                 margin=min(0.25, margin * 2 ** (round_no - 1)))
+        except SafetyError as exc:
+            raise SafetyError(f"validation failed, no validated box: in round {round_no}, "
+                              f"{_describe_failures(failure_fractions(ratios))} of {len(z)} samples fail "
+                              f"(any = at least one check); {exc}") from None
     else:
         raise SafetyError(f"no safe latent box found in {max_rounds} rounds of {n_samples} samples (last box "
                           f"{current.describe()}); the limits may be too tight for this model.")
     assert first_z is not None
-    n0 = len(first_z)
-    frac = {k: float((v > 1).sum() / n0) for k, v in first_ratios.items()}
-    frac["any"] = float(np.logical_or.reduce([v > 1 for v in first_ratios.values()]).sum() / n0)
+    frac = failure_fractions(first_ratios)
     return ValidationResult(candidate=box, validated=current, limits=limits, n_samples=n_samples, seed=seed,
                             failure_fraction=frac, rounds=rounds, samples=first_z, ratios=first_ratios,
                             seconds=time.perf_counter() - t0)

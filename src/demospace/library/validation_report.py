@@ -12,7 +12,8 @@ from demospace.io_atomic import atomic_write_json
 from demospace.library.validate import ValidationResult
 
 REPORT_JSON, REPORT_PNG = "report.json", "regions.png"
-_COLOURS = {"workspace": "#d62728", "speed": "#ff7f0e", "acceleration": "#9467bd", "orientation": "#8c564b"}
+_COLOURS = {"workspace": "#d62728", "speed": "#ff7f0e", "acceleration": "#9467bd", "orientation": "#8c564b",
+            "finite": "#000000"}
 
 
 def _pairs(d: int, most: int = 6) -> list[tuple[int, int]]:

@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from demospace.cli_support import parse_floats, user_errors
+from demospace.cli_support import MODEL_HELP, LibraryOpt, parse_floats, user_errors
 from demospace.errors import DemospaceError
+
+if TYPE_CHECKING:
+    from demospace.latent_box import LatentBox
 
 
 def search(
-    model: Annotated[Path, typer.Argument(help="Model folder.")],
+    model: Annotated[str, typer.Argument(help=MODEL_HELP)],
     start_tilt: Annotated[float | None, typer.Option(help="Target start-pose tilt, degrees off vertical.")] = None,
     start_pos: Annotated[str | None, typer.Option(help="Target start position x,y,z (metres).")] = None,
     end_pos: Annotated[str | None, typer.Option(help="Target end position x,y,z (metres).")] = None,
@@ -22,8 +25,9 @@ def search(
     pos_weight: Annotated[float, typer.Option(help="Weight of squared position errors (per m^2) against "
                                                    "squared tilt errors (per degree^2): 1e4 = 1 cm ~ 1 degree.")]
     = 1e4,
-    box: Annotated[str | None, typer.Option(help="Latent box LO,HI or lo1,hi1,lo2,hi2,... "
-                                                 "(default: training latents' mean ± n-sigma std).")] = None,
+    box: Annotated[str | None, typer.Option(help="Latent box LO,HI or lo1,hi1,lo2,hi2,... (default: a validated "
+                                                 "entry's box, else training latents' mean ± n-sigma std; always "
+                                                 "kept inside a validated box).")] = None,
     n_sigma: Annotated[float, typer.Option(help="Half-width of the default box in training-latent std.")] = 2.0,
     restarts: Annotated[int, typer.Option(help="Random restarts (one is the box centre).")] = 16,
     steps: Annotated[int, typer.Option(help="Adam steps per restart.")] = 300,
@@ -32,17 +36,21 @@ def search(
     out: Annotated[Path | None, typer.Option(help="Write the found trajectory (.csv or .npz, physical units).")]
     = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the result as JSON.")] = None,
+    library: LibraryOpt = None,
 ) -> None:
-    """Find a latent inside a box whose trajectory meets start-tilt / start / end targets."""
+    """Find a latent inside a box whose trajectory meets start-tilt / start / end targets.
+
+    For a validated library entry the search stays inside its validated box (a --box is cut to
+    it), and the found latent must pass the entry's limits."""
     import numpy as np
     import torch
 
     from demospace.latent_box import LatentBox
+    from demospace.library.source import check_latent, load_source
     from demospace.search import objectives, search_latent
-    from demospace.trained import load_model
 
     with user_errors():
-        trained = load_model(model)
+        src, trained = load_source(model, library)
         ch = trained.channels
         tilt_axis = parse_floats(axis, "--axis", 3)
         terms: list[tuple[float, objectives.Objective]] = []
@@ -56,10 +64,14 @@ def search(
             terms.append((pos_weight, objectives.end_position(parse_floats(end_pos, "--end-pos", 3), ch)))
         if not terms:
             raise DemospaceError("give at least one target: --start-tilt, --start-pos or --end-pos.")
-        latent_box = LatentBox.parse(box, trained.latent_dim) if box else trained.default_box(n_sigma)[0]
+        latent_box = LatentBox.parse(box, trained.latent_dim) if box else (
+            src.box if src.validated else trained.default_box(n_sigma)[0])
+        if src.validated:
+            latent_box = _inside(latent_box, src.box)
         res = search_latent(trained, objectives.combine(*terms), latent_box, restarts=restarts, steps=steps,
                             lr=lr, seed=seed)
-        facts = {**res.summary(), "model": str(model)}
+        check_latent(src, res.z, trained=trained)  # a validated entry's limits hold for the result
+        facts = {**res.summary(), "model": src.model_id}
         if objectives.quaternion_channels_present(ch):
             q = torch.as_tensor(res.trajectory[0, objectives.quaternion_channels(ch)])
             facts["start_tilt_deg"] = float(objectives.tilt_degrees(q, tilt_axis))
@@ -81,6 +93,18 @@ def search(
             typer.echo(f"wrote {write_trajectories(out, times, res.trajectory, ch, res.z)}")
         if json_out is not None:
             json_out.write_text(json.dumps(facts, indent=2))
+
+
+def _inside(box: LatentBox, validated: LatentBox) -> LatentBox:
+    """`box` cut to the `validated` box; a `DemospaceError` when they do not overlap."""
+    import numpy as np
+
+    from demospace.latent_box import LatentBox
+
+    lo, hi = np.maximum(box.lo, validated.lo), np.minimum(box.hi, validated.hi)
+    if (lo > hi).any():
+        raise DemospaceError(f"--box does not overlap the validated box ({validated.describe()}).")
+    return LatentBox(tuple(lo), tuple(hi))
 
 
 def register(app: typer.Typer) -> None:

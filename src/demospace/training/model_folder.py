@@ -3,6 +3,13 @@
 config.json names the format, the family and its config, the data (source plus facts of
 the loaded set), the training config and the data kind; `read_model` rebuilds the model
 from it and loads the weights, whatever the kind (trajectory or image).
+
+Portability: a ``data.source`` that is a file or folder is written as an absolute path
+(`portable_source`), so the folder works from any directory. Folders written before that
+may hold a path relative to the directory training ran in; `resolve_data_source` reads
+it back against the model folder and then each of its parent folders (the training
+directory is usually one of them), and leaves it as written when none holds it (the
+consumers then warn, naming the path). Weights that hold NaN or inf are refused on load.
 """
 
 from __future__ import annotations
@@ -12,8 +19,11 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import torch
+
 import demospace
 from demospace.config import to_dict
+from demospace.data.training_demos import is_path_source
 from demospace.errors import CheckpointError, ConfigError
 from demospace.io_atomic import atomic_write_json
 from demospace.models import build_model, model_class
@@ -36,13 +46,52 @@ def claim_folder(folder: Path, resume: bool) -> Path:
 
 def write_model_config(folder: Path, run: RunConfig, model: LatentModel, data_facts: Mapping[str, Any],
                        extra: Mapping[str, Any] | None = None) -> None:
-    """config.json: format, kind, family and model config, data (config + `data_facts`), train."""
+    """config.json: format, kind, family and model config, data (config + `data_facts`), train.
+
+    A data source that is a file or folder is written absolute (`portable_source`)."""
+    data = {**to_dict(run.data), **dict(data_facts)}
+    data["source"] = portable_source(data.get("source", ""))
     cfg = {"format": ckpt.FORMAT, "format_version": ckpt.FORMAT_VERSION, "kind": model.data_kind,
            "demospace_version": demospace.__version__, "family": model.family,
-           "model": to_dict(model.config), "data": {**to_dict(run.data), **dict(data_facts)},
+           "model": to_dict(model.config), "data": data,
            "train": to_dict(run.train), "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
            **dict(extra or {})}
     atomic_write_json(folder / ckpt.CONFIG, cfg)
+
+
+def portable_source(source: Any) -> Any:
+    """An existing file or folder as an absolute path; anything else unchanged."""
+    if is_path_source(source) and Path(source).exists():
+        return str(Path(source).resolve())
+    return source
+
+
+def resolve_data_source(cfg: dict[str, Any], folder: str | Path) -> dict[str, Any]:
+    """`cfg` with a relative path data.source made absolute: resolved against the model
+    folder, then each of its parents, first one that exists (folders written before sources
+    were stored absolute). Unchanged when the path is absolute, not a path, or found nowhere."""
+    data = cfg.get("data")
+    if not isinstance(data, dict):
+        return cfg
+    source = data.get("source")
+    if not is_path_source(source) or Path(str(source)).is_absolute():
+        return cfg
+    here = Path(folder).absolute()
+    for base in (here, *here.parents):
+        if (base / str(source)).exists():
+            return {**cfg, "data": {**data, "source": str((base / str(source)).resolve())}}
+    return cfg
+
+
+def check_finite_weights(model: LatentModel, path: Path) -> None:
+    """Refuse a model whose weights (parameters or buffers) hold NaN or inf, naming the tensor."""
+    for name, tensor in model.state_dict().items():
+        if tensor.is_floating_point() or tensor.is_complex():
+            bad = int((~torch.isfinite(tensor)).sum())
+            if bad:
+                raise CheckpointError(f"{path}: tensor {name!r} holds {bad} NaN or inf value(s) of {tensor.numel()}; "
+                                      "a model with non-finite weights cannot be used. Retrain it, or resume "
+                                      "from an intact checkpoint.")
 
 
 def folder_kind(folder: str | Path) -> str:
@@ -75,5 +124,6 @@ def read_model(folder: str | Path, kind: str | None = None) -> tuple[LatentModel
     except Exception as exc:  # written by us, but by an incompatible version
         raise CheckpointError(f"{folder / ckpt.CONFIG}: cannot build the model ({exc}).") from None
     ckpt.load_weights(model, folder / ckpt.WEIGHTS)
+    check_finite_weights(model, folder / ckpt.WEIGHTS)
     model.eval()
-    return model, cfg
+    return model, resolve_data_source(cfg, folder)

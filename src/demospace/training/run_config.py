@@ -24,6 +24,9 @@ from demospace.training.trainer import TrainConfig
 class DataConfig:
     """Where the demonstrations come from and how they are split and normalised."""
 
+    #: a file or folder (relative to the current directory; the model folder's config.json
+    #: stores it absolute, see `demospace.training.model_folder.portable_source`), or a
+    #: loader scheme such as lasa:<Shape> or images:<set>
     source: str = ""
     format: str | None = None
     #: extra loader options, e.g. {key: train} for npz or {shape: Angle}
