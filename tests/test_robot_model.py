@@ -47,9 +47,18 @@ def test_gen3_matches_pykinovagen3_on_100_configurations() -> None:
 
 
 def test_gen3_limits_are_the_dissertations() -> None:
-    robot = RobotModel.gen3()
+    robot = RobotModel.gen3(limits="dissertation")
     assert robot.velocity_limits.tolist() == [1.39] * 4 + [1.22] * 3
     assert robot.torque_limits.tolist() == [32.0] * 4 + [13.0] * 3
+    assert robot.acceleration_limits is None
+    # the default: Kinova's ROS 2 driver limits (ros2_kortex gen3 7dof joint_limits.yaml), A.11.2 torques
+    driver = RobotModel.gen3()
+    assert driver.velocity_limits.tolist() == [0.8727] * 7
+    assert driver.acceleration_limits is not None and driver.acceleration_limits.tolist() == [1.0] * 4 + [10.0] * 3
+    assert driver.torque_limits.tolist() == [32.0] * 4 + [13.0] * 3
+    assert RobotModel.from_dict(driver.to_dict()).acceleration_limits.tolist() == [1.0] * 4 + [10.0] * 3
+    with pytest.raises(RobotError, match="'driver' or 'dissertation'"):
+        RobotModel.gen3(limits="fast")  # type: ignore[arg-type]
     # Gen3 user guide: joints 2, 4, 6 limited to 128.9, 147.8, 120.3 degrees; the others unlimited
     np.testing.assert_allclose(np.degrees(robot.upper[[1, 3, 5]]), [128.9, 147.8, 120.3], atol=1e-4)
     assert np.all(np.isinf(robot.upper[[0, 2, 4, 6]]))

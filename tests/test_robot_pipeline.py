@@ -18,7 +18,7 @@ pytest.importorskip("casadi")
 from demospace.api import train  # noqa: E402
 from demospace.data import load  # noqa: E402
 from demospace.robot.errors import RobotError  # noqa: E402
-from demospace.robot.export import read_csv, write_csv, write_json  # noqa: E402
+from demospace.robot.export import end_effector, read_csv, write_csv, write_json  # noqa: E402
 from demospace.robot.plan import Plan, model_poses, plan_from_model, plan_path  # noqa: E402
 from demospace.robot.retime import gen3_limits, retime  # noqa: E402
 from demospace.robot.simulate import render_frames, save_gif, simulate  # noqa: E402
@@ -85,7 +85,10 @@ def test_exports_have_the_joint_trajectory_layout(plan: Plan, tmp_path: Path) ->
     assert pt[0]["time_from_start"] == {"sec": 0, "nanosec": 0}
     last = pt[-1]["time_from_start"]
     assert last["sec"] + last["nanosec"] * 1e-9 == pytest.approx(plan.duration, abs=1e-9)
-    assert len(msg["end_effector"]["poses"]) == len(pt) and msg["end_effector"]["fields"][3] == "rw"
+    # exactly trajectory_msgs/JointTrajectory's fields: the tool poses are beside the message, not in it
+    assert set(msg) == {"header", "joint_names", "points"}
+    ee = end_effector(plan, rate=20.0)
+    assert len(ee["poses"]) == len(pt) and ee["fields"][3] == "rw"
     table = read_csv(write_csv(plan, tmp_path / "traj.csv", rate=20.0))
     np.testing.assert_allclose(table["q"], [p["positions"] for p in pt], atol=1e-7)
     with (tmp_path / "traj.csv").open() as fh:
@@ -108,12 +111,32 @@ def test_toppra_oracle_on_a_fork_demonstration(demo_plan: Plan, plan: Plan) -> N
                    midpoints=False)
     ref = toppra_time(demo_plan.robot, demo_plan.path, 100)
     assert timed.duration / timed.slowdown == pytest.approx(ref, rel=5e-3)
-    # on the barely trained model's path toppra's seidel LPs stop ~0.6 % short of the optimum
-    # (both profiles satisfy the same discretised limits); IPOPT must never be slower
+    # on the barely trained model's path toppra's seidel LPs stop short of the optimum (~0.6 %
+    # with speed and torque limits, ~2.3 % with the driver's acceleration limits too); ours must
+    # meet the same discretised limits (checked here) and never be slower
     timed = retime(plan.path, gen3_limits(plan.robot, math.inf), grid=100, boundary="rest", safety=0.0,
                    midpoints=False)
     ref = toppra_time(plan.robot, plan.path, 100)
-    assert ref * (1 - 2e-2) <= timed.duration / timed.slowdown <= ref * (1 + 5e-3)
+    assert ref * (1 - 4e-2) <= timed.duration / timed.slowdown <= ref * (1 + 5e-3)
+    assert _discrete_peak(plan, timed.s, timed.sd * timed.slowdown) <= 1 + 1e-6
+
+
+def _discrete_peak(plan: Plan, s: np.ndarray, sd: np.ndarray) -> float:
+    """Worst |value| / limit of joint speed, acceleration and torque at the grid points, each
+    segment's acceleration at both of its ends (TOPP-RA's interpolation discretisation)."""
+    from demospace.robot.retime import torque_coefficients
+
+    robot, path = plan.robot, plan.path
+    x = sd ** 2
+    u = (x[1:] - x[:-1]) / (2 * np.diff(s))
+    qs, qss = path(s, 1), path(s, 2)
+    a, b, c = torque_coefficients(robot, path, s)
+    peaks = [np.max(np.abs(qs) * sd[:, None] / robot.velocity_limits)]
+    for lo, hi in ((slice(None, -1), slice(None, -1)), (slice(1, None), slice(1, None))):
+        acc = qs[lo] * u[:, None] + qss[lo] * x[hi, None]
+        tau = a[lo] * u[:, None] + b[lo] * x[hi, None] + c[lo]
+        peaks += [np.max(np.abs(acc) / robot.acceleration_limits), np.max(np.abs(tau) / robot.torque_limits)]
+    return float(max(peaks))
 
 
 def test_plan_a_recording_and_errors(model_folder: Path, demo_plan: Plan) -> None:

@@ -35,7 +35,9 @@ from demospace.robot.retime import (  # noqa: E402
 
 @pytest.fixture(scope="module")
 def robot() -> RobotModel:
-    return RobotModel.gen3()
+    # the A.11.2 speed and torque limits (no acceleration limit): these tests are about the
+    # speed/torque/warp problem; the driver limits with accelerations are in test_robot_safety.py
+    return RobotModel.gen3(limits="dissertation")
 
 
 def _smooth_path(seed: int = 0) -> JointPath:
@@ -71,6 +73,9 @@ def _toppra_time(robot: RobotModel, path: JointPath, grid: int) -> float:
     cons = [tc.JointVelocityConstraint(vlim),
             tc.JointTorqueConstraint(lambda q, qd, qdd: robot.inverse_dynamics(q, qd, qdd)[0], tlim, np.zeros(7),
                                      discretization_scheme=tc.DiscretizationType.Interpolation)]
+    if robot.acceleration_limits is not None:  # the Gen3's driver limits
+        alim = np.stack([-robot.acceleration_limits, robot.acceleration_limits], 1)
+        cons.append(tc.JointAccelerationConstraint(alim, discretization_scheme=tc.DiscretizationType.Interpolation))
     gp = np.linspace(0.0, 1.0, grid)
     sd = ta.TOPPRA(cons, _ToppraPath(path), gridpoints=gp, solver_wrapper="seidel").compute_parameterization(0, 0)[1]
     return float(np.sum(2 * np.diff(gp) / (sd[1:] + sd[:-1])))

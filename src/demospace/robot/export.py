@@ -1,7 +1,15 @@
-"""Export a plan for replay on hardware: JSON in the field layout of a ROS
-`trajectory_msgs/JointTrajectory` (joint_names; points with positions, velocities,
-accelerations, time_from_start {sec, nanosec}), and a flat CSV of the same samples, both with
-the planned end-effector (tool) pose in the base frame (channels `POSE_CHANNELS`).
+"""Export a plan for replay on hardware: a ROS 2 `trajectory_msgs/msg/JointTrajectory` as a dict
+with exactly the message's fields (header {stamp {sec, nanosec}, frame_id}, joint_names;
+points with positions, velocities, accelerations, effort, time_from_start {sec, nanosec}), so
+that `rosidl_runtime_py.set_message_fields` (or `ros2 topic pub`) takes it as is; the planned
+end-effector (tool) poses separately (`end_effector`, channels `POSE_CHANNELS`, base frame); a
+flat CSV of the same samples; and `check_points`, which vets a JointTrajectory's points before
+anything runs them. ROS 2 action goals and bags are in `demospace.robot.ros`.
+
+Continuous joints (no range, the Gen3's 1, 3, 5 and 7) are shifted by whole turns so that the
+trajectory starts in (-pi, pi] and stays continuous from there (`wrap_offsets`). Every export
+fails closed: a value that is not finite, or points that break the plan's limits, are a
+RobotError, never a file.
 
 The exporters read only what `Exportable` names (a `Plan` has it), so this module does not
 depend on `demospace.robot.plan`.
@@ -24,9 +32,14 @@ if TYPE_CHECKING:
     from demospace.robot.model import RobotModel
     from demospace.robot.retime import Retimed
 
+#: relative slack of the point checks (the points are samples of a timing that keeps a margin)
+POINT_TOLERANCE = 1e-6
+
 
 class Exportable(Protocol):
-    """What the exporters read of a plan: the robot (joint names, FK) and the timing."""
+    """What the exporters read of a plan: the robot (joint names, FK, ranges), the timing and
+    the limits it was planned under (`velocity_limits`, `acceleration_limits` keys, rad/s and
+    rad/s^2 after any speed/accel scale; missing: the robot's own)."""
 
     @property
     def robot(self) -> RobotModel: ...
@@ -34,17 +47,39 @@ class Exportable(Protocol):
     @property
     def timing(self) -> Retimed: ...
 
+    @property
+    def limits(self) -> dict[str, Any]: ...
+
 
 def _check_rate(rate: float) -> None:
     if not (rate > 0 and math.isfinite(rate)):
         raise RobotError(f"export rate must be a positive number of samples per second; got {rate}.")
 
 
+def _require_finite(name: str, values: np.ndarray, where: str = "export") -> None:
+    bad = ~np.isfinite(values)
+    if bad.any():
+        idx = np.argwhere(bad)[0]
+        raise RobotError(f"{where}: {name} {tuple(int(i) for i in idx)} is not finite (NaN or inf); nothing is "
+                         "written or run (a safety check fails closed).")
+
+
 def _samples(plan: Exportable, rate: float) -> dict[str, np.ndarray]:
-    """The timing sampled every 1/rate s (T included) plus the planned tool poses `ee` (N, 7)."""
+    """The timing sampled every 1/rate s (T included), continuous joints wrapped at the start,
+    plus the planned tool poses `ee` (N, 7)."""
+    from demospace.robot.model import wrap_offsets
+
     _check_rate(rate)
+    duration = plan.timing.duration
+    if not (math.isfinite(duration) and duration > 0):
+        raise RobotError(f"export: the plan's duration is {duration} s (its timing is not finite); nothing is "
+                         "written (a safety check fails closed).")
     smp = plan.timing.sample_rate(rate)
+    for key in ("t", "q", "qd", "qdd"):
+        _require_finite(f"sample {key}", smp[key])
+    smp["q"] = smp["q"] + wrap_offsets(plan.robot, smp["q"][0])[None, :]
     smp["ee"] = plan.robot.tool_poses(smp["q"])
+    _require_finite("tool pose", smp["ee"])
     return smp
 
 
@@ -53,22 +88,141 @@ def _stamp(t: float) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
 
 
-def joint_trajectory(plan: Exportable, rate: float = 100.0) -> dict[str, Any]:
-    """The plan sampled at `rate` Hz as a JointTrajectory-shaped dict (+ `end_effector` poses)."""
+def seconds(stamp: dict[str, Any]) -> float:
+    """A builtin_interfaces Time/Duration dict {sec, nanosec} in seconds."""
+    return float(stamp["sec"]) + 1e-9 * float(stamp["nanosec"])
+
+
+def applied_limits(plan: Exportable) -> tuple[np.ndarray, np.ndarray | None]:
+    """The joint speed and acceleration limits the plan was made under (after its scales)."""
+    lim = getattr(plan, "limits", None) or {}
+    if lim.get("velocity_limits") is None:
+        return plan.robot.velocity_limits, plan.robot.acceleration_limits
+    acc = lim.get("acceleration_limits")
+    return (np.asarray(lim["velocity_limits"], dtype=np.float64),
+            None if acc is None else np.asarray(acc, dtype=np.float64))
+
+
+def joint_trajectory(plan: Exportable, rate: float = 100.0, joint_prefix: str = "",
+                     frame_id: str = "base_link") -> dict[str, Any]:
+    """The plan sampled at `rate` Hz as a trajectory_msgs/msg/JointTrajectory dict (exactly its
+    fields). joint_prefix: prepended to every joint name (and the frame), as the kortex
+    driver's `prefix` argument does; the points are vetted by `check_points` first."""
     smp = _samples(plan, rate)
     points = [{"positions": smp["q"][i].tolist(), "velocities": smp["qd"][i].tolist(),
                "accelerations": smp["qdd"][i].tolist(), "effort": [],
                "time_from_start": _stamp(float(smp["t"][i]))} for i in range(len(smp["t"]))]
-    return {"header": {"frame_id": "base_link", "stamp": {"sec": 0, "nanosec": 0}},
-            "joint_names": plan.robot.joint_names, "points": points,
-            "end_effector": {"frame_id": "base_link", "fields": list(POSE_CHANNELS), "poses": smp["ee"].tolist()}}
+    msg = {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": f"{joint_prefix}{frame_id}"},
+           "joint_names": [f"{joint_prefix}{n}" for n in plan.robot.joint_names], "points": points}
+    vel, acc = applied_limits(plan)
+    check_points(msg, plan.robot, vel, acc, where="export")
+    return msg
 
 
-def write_json(plan: Exportable, path: str | Path, rate: float = 100.0) -> Path:
-    """Write only the JointTrajectory JSON (the plan file itself also contains it)."""
+def end_effector(plan: Exportable, rate: float = 100.0, frame_id: str = "base_link") -> dict[str, Any]:
+    """The planned tool poses at the same samples as `joint_trajectory` (outside the message)."""
+    smp = _samples(plan, rate)
+    return {"frame_id": frame_id, "fields": list(POSE_CHANNELS), "time_s": smp["t"].tolist(),
+            "poses": smp["ee"].tolist()}
+
+
+def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits: Any | None = None,
+                 acceleration_limits: Any | None = None, where: str = "trajectory") -> dict[str, Any]:
+    """Vet a JointTrajectory dict before anything runs it (RobotError on the first problem):
+    its joints are the robot's (in order, one common prefix allowed), every value is finite,
+    time_from_start starts at >= 0 and increases strictly, positions stay in the joint ranges,
+    velocities and accelerations (where given) within the limits (default: the robot's), and
+    no step between points is larger than the limits allow: |dq| <= v_max dt and, with
+    acceleration limits, |d(dq/dt)| <= a_max dt. Returns what was checked."""
+    nq = robot.nq
+    try:
+        names = [str(n) for n in trajectory["joint_names"]]
+        points = list(trajectory["points"])
+    except (KeyError, TypeError):
+        raise RobotError(f"{where}: not a JointTrajectory (needs joint_names and points).") from None
+    own = robot.joint_names
+    prefix = names[0][: len(names[0]) - len(own[0])] if names and names[0].endswith(own[0]) else ""
+    if names != [f"{prefix}{n}" for n in own]:
+        raise RobotError(f"{where}: joint_names {names} are not the robot's {own} (with one common prefix).")
+    if len(points) < 2:
+        raise RobotError(f"{where}: a trajectory needs at least 2 points; got {len(points)}.")
+
+    def column(key: str, required: bool) -> np.ndarray | None:
+        rows = []
+        for i, p in enumerate(points):
+            v = p.get(key, []) if isinstance(p, dict) else None
+            if v is None:
+                raise RobotError(f"{where}: point {i} is not a JointTrajectoryPoint.")
+            if len(v) == 0 and not required:
+                return None
+            if len(v) != nq:
+                raise RobotError(f"{where}: point {i} has {len(v)} {key} for {nq} joints.")
+            rows.append(v)
+        try:
+            arr = np.asarray(rows, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise RobotError(f"{where}: the {key} are not numbers.") from None
+        _require_finite(f"{key} of (point, joint)", arr, where)
+        return arr
+
+    q = column("positions", True)
+    assert q is not None
+    qd, qdd = column("velocities", False), column("accelerations", False)
+    try:
+        t = np.asarray([seconds(p["time_from_start"]) for p in points], dtype=np.float64)
+    except (KeyError, TypeError, ValueError):
+        raise RobotError(f"{where}: every point needs time_from_start {{sec, nanosec}}.") from None
+    _require_finite("time_from_start of point", t, where)
+    dt = np.diff(t)
+    if not (t[0] >= 0) or not np.all(dt > 0):
+        i = 0 if not (t[0] >= 0) else int(np.flatnonzero(~(dt > 0))[0]) + 1
+        raise RobotError(f"{where}: time_from_start must start at >= 0 and increase strictly; point {i} is at "
+                         f"{t[i]:.9f} s.")
+    tol = POINT_TOLERANCE
+    lo, hi = robot.lower, robot.upper
+    out_of_range = (q < lo - 1e-9) | (q > hi + 1e-9)
+    if out_of_range.any():
+        i, j = np.argwhere(out_of_range)[0]
+        raise RobotError(f"{where}: point {i} puts {own[j]} at {q[i, j]:.4f} rad, outside its range "
+                         f"[{lo[j]:.4f}, {hi[j]:.4f}].")
+    vel = np.asarray(robot.velocity_limits if velocity_limits is None else velocity_limits, dtype=np.float64)
+    acc = None if acceleration_limits is None else np.asarray(acceleration_limits, dtype=np.float64)
+    report: dict[str, Any] = {"points": len(points), "duration_s": float(t[-1]), "joint_prefix": prefix}
+
+    def bound(name: str, values: np.ndarray, limit: np.ndarray, unit: str) -> None:
+        ratio = np.abs(values) / limit
+        report[f"{name}_peak_ratio"] = float(ratio.max())
+        if ratio.max() > 1.0 + tol:
+            i, j = np.unravel_index(np.argmax(ratio), ratio.shape)
+            raise RobotError(f"{where}: {name} of {own[j]} at point {i} is {values[i, j]:.6g} {unit}, over its limit "
+                             f"{limit[j]:.6g} {unit} by {100 * (ratio[i, j] - 1):.3f} %.")
+
+    def steps(name: str, values: np.ndarray, rate_limit: np.ndarray, unit: str) -> None:
+        allowed = rate_limit[None, :] * dt[:, None] * (1.0 + tol) + 1e-9
+        jump = np.abs(np.diff(values, axis=0))
+        ratio = jump / allowed
+        report[f"{name}_step_ratio"] = float(ratio.max())
+        if ratio.max() > 1.0:
+            i, j = np.unravel_index(np.argmax(ratio), ratio.shape)
+            raise RobotError(f"{where}: {own[j]} {name} jumps by {jump[i, j]:.6g} {unit} between points {i} and "
+                             f"{i + 1} ({dt[i]:.6g} s apart); its limits allow at most {allowed[i, j]:.6g} {unit}.")
+
+    if qd is not None:
+        bound("velocity", qd, vel, "rad/s")
+    if qdd is not None and acc is not None:
+        bound("acceleration", qdd, acc, "rad/s^2")
+    steps("position", q, vel, "rad")
+    if qd is not None and acc is not None:
+        steps("velocity", qd, acc, "rad/s")
+    return report
+
+
+def write_json(plan: Exportable, path: str | Path, rate: float = 100.0, joint_prefix: str = "") -> Path:
+    """Write only the JointTrajectory message as JSON (the plan file also contains it)."""
+    msg = joint_trajectory(plan, rate, joint_prefix)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(joint_trajectory(plan, rate), indent=1))
+    path.write_text(json.dumps(msg, indent=1))
     return path
 
 

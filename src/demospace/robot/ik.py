@@ -4,9 +4,11 @@ Each waypoint is solved by iterating dq = J^T (J J^T + lambda^2 I)^-1 e from the
 waypoint's solution, so the joint path is continuous. Start configurations are found by
 rejection sampling (3.7): random joint vectors inside the ranges are pulled onto the first
 pose, the whole path is tracked, and a start is kept only if every waypoint is reached, all
-joints stay inside their ranges (with a margin) and the manipulability stays above a floor;
-among the kept ones the one with the largest minimum manipulability wins. The damping
-(lambda) is what makes tracking near singularities inaccurate, hence the floor.
+joints stay inside their ranges (with a margin), the manipulability stays above a floor and
+(with `collision`) no waypoint brings the arm closer than `clearance` to itself or the table
+(MuJoCo contacts, `demospace.robot.collision`); among the kept ones the one with the largest
+minimum manipulability wins. The damping (lambda) is what makes tracking near singularities
+inaccurate, hence the floor.
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ class IKOptions:
 
     tol_*: when the iterations at a waypoint stop (tight, so that the joint path is smooth
     enough to differentiate twice for the dynamics); accept_*: the largest error a usable
-    path may have."""
+    path may have. collision: reject paths that collide (self, table); clearance: the
+    smallest distance (m) between collision geoms a usable path may have."""
 
     damping: float = 0.01
     orientation_weight: float = 0.1
@@ -43,6 +46,8 @@ class IKOptions:
     samples: int = 60
     accept: int = 4
     seed: int = 0
+    collision: bool = True
+    clearance: float = 0.01
 
 
 @dataclass
@@ -55,6 +60,7 @@ class IKResult:
     manipulability: np.ndarray
     tries: int = 0
     accepted: int = 0
+    collision: dict[str, Any] | None = None
 
     @property
     def max_position_error(self) -> float:
@@ -64,10 +70,14 @@ class IKResult:
     def min_manipulability(self) -> float:
         return float(self.manipulability.min())
 
-    def summary(self) -> dict[str, float | int]:
-        return {"max_position_error_mm": 1e3 * self.max_position_error,
-                "max_orientation_error_deg": float(np.degrees(self.orientation_error.max())),
-                "min_manipulability": self.min_manipulability, "tries": self.tries, "accepted": self.accepted}
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"max_position_error_mm": 1e3 * self.max_position_error,
+                               "max_orientation_error_deg": float(np.degrees(self.orientation_error.max())),
+                               "min_manipulability": self.min_manipulability, "tries": self.tries,
+                               "accepted": self.accepted}
+        if self.collision is not None:
+            out["waypoint_min_clearance_mm"] = self.collision["min_clearance_mm"]
+        return out
 
 
 def manipulability(jac: np.ndarray) -> float:
@@ -120,8 +130,10 @@ def track(robot: RobotModel, poses: np.ndarray, q0: Any, options: IKOptions | No
 
 
 def _acceptable(robot: RobotModel, res: IKResult, opt: IKOptions) -> str | None:
-    """None if the path is usable, else why not."""
-    if res.position_error.max() > opt.accept_position or res.orientation_error.max() > opt.accept_orientation:
+    """None if the path is usable, else why not. NaN fails every test (written as `not ok`)."""
+    if not np.all(np.isfinite(res.q)):
+        return "not finite"
+    if not (res.position_error.max() <= opt.accept_position and res.orientation_error.max() <= opt.accept_orientation):
         return f"not reached (max error {1e3 * res.position_error.max():.2f} mm, " \
                f"{np.degrees(res.orientation_error.max()):.2f} deg)"
     lo, hi = robot.lower + opt.joint_margin, robot.upper - opt.joint_margin
@@ -129,8 +141,14 @@ def _acceptable(robot: RobotModel, res: IKResult, opt: IKOptions) -> str | None:
         return "leaves the joint ranges"
     if len(res.q) > 1 and np.abs(np.diff(res.q, axis=0)).max() > opt.max_step:
         return "jumps between waypoints"
-    if res.manipulability.min() < opt.min_manipulability:
+    if not (res.manipulability.min() >= opt.min_manipulability):
         return f"passes near a singularity (manipulability {res.manipulability.min():.4f})"
+    if opt.collision:
+        rep = robot.collisions().check(res.q)
+        res.collision = rep.summary()
+        if not (rep.distance >= opt.clearance):
+            a, b = rep.pair or ("?", "?")
+            return f"collides ({a} and {b} at {1e3 * rep.distance:.1f} mm, waypoint {rep.index})"
     return None
 
 
@@ -145,6 +163,11 @@ def solve_path(robot: RobotModel, poses: Any, q0: Any | None = None,
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 7 or len(poses) < 2:
         raise RobotError(f"target path must be (T, 7) with T >= 2 ({', '.join(POSE_CHANNELS)}); got {poses.shape}.")
+    if not np.all(np.isfinite(poses)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(poses), axis=1))[0])
+        raise RobotError(f"target path: pose {bad} is not finite (NaN or inf); nothing is planned from it.")
+    if q0 is not None and not np.all(np.isfinite(np.asarray(q0, dtype=np.float64))):
+        raise RobotError("inverse kinematics: the given start configuration is not finite.")
     if q0 is not None:
         res = track(robot, poses, q0, opt)
         why = _acceptable(robot, res, opt)
@@ -158,6 +181,7 @@ def solve_path(robot: RobotModel, poses: Any, q0: Any | None = None,
     hi = np.where(np.isfinite(robot.upper), robot.upper - opt.joint_margin, np.pi)
     best: IKResult | None = None
     reasons: dict[str, int] = {}
+    closest = ""
     accepted = tries = 0
     for tries in range(1, opt.samples + 1):  # noqa: B007 (tries is reported)
         res = track(robot, poses, rng.uniform(lo, hi), opt, stop_early=True)
@@ -165,6 +189,8 @@ def solve_path(robot: RobotModel, poses: Any, q0: Any | None = None,
         if why:
             key = why.split(" (")[0]
             reasons[key] = reasons.get(key, 0) + 1
+            if key == "collides" and not closest:
+                closest = "the first: " + why.split(" (", 1)[1].rstrip(")")
             continue
         accepted += 1
         if best is None or res.min_manipulability > best.min_manipulability:
@@ -173,6 +199,11 @@ def solve_path(robot: RobotModel, poses: Any, q0: Any | None = None,
             break
     if best is None:
         detail = ", ".join(f"{n}x {k}" for k, n in sorted(reasons.items(), key=lambda kv: -kv[1]))
+        if reasons.get("collides"):
+            raise RobotError(f"inverse kinematics: no collision-free start configuration: none of {tries} sampled "
+                             f"starts gives a usable joint path ({detail}; {closest}). Move the path away from the "
+                             f"table and the arm (placement), or lower the required clearance "
+                             f"({1e3 * opt.clearance:.0f} mm).")
         raise RobotError(f"inverse kinematics: none of {tries} sampled start configurations gives a usable joint "
                          f"path ({detail}). Move the path closer to the robot (placement), change the tool "
                          "transform, or allow more samples.")

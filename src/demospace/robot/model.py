@@ -1,10 +1,17 @@
 """The arm: a MuJoCo model with its end-effector (tool) frame and its limits.
 
 `RobotModel.gen3()` loads the Kinova Gen3 model shipped with the package (gen3.xml, written
-from Kinova's published link frames, masses and inertias; see the file's header) with the
-dissertation's limits (A.11.2: joint speed 1.39 rad/s for joints 1-4 and 1.22 rad/s for
-5-7; torque 32 Nm for 1-4 and 13 Nm for 5-7). `RobotModel.from_file()` takes any MJCF or
-URDF instead, with the name of the end-effector site or body and the limits.
+from Kinova's published link frames, masses and inertias; see the file's header). Its limits,
+`limits="driver"` (default): the joint speed and acceleration limits of Kinova's ROS 2 driver
+(0.8727 rad/s on every joint; 1.0 rad/s^2 on joints 1-4, 10.0 rad/s^2 on 5-7), which a plan
+sent through it must respect, with the dissertation's torque limits; `limits="dissertation"`:
+A.11.2 exactly (joint speed 1.39 rad/s for joints 1-4 and 1.22 rad/s for 5-7, the Gen3
+actuators' rated speeds; torque 32 Nm for 1-4 and 13 Nm for 5-7; no acceleration limit).
+`RobotModel.from_file()` takes any MJCF or URDF instead, with the name of the end-effector
+site or body and the limits.
+
+Contacts are disabled in every loaded model, so collision geometry never changes the
+dynamics (`demospace.robot.collision` checks collisions in its own copy).
 
 Everything here is in the robot base frame, SI units, joint order of the model.
 """
@@ -13,16 +20,25 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from demospace.data.channels import mat_to_quat, quat_normalize, quat_to_mat
 from demospace.robot.errors import RobotError, require_module
 
+if TYPE_CHECKING:
+    from demospace.robot.collision import CollisionChecker
+
 GEN3_XML = Path(__file__).with_name("gen3.xml")
 GEN3_VELOCITY_LIMITS = (1.39, 1.39, 1.39, 1.39, 1.22, 1.22, 1.22)  # rad/s, A.11.2
 GEN3_TORQUE_LIMITS = (32.0, 32.0, 32.0, 32.0, 13.0, 13.0, 13.0)  # Nm, A.11.2
+# Kinova's ROS 2 driver limits for the 7-DOF Gen3: Kinovarobotics/ros2_kortex,
+# kortex_description/arms/gen3/7dof/config/joint_limits.yaml (maximum_velocities,
+# maximum_accelerations; the same keys the ROS 1 kortex_driver reads to vet trajectories).
+GEN3_DRIVER_VELOCITY_LIMITS = (0.8727,) * 7  # rad/s (50 deg/s)
+GEN3_DRIVER_ACCELERATION_LIMITS = (1.0, 1.0, 1.0, 1.0, 10.0, 10.0, 10.0)  # rad/s^2
+LimitSet = Literal["driver", "dissertation"]
 
 
 @dataclass(frozen=True)
@@ -31,7 +47,9 @@ class Tool:
 
     pos, quat (rw, rx, ry, rz): the tool frame (e.g. the fork tip) in the flange frame.
     mass, com (flange frame), inertia (principal moments, kg m^2): an optional payload
-    (gripper + tool) added to the last link's dynamics.
+    (gripper + tool) added to the last link's dynamics. collision_length, collision_radius:
+    a collision capsule from the flange along the tool axis (the gripper; 0: none); the tool
+    itself (e.g. the fork's tines, which are meant to touch things) is not collision-checked.
     """
 
     pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -39,6 +57,8 @@ class Tool:
     mass: float = 0.0
     com: tuple[float, float, float] = (0.0, 0.0, 0.0)
     inertia: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    collision_length: float = 0.0
+    collision_radius: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
@@ -57,9 +77,11 @@ class Tool:
 #: The fork tip is 0.27 m out along the flange axis (0.15 m to the fingertips + 0.12 m of
 #: fork), fork frame aligned with the flange frame: an assumed calibration, pass your own.
 #: Payload: the 2F-85's 0.925 kg (datasheet) with its centre of mass assumed 0.06 m out
-#: and the inertia of a solid cylinder (r 0.04 m, h 0.12 m).
+#: and the inertia of a solid cylinder (r 0.04 m, h 0.12 m). Collision: the gripper as a
+#: capsule from the flange to the fingertips (0.15 m), radius 0.045 m (the 2F-85 is about
+#: 0.085 m across); the fork beyond the fingertips is not checked.
 FORK_IN_GRIPPER = Tool(pos=(0.0, 0.0, 0.27), mass=0.925, com=(0.0, 0.0, 0.06),
-                       inertia=(0.0015, 0.0015, 0.00074))
+                       inertia=(0.0015, 0.0015, 0.00074), collision_length=0.15, collision_radius=0.045)
 
 
 @dataclass
@@ -68,7 +90,8 @@ class RobotModel:
 
     Build with `RobotModel.gen3()` or `RobotModel.from_file(...)`; the methods evaluate
     kinematics and dynamics at one configuration (they reuse one `MjData`, so a model is
-    not safe to share between threads).
+    not safe to share between threads). acceleration_limits: rad/s^2 per joint, or None
+    (no acceleration limit).
     """
 
     mj: Any
@@ -78,6 +101,7 @@ class RobotModel:
     source: str
     ee: str
     tool: Tool = field(default_factory=Tool)
+    acceleration_limits: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         mujoco = require_module("mujoco")
@@ -85,23 +109,39 @@ class RobotModel:
         self.data = mujoco.MjData(self.mj)
         self.site_id = self.mj.site(self.site).id
         self.nq = int(self.mj.nq)
+        self.mj.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)  # dynamics never feel contacts
         self.velocity_limits = np.asarray(self.velocity_limits, dtype=np.float64)
         self.torque_limits = np.asarray(self.torque_limits, dtype=np.float64)
-        for name, lim in (("velocity_limits", self.velocity_limits), ("torque_limits", self.torque_limits)):
-            if lim.shape != (self.nq,) or not np.all(np.isfinite(lim)) or np.any(lim <= 0):
+        if self.acceleration_limits is not None:
+            self.acceleration_limits = np.asarray(self.acceleration_limits, dtype=np.float64)
+        self._collisions: CollisionChecker | None = None
+        for name, lim in (("velocity_limits", self.velocity_limits), ("torque_limits", self.torque_limits),
+                          ("acceleration_limits", self.acceleration_limits)):
+            if lim is None:
+                continue
+            if lim.shape != (self.nq,) or not np.all(np.isfinite(lim)) or not np.all(lim > 0):
                 raise RobotError(f"{self.source}: {name} must be {self.nq} positive numbers (one per joint); "
                                  f"got {lim.tolist()}.")
 
     # --- construction --------------------------------------------------------------
     @classmethod
-    def gen3(cls, tool: Tool | None = FORK_IN_GRIPPER) -> RobotModel:
-        """The shipped Kinova Gen3 with the A.11.2 limits and `tool` (default: the fork in the gripper)."""
-        return cls.from_file(GEN3_XML, ee="flange", velocity_limits=GEN3_VELOCITY_LIMITS,
-                             torque_limits=GEN3_TORQUE_LIMITS, tool=tool or Tool(), source="gen3")
+    def gen3(cls, tool: Tool | None = FORK_IN_GRIPPER, limits: LimitSet = "driver") -> RobotModel:
+        """The shipped Kinova Gen3 with `tool` (default: the fork in the gripper) and the limits
+        of `limits`: "driver" (Kinova's ROS 2 driver's joint speed and acceleration limits,
+        A.11.2 torques) or "dissertation" (A.11.2 speeds and torques, no acceleration limit)."""
+        if limits == "driver":
+            vel, acc = GEN3_DRIVER_VELOCITY_LIMITS, GEN3_DRIVER_ACCELERATION_LIMITS
+        elif limits == "dissertation":
+            vel, acc = GEN3_VELOCITY_LIMITS, None
+        else:
+            raise RobotError(f"Gen3 limits must be 'driver' or 'dissertation'; got {limits!r}.")
+        return cls.from_file(GEN3_XML, ee="flange", velocity_limits=vel, torque_limits=GEN3_TORQUE_LIMITS,
+                             tool=tool or Tool(), source="gen3", acceleration_limits=acc)
 
     @classmethod
     def from_file(cls, path: str | Path, ee: str, velocity_limits: Any, torque_limits: Any,
-                  tool: Tool | None = None, source: str | None = None) -> RobotModel:
+                  tool: Tool | None = None, source: str | None = None,
+                  acceleration_limits: Any | None = None) -> RobotModel:
         """Load an MJCF or URDF arm. `ee`: the site or body the tool is attached to.
 
         The model must have only the arm's hinge/slide joints (a fixed base, no gripper
@@ -146,29 +186,40 @@ class RobotModel:
             payload.mass = float(tool.mass)
             payload.inertia = [max(float(v), 1e-9) for v in tool.inertia]
             payload.explicitinertial = True
+        if tool.collision_length > 0 and tool.collision_radius > 0:  # the gripper, for collision checks only
+            axis = (p - p0) / np.linalg.norm(p - p0) if np.linalg.norm(p - p0) > 1e-9 else r0[:, 2]
+            end = p0 + axis * float(tool.collision_length)
+            bspec.add_geom(name="demospace_gripper", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                           size=[float(tool.collision_radius), 0, 0], fromto=np.concatenate([p0, end]).tolist(),
+                           density=0.0, contype=1, conaffinity=1, rgba=[0.3, 0.3, 0.32, 0.4])
         try:
             mj = spec.compile()
         except Exception as exc:
             raise RobotError(f"{path}: cannot attach the tool ({exc}).") from None
         return cls(mj, "demospace_tool", np.asarray(velocity_limits, dtype=np.float64),
-                   np.asarray(torque_limits, dtype=np.float64), source or str(path), ee, tool)
+                   np.asarray(torque_limits, dtype=np.float64), source or str(path), ee, tool,
+                   None if acceleration_limits is None else np.asarray(acceleration_limits, dtype=np.float64))
 
     def to_dict(self) -> dict[str, Any]:
         """What `from_dict` needs to rebuild this robot (stored in plan files)."""
         return {"source": self.source, "ee": self.ee, "tool": self.tool.to_dict(),
                 "velocity_limits": self.velocity_limits.tolist(), "torque_limits": self.torque_limits.tolist(),
+                "acceleration_limits": None if self.acceleration_limits is None else self.acceleration_limits.tolist(),
                 "joint_names": self.joint_names}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RobotModel:
+        """Rebuild a robot from `to_dict` (a missing acceleration_limits key: no acceleration limit)."""
         try:
             tool = Tool.from_dict(d.get("tool", {}))
+            acc = d.get("acceleration_limits")
             if d["source"] == "gen3":
                 rob = cls.gen3(tool)
-                rob.velocity_limits = np.asarray(d["velocity_limits"], dtype=np.float64)
-                rob.torque_limits = np.asarray(d["torque_limits"], dtype=np.float64)
-                return rob
-            return cls.from_file(d["source"], d["ee"], d["velocity_limits"], d["torque_limits"], tool)
+                return cls(rob.mj, rob.site, np.asarray(d["velocity_limits"], dtype=np.float64),
+                           np.asarray(d["torque_limits"], dtype=np.float64), rob.source, rob.ee, tool,
+                           None if acc is None else np.asarray(acc, dtype=np.float64))
+            return cls.from_file(d["source"], d["ee"], d["velocity_limits"], d["torque_limits"], tool,
+                                 acceleration_limits=acc)
         except KeyError as exc:
             raise RobotError(f"robot description lacks the key {exc}.") from None
 
@@ -187,6 +238,20 @@ class RobotModel:
     def upper(self) -> np.ndarray:
         lim = self.mj.jnt_limited.astype(bool)
         return np.where(lim, self.mj.jnt_range[:, 1], np.inf)
+
+    @property
+    def continuous(self) -> np.ndarray:
+        """Which joints turn without limit (hinges without a range: the Gen3's 1, 3, 5, 7)."""
+        hinge = self.mj.jnt_type == int(self._mujoco.mjtJoint.mjJNT_HINGE)
+        return np.asarray(hinge & ~self.mj.jnt_limited.astype(bool), dtype=bool)
+
+    def collisions(self) -> CollisionChecker:
+        """The `CollisionChecker` of this robot (built on first use, then kept)."""
+        if self._collisions is None:
+            from demospace.robot.collision import CollisionChecker
+
+            self._collisions = CollisionChecker(self)
+        return self._collisions
 
     # --- kinematics ------------------------------------------------------------------
     def _set(self, q: Any, qd: Any | None = None) -> None:
@@ -263,6 +328,18 @@ def full_mass_matrix(mujoco: Any, m: Any, d: Any, out: np.ndarray) -> None:
         mujoco.mj_fullM(m, d, out)
     except TypeError:
         mujoco.mj_fullM(m, out, d.qM)
+
+
+def wrap_offsets(robot: RobotModel, q0: Any) -> np.ndarray:
+    """Multiples of 2 pi per joint that move each continuous joint of configuration q0 into
+    (-pi, pi] (0 for limited joints). Adding them to a whole joint path wraps its start and keeps
+    it continuous (the arm's pose is the same)."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    if not np.all(np.isfinite(q0)):
+        raise RobotError(f"joint configuration is not finite: {q0.tolist()}.")
+    wrapped = np.pi - np.mod(np.pi - q0, 2.0 * np.pi)
+    turns = np.round((wrapped - q0) / (2.0 * np.pi))
+    return np.where(robot.continuous, turns * 2.0 * np.pi, 0.0)
 
 
 def check_quaternions(quat: np.ndarray, where: str) -> np.ndarray:

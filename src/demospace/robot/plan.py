@@ -4,8 +4,20 @@
 
 `plan_from_model` decodes through `TrainedModel` (the one place that applies the model's
 inverse normalisation); `plan_path` starts from a pose path (T, 7) in physical units.
+
+What a plan guarantees (each check fails closed: a NaN anywhere is a RobotError):
+- it starts and ends at rest (boundary "rest", the default; "free" says in its summary that
+  the motion starts / ends moving, with the joint speeds there);
+- the joint speed, acceleration and torque limits (`gen3_limits`: the robot's limits, the
+  Gen3's ROS 2 driver limits by default, times `speed_scale` / `accel_scale`) hold on the
+  fine check grid, with every margin reported (`speed_margin`, `accel_margin`,
+  `torque_margin`: 1 - peak / limit), and on the exported points (`check_points`);
+- the IK start, every waypoint and the joint spline between them keep `clearance` from the
+  arm itself and the table (MuJoCo contacts; `collision` in the summary).
+
 A `Plan` saves to / loads from one JSON file (format "demospace-robot-plan") that holds what
-is needed to rebuild the exact timing and a ROS-style JointTrajectory for replay.
+is needed to rebuild the exact timing, the limits it was made under, a ROS 2 JointTrajectory
+(exactly the message's fields) and, beside it, the planned end-effector poses.
 """
 
 from __future__ import annotations
@@ -20,17 +32,17 @@ import numpy as np
 
 from demospace.data.channels import POSE_CHANNELS
 from demospace.robot.errors import RobotError
-from demospace.robot.export import joint_trajectory
+from demospace.robot.export import applied_limits, check_points, end_effector, joint_trajectory
 from demospace.robot.ik import IKOptions, IKResult, solve_path
-from demospace.robot.model import RobotModel
+from demospace.robot.model import RobotModel, wrap_offsets
 from demospace.robot.placement import Placement, smooth_poses
-from demospace.robot.retime import Boundary, JointPath, Retimed, gen3_limits, retime
+from demospace.robot.retime import Boundary, Constraint, JointPath, Retimed, gen3_limits, margins, retime
 
 if TYPE_CHECKING:
     from demospace.trained import TrainedModel
 
 PLAN_FORMAT = "demospace-robot-plan"
-PLAN_VERSION = 1
+PLAN_VERSION = 2  # 2: limits, collision, end_effector beside an exact JointTrajectory message
 
 
 @dataclass
@@ -46,10 +58,24 @@ class Plan:
     timing: Retimed
     ik: dict[str, Any] = field(default_factory=dict)
     source: dict[str, Any] = field(default_factory=dict)
+    #: what it was planned under: speed_scale, accel_scale, safety, c_warp and the applied
+    #: velocity_limits, acceleration_limits (None: none), torque_limits
+    limits: dict[str, Any] = field(default_factory=dict)
+    #: the collision check of the joint path (`Clearance.summary`), {} if not checked
+    collision: dict[str, Any] = field(default_factory=dict)
+    #: the JointTrajectory read from a plan file (`Plan.load`); None for a fresh plan
+    exported: dict[str, Any] | None = None
 
     @property
     def duration(self) -> float:
         return self.timing.duration
+
+    def constraints(self) -> list[Constraint]:
+        """The retiming limits this plan was made under (for re-checking it)."""
+        lim = self.limits
+        c_warp = lim.get("c_warp", self.timing.c_warp)
+        return gen3_limits(self.robot, math.inf if c_warp is None else float(c_warp),
+                           float(lim.get("speed_scale", 1.0)), float(lim.get("accel_scale", 1.0)))
 
     def sample(self, times: Any) -> dict[str, np.ndarray]:
         """t, s, q, qd, qdd at the given times plus the planned tool poses `ee` (N, 7)."""
@@ -72,12 +98,24 @@ class Plan:
 
     def summary(self) -> dict[str, Any]:
         return {"duration_s": self.duration, **{k: v for k, v in self.timing.summary().items() if k != "duration_s"},
+                "margins": margins(self.timing.check), "limits": self.limits, "collision": self.collision,
                 "ik": self.ik, "path_deviation": self.path_deviation(), "source": self.source}
 
+    def verify(self, rate: float = 100.0, joint_prefix: str = "") -> dict[str, Any]:
+        """Re-check the plan as it would be exported (RobotError on any failure): the fine-grid
+        margins stored with the timing and the JointTrajectory points at `rate` Hz
+        (`check_points`: finite, increasing times, ranges, limits, steps)."""
+        from demospace.robot.retime import require_margins
+
+        require_margins(self.timing.check, "plan")
+        vel, acc = applied_limits(self)
+        return check_points(joint_trajectory(self, rate, joint_prefix), self.robot, vel, acc, where="plan")
+
     # --- files -------------------------------------------------------------------------
-    def to_dict(self, rate: float = 100.0) -> dict[str, Any]:
+    def to_dict(self, rate: float = 100.0, joint_prefix: str = "") -> dict[str, Any]:
         return {"format": PLAN_FORMAT, "version": PLAN_VERSION, "source": self.source,
                 "robot": self.robot.to_dict(), "placement": self.placement.to_dict(),
+                "limits": self.limits, "collision": self.collision,
                 "target": {"channels": list(POSE_CHANNELS), "s": self.s_target.tolist(),
                            "poses": self.target.tolist()},
                 "joint_path": {"s": self.s_target.tolist(), "q": self.q_waypoints.tolist(),
@@ -88,14 +126,19 @@ class Plan:
                            "iterations": self.timing.iterations, "solve_seconds": self.timing.solve_seconds,
                            "slowdown": self.timing.slowdown, "check": self.timing.check},
                 "ik": self.ik, "summary": _jsonable(self.summary()),
-                "joint_trajectory": joint_trajectory(self, rate)}
+                "joint_trajectory": joint_trajectory(self, rate, joint_prefix),
+                "end_effector": end_effector(self, rate, f"{joint_prefix}base_link")}
 
-    def save(self, path: str | Path, rate: float = 100.0) -> Path:
-        """Write the plan JSON (with a JointTrajectory sampled at `rate` Hz)."""
+    def save(self, path: str | Path, rate: float = 100.0, joint_prefix: str = "") -> Path:
+        """Write the plan JSON (with a JointTrajectory sampled at `rate` Hz, joint names with
+        `joint_prefix`), after `verify`-ing the stored margins."""
+        from demospace.robot.retime import require_margins
+
+        require_margins(self.timing.check, "plan")
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_text(json.dumps(_jsonable(self.to_dict(rate)), indent=1))
+        tmp.write_text(json.dumps(_jsonable(self.to_dict(rate, joint_prefix)), indent=1, allow_nan=False))
         tmp.replace(path)
         return path
 
@@ -110,7 +153,7 @@ class Plan:
             raise RobotError(f"{path}: not a readable JSON plan ({exc}).") from None
         if not isinstance(d, dict) or d.get("format") != PLAN_FORMAT:
             raise RobotError(f"{path}: not a demospace robot plan (format marker {PLAN_FORMAT!r} missing).")
-        if d.get("version") != PLAN_VERSION:
+        if d.get("version") not in (1, PLAN_VERSION):
             raise RobotError(f"{path}: plan version {d.get('version')} is not supported (expected {PLAN_VERSION}).")
         try:
             robot = RobotModel.from_dict(d["robot"])
@@ -120,13 +163,20 @@ class Plan:
             jpath = JointPath(s_t, q_w, jp.get("segments"))
             tm = d["timing"]
             c_warp = math.inf if tm["c_warp"] is None else float(tm["c_warp"])
-            timing = Retimed(jpath, np.asarray(tm["s"], dtype=np.float64), np.asarray(tm["sd"], dtype=np.float64),
+            sd = np.asarray(tm["sd"], dtype=np.float64)
+            if not np.all(np.isfinite(sd)) or not np.all(sd >= 0):
+                raise RobotError(f"{path}: the timing (ds/dt) has values that are not finite or negative.")
+            check = {k: (math.nan if v is None and k.endswith("_margin") else v)  # a lost margin fails closed
+                     for k, v in tm.get("check", {}).items()}
+            timing = Retimed(jpath, np.asarray(tm["s"], dtype=np.float64), sd,
                              c_warp, tm["boundary"], tm.get("solve_seconds", 0.0), tm.get("solver", ""),
-                             tm.get("iterations", 0), tm.get("slowdown", 1.0), tm.get("check", {}))
+                             tm.get("iterations", 0), tm.get("slowdown", 1.0), check)
             target = np.asarray(d["target"]["poses"], dtype=np.float64)
+            exported = d.get("joint_trajectory")
             return cls(robot, Placement.from_dict(d["placement"]), target,
                        np.asarray(d["target"]["s"], dtype=np.float64), q_w, jpath, timing, d.get("ik", {}),
-                       d.get("source", {}))
+                       d.get("source", {}), d.get("limits", {}), d.get("collision", {}),
+                       exported if isinstance(exported, dict) else None)
         except (KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, RobotError):
                 raise
@@ -153,29 +203,73 @@ def _jsonable(obj: Any) -> Any:
 
 # --- pipeline -----------------------------------------------------------------------------------
 def plan_path(poses: Any, robot: RobotModel | None = None, placement: Placement | None = None,
-              c_warp: float = 0.05, grid: int = 100, boundary: Boundary = "free", segments: int | None = None,
+              c_warp: float = 0.05, grid: int = 100, boundary: Boundary = "rest", segments: int | None = None,
               q0: Any | None = None, ik_options: IKOptions | None = None, smooth: int = 0,
-              safety: float = 0.01, s: Any | None = None, source: dict[str, Any] | None = None) -> Plan:
+              safety: float = 0.01, s: Any | None = None, source: dict[str, Any] | None = None,
+              speed_scale: float = 1.0, accel_scale: float = 1.0, check_factor: int = 10) -> Plan:
     """Plan a pose path (T, 7) x, y, z, rw, rx, ry, rz in physical units, demonstration frame.
 
     placement: demonstration -> base frame (default: `Placement.centered(poses)`);
-    segments: pieces of the joint spline (default (grid - 1) // 3, so that spline knots fall
-    on solver grid points and each piece spans 3 grid intervals); smooth: a Savitzky-Golay
-    window for raw recordings (0: none); s: path positions of the poses (default uniform).
+    boundary: "rest" (default: zero joint speed at both ends) or "free" (the motion may start
+    and end moving, A.11); segments: pieces of the joint spline (default (grid - 1) // 3, so
+    that spline knots fall on solver grid points and each piece spans 3 grid intervals);
+    smooth: a Savitzky-Golay window for raw recordings (0: none); s: path positions of the
+    poses (default uniform); speed_scale, accel_scale in (0, 1]: fractions of the robot's
+    joint speed and acceleration limits to plan under (below 1 for first trials on hardware);
+    safety, check_factor: see `retime`. Collision checks use `ik_options` (collision,
+    clearance). Every check fails closed (RobotError).
     """
     robot = robot or RobotModel.gen3()
+    ik_options = ik_options or IKOptions()
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 7:
         raise RobotError(f"pose path must be (T, 7) with channels {', '.join(POSE_CHANNELS)}; got {poses.shape}.")
+    if not np.all(np.isfinite(poses)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(poses), axis=1))[0])
+        raise RobotError(f"pose path: pose {bad} is not finite (NaN or inf); nothing is planned from it.")
+    constraints = gen3_limits(robot, c_warp, speed_scale, accel_scale)  # checks the scales first
     placement = placement or Placement.centered(poses)
     target = placement.apply(smooth_poses(poses, smooth) if smooth else poses)
     s_t = np.linspace(0.0, 1.0, len(target)) if s is None else np.asarray(s, dtype=np.float64)
     ik: IKResult = solve_path(robot, target, q0, ik_options)
+    q = ik.q + wrap_offsets(robot, ik.q[0])[None, :]  # continuous joints start in (-pi, pi]
     if segments is None:
         segments = max(1, min((grid - 1) // 3, len(s_t) - 3))
-    jpath = JointPath(s_t, ik.q, segments)
-    timing = retime(jpath, gen3_limits(robot, c_warp), grid=grid, boundary=boundary, safety=safety)
-    return Plan(robot, placement, target, s_t, ik.q, jpath, timing, ik.summary(), dict(source or {}))
+    jpath = JointPath(s_t, q, segments)
+    collision = check_joint_path(robot, jpath, ik_options, len(s_t))
+    timing = retime(jpath, constraints, grid=grid, boundary=boundary, safety=safety, check_factor=check_factor)
+    vel = robot.velocity_limits * speed_scale
+    acc = None if robot.acceleration_limits is None else robot.acceleration_limits * accel_scale
+    limits = {"speed_scale": float(speed_scale), "accel_scale": float(accel_scale), "safety": float(safety),
+              "c_warp": _num(c_warp), "check_factor": int(check_factor), "velocity_limits": vel.tolist(),
+              "acceleration_limits": None if acc is None else acc.tolist(),
+              "torque_limits": robot.torque_limits.tolist()}
+    plan = Plan(robot, placement, target, s_t, q, jpath, timing, ik.summary(), dict(source or {}), limits, collision)
+    plan.verify()
+    return plan
+
+
+def check_joint_path(robot: RobotModel, path: JointPath, options: IKOptions, waypoints: int,
+                     factor: int = 4) -> dict[str, Any]:
+    """The joint spline between and at the waypoints, `factor` samples per waypoint interval:
+    inside the joint ranges and (with options.collision) at least options.clearance from the
+    arm itself and the table; a RobotError otherwise. Returns the collision summary."""
+    from demospace.robot.collision import require_clearance
+
+    s = np.linspace(0.0, 1.0, factor * (waypoints - 1) + 1)
+    q = path(s)
+    if not np.all(np.isfinite(q)):
+        raise RobotError("joint path: the spline is not finite; nothing is planned from it.")
+    out = (q < robot.lower[None, :]) | (q > robot.upper[None, :])
+    if out.any():
+        i, j = np.argwhere(out)[0]
+        raise RobotError(f"joint path: the spline puts {robot.joint_names[j]} at {q[i, j]:.4f} rad at s = {s[i]:.3f}, "
+                         "outside its range. Use more spline segments (a finer grid) or move the path.")
+    if not options.collision:
+        return {"checked": False}
+    rep = robot.collisions().check(q)
+    require_clearance(rep, options.clearance, "the joint path", f" at s = {s[rep.index]:.3f}")
+    return {"checked": True, "required_clearance_mm": 1e3 * options.clearance, **rep.summary()}
 
 
 def model_poses(model: TrainedModel | str | Path, z: Any, times: Any | None = None) -> np.ndarray:

@@ -22,6 +22,9 @@ limits are also imposed at segment midpoints (the collocation points of A.11.2),
 to break it. A rest end (ds/dt = 0) would make the integrand infinite at that grid point;
 there the end segment's exact integral under its constant acceleration is used instead.
 
+Joint accelerations d2q/dt2 = q'(s) u + q''(s) x are affine in the unknowns like torques and
+are bounded the same way (`JointAccelLimit`).
+
 Each limit is a `Constraint` (toppra's shape): on the solver grid it produces its own
 `Terms` (its bound on uniform scaling, bounds on ds/dt, rows of the NLP written in the
 shared CasADi symbols `Vars`) and on the fine grid its own `Check`. Adding a limit is adding
@@ -33,9 +36,11 @@ the midpoints: the tests and benchmarks/retime_ratio.py use `toppra` as the orac
 Otherwise CasADi builds the problem (once per grid shape, then cached) and IPOPT (with MUMPS,
 shipped with casadi) solves it with exact derivatives, from the feasible uniform solution.
 
-The solution is checked on a grid `check_factor` times finer; limits are scaled by
-(1 - safety) for the solve and, should the fine check still find a limit exceeded, the whole
-timing is slowed uniformly (closed form; this leaves the warp cost unchanged) until it is not.
+The fine check is the authority: the solution is evaluated on `check_factor` sub-intervals of
+every solver segment; limits are scaled by (1 - safety) for the solve and, where the fine
+check finds a value within less than safety / 2 of its limit, the whole timing is slowed
+uniformly (closed form; this leaves the warp cost unchanged) until none is. A timing that
+then still exceeds a limit there, or has a value that is not finite, is a RobotError.
 """
 
 from __future__ import annotations
@@ -72,16 +77,21 @@ class JointPath:
         s, q = np.asarray(s, dtype=np.float64), np.asarray(q, dtype=np.float64)
         if q.ndim != 2 or len(s) != len(q) or len(s) < 4:
             raise RobotError(f"joint path needs >= 4 waypoints (T, nq) with one s each; got s {s.shape}, q {q.shape}.")
-        if abs(s[0]) > 1e-12 or abs(s[-1] - 1.0) > 1e-12 or np.any(np.diff(s) <= 0):
+        if not np.all(np.isfinite(q)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(q), axis=1))[0])
+            raise RobotError(f"joint path: waypoint {bad} is not finite (NaN or inf); nothing is timed.")
+        if not np.all(np.isfinite(s)) or abs(s[0]) > 1e-12 or abs(s[-1] - 1.0) > 1e-12 or not np.all(np.diff(s) > 0):
             raise RobotError("joint path positions s must increase strictly from 0 to 1.")
         self.s, self.q, self.segments = s, q, segments
         if segments is None:
             spline = CubicSpline(s, q, axis=0, bc_type="not-a-knot")
+            self.breakpoints = s[1:-1].copy()
         else:
             if not 1 <= segments <= len(s) - 3:
                 raise RobotError(f"path segments must be in [1, {len(s) - 3}] for {len(s)} waypoints; got {segments}.")
             knots = np.concatenate([[0.0] * 4, np.linspace(0.0, 1.0, segments + 1)[1:-1], [1.0] * 4])
             spline = make_lsq_spline(s, q, knots, k=3, axis=0)
+            self.breakpoints = np.linspace(0.0, 1.0, segments + 1)[1:-1]
         self._d = [spline, spline.derivative(1), spline.derivative(2)]
 
     @property
@@ -172,14 +182,26 @@ class Retimed:
         times = np.minimum(np.arange(n) / rate, self.duration)
         return self.sample(times)
 
+    def end_speeds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint velocities (nq,) at the start and at the end (zero with boundary "rest")."""
+        return self.path(0.0, 1) * self.sd[0], self.path(1.0, 1) * self.sd[-1]
+
     def summary(self) -> dict[str, Any]:
+        v0, v1 = self.end_speeds()
         return {"duration_s": self.duration, "c_warp": self.c_warp, "warp_cost": self.warp_cost(),
-                "boundary": self.boundary, "grid": len(self.s), "solver": self.solver,
+                "boundary": self.boundary, "starts_moving": bool(self.sd[0] > 0), "ends_moving": bool(self.sd[-1] > 0),
+                "start_joint_speed": float(np.abs(v0).max()), "end_joint_speed": float(np.abs(v1).max()),
+                "start_joint_velocities": [float(v) for v in v0], "end_joint_velocities": [float(v) for v in v1],
+                "grid": len(self.s), "solver": self.solver,
                 "iterations": self.iterations, "solve_seconds": self.solve_seconds, "slowdown": self.slowdown,
                 **self.check}
 
 
 # --- helpers -----------------------------------------------------------------------------------
+#: min over v > 0 of _ramp(v) / v (at v = 2.318), rounded down
+_RAMP_PER_SPEED = 0.239
+
+
 def _ramp(v: float) -> float:
     """(1/dt) int over a segment where T ds/dt rises linearly from 0 to v of (u - 1) log u dt."""
     if v <= 0:
@@ -277,29 +299,56 @@ class Terms:
 
 @dataclass(frozen=True)
 class FineGrid:
-    """A timing on the fine check grid: path positions s, (ds/dt)^2 x and d2s/dt2 u there."""
+    """A timing on the fine check grid: path positions s, (ds/dt)^2 x and d2s/dt2 u there.
+
+    Every solver segment is sampled at both of its ends, so a grid point s_k appears twice:
+    once with the path acceleration of the segment ending there, once with the next one's
+    (joint accelerations and torques jump there); the joint spline's breakpoints are sampled
+    too (joint accelerations peak there). `scale`: the fraction of each limit that
+    `Check.r_max` is computed for (the slow-down aims below the limits by 1 - scale)."""
 
     path: JointPath
     s: np.ndarray
     x: np.ndarray
     u: np.ndarray
+    scale: float = 1.0
 
 
 @dataclass
 class Check:
     """One constraint's verdict on the fine grid: `fields` for `Retimed.check` (among them
-    `<name>_margin`, 1 - worst |value| / limit, < 0 where exceeded) and `r_max`, the largest
-    r = 1 / K^2 for which slowing the timing uniformly by K meets the limit."""
+    `<name>_margin`, 1 - worst |value| / limit, < 0 where exceeded, NaN where a value is not
+    finite) and `r_max`, the largest r = 1 / K^2 for which slowing the timing uniformly by K
+    keeps every value within `FineGrid.scale` times its limit."""
 
     fields: dict[str, Any]
     r_max: float
 
 
-def _worst(name: str, ratio: np.ndarray, s: np.ndarray, r_max: float, **extra: Any) -> Check:
-    """The Check of per-joint ratios |value| / limit (len(s), nq)."""
+def _worst(name: str, value: np.ndarray, limit: np.ndarray, s: np.ndarray, r_max: float, unit: str,
+           **extra: Any) -> Check:
+    """The Check of per-joint values (len(s), nq) against per-joint limits (nq,): its margin,
+    worst joint, where, the value and limit there, and the per-joint peaks."""
+    mag = np.abs(value)
+    finite = np.isfinite(mag)
+    if not finite.all():  # fail closed: a NaN is reported as such, never as a margin
+        i, j = np.argwhere(~finite)[0]
+        return Check({f"{name}_margin": math.nan, f"{name}_worst_joint": int(j + 1), f"{name}_worst_s": float(s[i]),
+                      f"{name}_worst_value": math.nan, f"{name}_limit": float(limit[j]), f"{name}_unit": unit,
+                      f"{name}_peak": [math.nan] * mag.shape[1], **extra}, math.nan)
+    ratio = mag / limit
     i, j = np.unravel_index(np.argmax(ratio), ratio.shape)
     return Check({f"{name}_margin": float(1.0 - ratio[i, j]), f"{name}_worst_joint": int(j + 1),
-                  f"{name}_worst_s": float(s[i]), **extra}, r_max)
+                  f"{name}_worst_s": float(s[i]), f"{name}_worst_value": float(mag[i, j]),
+                  f"{name}_limit": float(limit[j]), f"{name}_unit": unit,
+                  f"{name}_peak": [float(v) for v in mag.max(0)], **extra}, r_max)
+
+
+def _finite_terms(name: str, *arrays: np.ndarray) -> None:
+    for a in arrays:
+        if not np.all(np.isfinite(a)):
+            raise RobotError(f"retiming: the {name} limit's coefficients along the path are not finite (NaN or inf): "
+                             "the joint path or the robot model is broken; nothing is timed.")
 
 
 # --- the constraints ----------------------------------------------------------------------------
@@ -320,6 +369,13 @@ class Constraint(ABC):
         return None
 
 
+def _limits(name: str, limits: Any) -> np.ndarray:
+    lim = np.asarray(limits, dtype=np.float64)
+    if lim.ndim != 1 or not np.all(np.isfinite(lim)) or not np.all(lim > 0):
+        raise RobotError(f"{name} limits must be positive finite numbers, one per joint; got {np.ravel(lim).tolist()}.")
+    return lim
+
+
 @dataclass(frozen=True)
 class JointSpeedLimit(Constraint):
     """|dq_j/dt| <= limits_j (rad/s): ds/dt <= v_j / |q_j'(s)| at grid points, and for
@@ -329,8 +385,9 @@ class JointSpeedLimit(Constraint):
     name: ClassVar[str] = "speed"
 
     def terms(self, grid: Grid) -> Terms:
-        vel = np.asarray(self.limits, dtype=np.float64) * grid.scale
+        vel = _limits("joint speed", self.limits) * grid.scale
         qs = np.abs(grid.path(grid.s, 1))
+        _finite_terms(self.name, qs)
         need = float(np.max(qs / vel))
         with np.errstate(divide="ignore"):
             out = Terms(uniform_rate=1.0 / need ** 2 if need > 0 else math.inf, y_max=np.min(vel / qs, axis=1))
@@ -341,9 +398,12 @@ class JointSpeedLimit(Constraint):
         return out
 
     def check(self, fine: FineGrid) -> Check:
-        ratio = np.abs(fine.path(fine.s, 1)) * np.sqrt(fine.x)[:, None] / np.asarray(self.limits, dtype=np.float64)
-        peak = float(ratio.max())
-        return _worst(self.name, ratio, fine.s, 1.0 / peak ** 2 if peak > 0 else math.inf)
+        lim = _limits("joint speed", self.limits)
+        speed = fine.path(fine.s, 1) * np.sqrt(fine.x)[:, None]
+        with np.errstate(invalid="ignore"):
+            peak = float(np.max(np.abs(speed) / (lim * fine.scale)))
+        r_max = math.nan if not math.isfinite(peak) else (1.0 / peak ** 2 if peak > 0 else math.inf)
+        return _worst(self.name, speed, lim, fine.s, r_max, "rad/s")
 
 
 def _midpoint_x(v: Vars) -> tuple[list[Any], list[Any]]:
@@ -351,26 +411,35 @@ def _midpoint_x(v: Vars) -> tuple[list[Any], list[Any]]:
     return [], [(v.x[:-1] + v.x[1:]) / 2.0]
 
 
-@dataclass(frozen=True)
-class JointTorqueLimit(Constraint):
-    """|tau_j| <= limits_j (Nm), tau = a u + b x + c from the robot's rigid-body dynamics
-    (`torque_coefficients`), on each segment at its start, end and (with midpoints) middle."""
+class _AffineLimit(Constraint):
+    """|a(s) u + b(s) x + c(s)| <= limits_j per joint (u = d2s/dt2, x = (ds/dt)^2), on each
+    segment at its start, end and (with midpoints) middle, with the segment's own u: the shape
+    of joint torques (a = M q', b = M q'' + C q', c = g) and of joint accelerations (a = q',
+    b = q'', c = 0)."""
 
-    robot: RobotModel
+    unit: ClassVar[str] = ""
     limits: tuple[float, ...]
-    name: ClassVar[str] = "torque"
+
+    @abstractmethod
+    def coefficients(self, path: JointPath, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """a, b, c (len(s), nq) along the path."""
+
+    def _coefficients(self, path: JointPath, s: np.ndarray) -> tuple[np.ndarray, ...]:
+        a, b, c = self.coefficients(path, s)
+        _finite_terms(self.name, a, b, c)
+        return a, b, c
 
     def terms(self, grid: Grid) -> Terms:
-        lim = np.asarray(self.limits, dtype=np.float64)
-        a, b, c = torque_coefficients(self.robot, grid.path, grid.s)
+        lim = _limits(self.name, self.limits)
+        a, b, c = self._coefficients(grid.path, grid.s)
         _static_check(c, -lim, lim, grid.s)
         lo, hi = -lim * grid.scale, lim * grid.scale
         r_lo, r_hi = _r_interval(b, c, lo, hi)
         if r_hi < r_lo:
-            raise RobotError("retiming: no uniform time scaling of this path meets the torque limits.")
+            raise RobotError(f"retiming: no uniform time scaling of this path meets the {self.name} limits.")
         where: list[tuple[np.ndarray, ...]] = [(a[:-1], b[:-1], c[:-1]), (a[1:], b[1:], c[1:])]  # starts, ends
         if grid.midpoints:
-            where.append(torque_coefficients(self.robot, grid.path, grid.mid))  # middles
+            where.append(self._coefficients(grid.path, grid.mid))  # middles
         nq, k = a.shape[1], len(where)
 
         def build(v: Vars) -> tuple[list[Any], list[Any]]:
@@ -387,12 +456,56 @@ class JointTorqueLimit(Constraint):
                      ubg=[(hi[None, :] - ci).reshape(-1, order="F") for _, _, ci in where])
 
     def check(self, fine: FineGrid) -> Check:
-        a, b, c = torque_coefficients(self.robot, fine.path, fine.s)
-        lim = np.asarray(self.limits, dtype=np.float64)
+        a, b, c = self.coefficients(fine.path, fine.s)
+        lim = _limits(self.name, self.limits)
         moving = a * fine.u[:, None] + b * fine.x[:, None]
-        tau = moving + c
-        _, r_hi = _r_interval(moving, c, -lim, lim)
-        return _worst(self.name, np.abs(tau) / lim, fine.s, r_hi, peak_torque=[float(v) for v in np.abs(tau).max(0)])
+        value = moving + c
+        if np.all(np.isfinite(value)):
+            _, r_hi = _r_interval(moving, c, -lim * fine.scale, lim * fine.scale)
+        else:
+            r_hi = math.nan
+        return _worst(self.name, value, lim, fine.s, r_hi, self.unit)
+
+
+@dataclass(frozen=True)
+class JointTorqueLimit(_AffineLimit):
+    """|tau_j| <= limits_j (Nm), tau = a u + b x + c from the robot's rigid-body dynamics
+    (`torque_coefficients`), on each segment at its start, end and (with midpoints) middle."""
+
+    robot: RobotModel
+    limits: tuple[float, ...]
+    name: ClassVar[str] = "torque"
+    unit: ClassVar[str] = "Nm"
+
+    def coefficients(self, path: JointPath, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a, b, c = torque_coefficients(self.robot, path, s)
+        return a, b, c
+
+    def check(self, fine: FineGrid) -> Check:
+        out = super().check(fine)
+        out.fields["peak_torque"] = out.fields["torque_peak"]  # the name of earlier plan files
+        return out
+
+
+@dataclass(frozen=True)
+class JointAccelLimit(_AffineLimit):
+    """|d2q_j/dt2| <= limits_j (rad/s^2). Along the path d2q/dt2 = q'(s) u + q''(s) x, affine
+    in the unknowns like a torque (a = q', b = q'', c = 0), so it is bounded the same way: on
+    each segment at its start, end and (with midpoints) middle, with the segment's own u.
+
+    No jerk limit: with piecewise-constant path acceleration (this formulation, as TOPP-RA's)
+    joint accelerations jump at every grid point, so jerk is unbounded by construction; a jerk
+    limit needs a higher-order parameterisation (u continuous in s), i.e. other terms for every
+    constraint. The ROS 2 joint_trajectory_controller interpolates the exported points with
+    quintic splines through positions, velocities and accelerations."""
+
+    limits: tuple[float, ...]
+    name: ClassVar[str] = "accel"
+    unit: ClassVar[str] = "rad/s^2"
+
+    def coefficients(self, path: JointPath, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        qs = path(s, 1)
+        return qs, path(s, 2), np.zeros_like(qs)
 
 
 @dataclass(frozen=True)
@@ -414,6 +527,14 @@ class WarpBudget(Constraint):
         if self.c_warp == 0 or not math.isfinite(self.c_warp):
             return Terms(c_warp=self.c_warp)  # solved in closed form / no row
         rest = grid.rest
+        if rest:  # each end segment costs dt ramp(v) >= 2 ds min_v ramp(v) / v of T: a bound on the grid
+            floor = 4.0 * _RAMP_PER_SPEED * float(np.max(np.diff(grid.s)))
+            if self.c_warp < floor:
+                need = math.ceil(4.0 * _RAMP_PER_SPEED / self.c_warp) + 1
+                raise RobotError(f"with boundary 'rest' the warp budget c_warp = {self.c_warp:g} cannot be met on a "
+                                 f"{len(grid.s)}-point grid: the two end segments, which start and stop at rest, "
+                                 f"alone cost at least {floor:.4f}. Use a grid of >= {need} points, c_warp >= "
+                                 f"{floor:.4f}, or boundary='free'.")
 
         def build(v: Vars) -> tuple[list[Any], list[Any]]:
             ca = v.ca
@@ -431,10 +552,24 @@ class WarpBudget(Constraint):
                      lbg=[np.array([-np.inf])], ubg=[np.zeros(1)])
 
 
-def gen3_limits(robot: RobotModel, c_warp: float = 0.05) -> list[Constraint]:
-    """The robot's own speed and torque limits plus a warp budget (A.11.2 uses C_warp = 0.05)."""
-    return [JointSpeedLimit(tuple(robot.velocity_limits)), JointTorqueLimit(robot, tuple(robot.torque_limits)),
-            WarpBudget(c_warp)]
+def _scale(name: str, value: float) -> float:
+    if not (0.0 < value <= 1.0):  # also catches NaN
+        raise RobotError(f"{name} must be in (0, 1] (a fraction of the robot's limits); got {value}.")
+    return float(value)
+
+
+def gen3_limits(robot: RobotModel, c_warp: float = 0.05, speed_scale: float = 1.0,
+                accel_scale: float = 1.0) -> list[Constraint]:
+    """The robot's own limits plus a warp budget (A.11.2 uses C_warp = 0.05): joint speeds
+    (times `speed_scale`), joint accelerations where the robot has acceleration limits (times
+    `accel_scale`; the Gen3's driver limits by default, see `RobotModel.gen3`) and torques.
+    The scales, in (0, 1], slow a plan down for first trials on hardware."""
+    speed_scale, accel_scale = _scale("speed_scale", speed_scale), _scale("accel_scale", accel_scale)
+    out: list[Constraint] = [JointSpeedLimit(tuple(float(v) for v in robot.velocity_limits * speed_scale))]
+    if robot.acceleration_limits is not None:
+        out.append(JointAccelLimit(tuple(float(v) for v in robot.acceleration_limits * accel_scale)))
+    out += [JointTorqueLimit(robot, tuple(robot.torque_limits)), WarpBudget(c_warp)]
+    return out
 
 
 # --- the solver ---------------------------------------------------------------------------------
@@ -498,40 +633,87 @@ def _ipopt(grid: Grid, terms: Sequence[tuple[Constraint, Terms]], y_max: np.ndar
 
 
 # --- the fine check ------------------------------------------------------------------------------
-def fine_check(timed: Retimed, constraints: Sequence[Constraint], factor: int = 10) -> tuple[dict[str, Any], float]:
-    """Each constraint's margins (1 - |value| / limit; < 0 means exceeded) on a grid `factor` times
-    finer than the solver's, and the uniform slow-down (>= 1) that would make all of them >= 0.
-    Of several constraints with one name, the tightest is reported."""
-    s = timed.s
-    fine = np.linspace(0.0, 1.0, (len(s) - 1) * factor + 1)
-    k = np.clip(np.searchsorted(s, fine, side="right") - 1, 0, len(s) - 2)
-    x = np.maximum(timed.sd[k] ** 2 + 2.0 * timed.sdd[k] * (fine - s[k]), 0.0)
-    grid = FineGrid(timed.path, fine, x, timed.sdd[k])
-    out: dict[str, Any] = {"check_grid": len(fine)}
+def check_grid(timed: Retimed, factor: int = 10, scale: float = 1.0, min_points: int = 1000) -> FineGrid:
+    """The timing on `factor` sub-intervals of every solver segment (more where needed for
+    `min_points` in all), both ends of each and the path's spline breakpoints included, each
+    point with its segment's path acceleration."""
+    if factor < 1:
+        raise RobotError(f"check factor must be >= 1; got {factor}.")
+    s, n = timed.s, len(timed.s)
+    sub = max(factor, -(-min_points // (n - 1)))
+    k = np.repeat(np.arange(n - 1), sub + 1)
+    ss = s[k] + np.tile(np.linspace(0.0, 1.0, sub + 1), n - 1) * np.diff(s)[k]
+    knots = np.asarray(getattr(timed.path, "breakpoints", ()), dtype=np.float64)
+    if knots.size:
+        kk = np.clip(np.searchsorted(s, knots, side="right") - 1, 0, n - 2)
+        order = np.argsort(np.concatenate([ss, knots]), kind="stable")
+        ss, k = np.concatenate([ss, knots])[order], np.concatenate([k, kk])[order]
+    u = timed.sdd[k]
+    x = np.maximum(timed.sd[k] ** 2 + 2.0 * u * (ss - s[k]), 0.0)
+    return FineGrid(timed.path, ss, x, u, scale)
+
+
+def fine_check(timed: Retimed, constraints: Sequence[Constraint], factor: int = 10,
+               scale: float = 1.0) -> tuple[dict[str, Any], float]:
+    """Each constraint's margins (1 - |value| / limit; < 0 means exceeded, NaN not finite) on
+    `factor` sub-intervals of every solver segment (`check_grid`), and the uniform slow-down
+    (>= 1; NaN if none can) that would keep every value within `scale` times its limit.
+    Of several constraints with one name, the tightest is reported (a NaN always)."""
+    grid = check_grid(timed, factor, scale)
+    out: dict[str, Any] = {"check_grid": len(grid.s)}
     r_max = math.inf  # scaling time by K multiplies x, u by r = 1 / K^2
     for c in constraints:
         res = c.check(grid)
         if res is None:
             continue
         margin = f"{c.name}_margin"
-        if res.fields[margin] < out.get(margin, math.inf):
+        new, cur = float(res.fields[margin]), float(out.get(margin, math.inf))
+        if not math.isnan(cur) and (math.isnan(new) or new < cur):
             out.update(res.fields)
-        r_max = min(r_max, res.r_max)
-    slow = 1.0 if r_max >= 1.0 else 1.0 / math.sqrt(max(r_max, 1e-300))
-    return out, slow
+        r_max = math.nan if math.isnan(res.r_max) or math.isnan(r_max) else min(r_max, res.r_max)
+    if math.isnan(r_max) or r_max <= 0:
+        return out, math.nan
+    return out, 1.0 if r_max >= 1.0 else 1.0 / math.sqrt(r_max)
+
+
+def margins(check: dict[str, Any]) -> dict[str, float]:
+    """The `<name>_margin` entries of a check."""
+    return {k[: -len("_margin")]: float(v) for k, v in check.items() if k.endswith("_margin")}
+
+
+def require_margins(check: dict[str, Any], where: str = "retiming") -> None:
+    """A RobotError naming the limit, the joint and by how much, unless every margin is >= 0 (NaN fails)."""
+    for name, m in margins(check).items():
+        if m >= 0:
+            continue
+        joint, unit = check.get(f"{name}_worst_joint", "?"), check.get(f"{name}_unit", "")
+        value, limit = check.get(f"{name}_worst_value", math.nan), check.get(f"{name}_limit", math.nan)
+        at = check.get(f"{name}_worst_s")
+        pos = f" at s = {at:.4f}" if isinstance(at, float) else ""
+        grid = f" on the {check['check_grid']}-point check grid" if "check_grid" in check else ""
+        if math.isnan(m):
+            raise RobotError(f"{where}: the {name} of joint {joint} is not finite (NaN or inf){pos}{grid}: the plan "
+                             "is refused (a safety check fails closed).")
+        raise RobotError(f"{where}: the {name} limit of joint {joint} is exceeded by {-100 * m:.3f} % ({value:.6g} "
+                         f"{unit} against {limit:.6g} {unit}){pos}{grid}.")
 
 
 # --- the entry point ---------------------------------------------------------------------------
 def retime(path: JointPath, constraints: Sequence[Constraint], grid: int = 100, boundary: Boundary = "free",
            safety: float = 0.01, check_factor: int = 10, midpoints: bool = True,
            ipopt_options: dict[str, Any] | None = None) -> Retimed:
-    """Fastest timing of `path` under `constraints` (JointSpeedLimit, JointTorqueLimit, WarpBudget, ...).
+    """Fastest timing of `path` under `constraints` (JointSpeedLimit, JointAccelLimit,
+    JointTorqueLimit, WarpBudget, ...).
 
     grid: solver grid points (uniform in s). boundary: "free" (end speeds free, as in A.11)
     or "rest" (ds/dt = 0, so joint velocities are 0, at both ends). safety: the solver works
-    with limits scaled by (1 - safety); the fine check (check_factor x finer) then slows the
-    result uniformly if a limit is still exceeded between grid points. midpoints: impose the
-    limits at segment midpoints too (False gives exactly TOPP-RA's "interpolation" problem).
+    with limits scaled by (1 - safety). The fine check is the authority: on `check_factor`
+    sub-intervals of every segment, the timing is slowed uniformly (closed form; the warp cost
+    is unchanged) until every value keeps a margin of safety / 2 below its limit (so that a yet
+    finer resampling stays within the limits), and a timing that still exceeds a limit there,
+    or whose values are not finite, is a RobotError naming the limit, the joint and by how much.
+    midpoints: impose the limits at segment midpoints too (False gives exactly TOPP-RA's
+    "interpolation" problem).
     """
     t0 = time.perf_counter()
     if grid < 3:
@@ -542,8 +724,8 @@ def retime(path: JointPath, constraints: Sequence[Constraint], grid: int = 100, 
         raise RobotError(f"safety must be in [0, 0.5); got {safety}.")
     for c in constraints:
         if not isinstance(c, Constraint):
-            raise RobotError(f"unknown retiming constraint {c!r}; use JointSpeedLimit, JointTorqueLimit, "
-                             "WarpBudget (or another Constraint).")
+            raise RobotError(f"unknown retiming constraint {c!r}; use JointSpeedLimit, JointAccelLimit, "
+                             "JointTorqueLimit, WarpBudget (or another Constraint).")
     if not any(c.bounds_motion for c in constraints):
         raise RobotError("retiming needs at least a JointSpeedLimit or a JointTorqueLimit.")
     g = Grid(path, np.linspace(0.0, 1.0, grid), 1.0 - safety, midpoints, boundary == "rest")
@@ -562,12 +744,19 @@ def retime(path: JointPath, constraints: Sequence[Constraint], grid: int = 100, 
                 y_max = np.minimum(y_max, t.y_max)
         sd, iters, solver = _ipopt(g, terms, y_max, np.full(grid, 1.0 / t_uniform), ipopt_options)
         solver = f"ipopt ({solver})"
+    if not np.all(np.isfinite(sd)):
+        raise RobotError("retiming: the solver returned a non-finite timing; nothing is planned from it.")
     timed = Retimed(path, g.s, sd, c_warp, boundary, solver=solver, iterations=iters)
-    check, slow = fine_check(timed, constraints, check_factor)
-    if slow > 1.0 + 1e-12:
+    target = 1.0 - safety / 2.0  # the fraction of each limit the fine check allows
+    check, slow = fine_check(timed, constraints, check_factor, target)
+    for _ in range(4):  # one slow-down meets the target up to rounding; the rest is for safety
+        if not math.isfinite(slow) or slow <= 1.0 + 1e-12:
+            break
+        slow *= 1.0 + 1e-9
         timed.sd = timed.sd / slow
-        timed.slowdown = slow
-        check, _ = fine_check(timed, constraints, check_factor)
+        timed.slowdown *= slow
+        check, slow = fine_check(timed, constraints, check_factor, target)
+    require_margins(check)
     timed.check = check
     timed.solve_seconds = time.perf_counter() - t0
     return timed

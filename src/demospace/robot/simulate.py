@@ -17,6 +17,10 @@ near 0), because the coupled mode then has a far smaller inertia than either dia
 The simulated arm starts on the planned state (with boundary="free" that is already moving)
 and the tool-tip error is reported against the planned tool path (FK of the planned joints)
 and against the target path (the decoded poses).
+
+`simulate` follows the plan's timing itself; `simulate_points` follows what a robot would be
+sent, the exported JointTrajectory points (interpolated between points as ROS 2's
+joint_trajectory_controller does), after checking them (`check_points`).
 """
 
 from __future__ import annotations
@@ -70,17 +74,21 @@ class SimResult:
                 "saturated_fraction": self.saturated, **self.settings}
 
 
-def simulate(plan: Plan, rate: float = 500.0, substeps: int = 4, feedforward: Feedforward = "inverse_dynamics",
-             bandwidth_hz: float = 8.0, settle: float = 0.0, gains: str = "inertia") -> SimResult:
-    """Run the plan's joint trajectory through the PID controller in MuJoCo."""
-    mujoco = require_module("mujoco")
+def _check_settings(feedforward: str, gains: str, rate: float, substeps: int, bandwidth_hz: float,
+                    settle: float) -> None:
     if feedforward not in ("inverse_dynamics", "gravity", "none"):
         raise RobotError(f"feedforward must be inverse_dynamics, gravity or none; got {feedforward!r}.")
     if gains not in ("inertia", "diagonal"):
         raise RobotError(f"gains must be 'inertia' or 'diagonal'; got {gains!r}.")
     if not (rate > 0 and substeps >= 1 and bandwidth_hz > 0 and settle >= 0):
         raise RobotError("simulate: rate, substeps and bandwidth_hz must be positive and settle >= 0.")
-    robot = plan.robot
+
+
+def simulate(plan: Plan, rate: float = 500.0, substeps: int = 4, feedforward: Feedforward = "inverse_dynamics",
+             bandwidth_hz: float = 8.0, settle: float = 0.0, gains: str = "inertia") -> SimResult:
+    """Run the plan's joint trajectory (its timing, sampled at every control tick) through the
+    PID controller in MuJoCo. `simulate_points` runs the exported JointTrajectory points instead."""
+    _check_settings(feedforward, gains, rate, substeps, bandwidth_hz, settle)
     dt = 1.0 / rate
     n = int(math.ceil((plan.duration + settle) * rate)) + 1
     times = np.arange(n) * dt
@@ -89,6 +97,86 @@ def simulate(plan: Plan, rate: float = 500.0, substeps: int = 4, feedforward: Fe
     after = times > plan.duration
     qd_des[after] = 0.0
     qdd_des[after] = 0.0
+    return _track(plan, times, q_des, qd_des, qdd_des, plan.target_at(des["s"]), rate, substeps, feedforward,
+                  bandwidth_hz, gains, {})
+
+
+def hermite(t_points: np.ndarray, q: np.ndarray, qd: np.ndarray | None, qdd: np.ndarray | None,
+            times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, velocities, accelerations at `times` between trajectory points, as a ROS 2
+    joint_trajectory_controller interpolates them: quintic through positions, velocities and
+    accelerations; cubic without accelerations; linear with positions only. Times outside the
+    points hold the first / last point (at rest after the last)."""
+    t_points = np.asarray(t_points, dtype=np.float64)
+    zero = np.zeros_like(q)
+    v = zero if qd is None else qd
+    a = zero if qdd is None else qdd
+    k = np.clip(np.searchsorted(t_points, times, side="right") - 1, 0, len(t_points) - 2)
+    h = (t_points[k + 1] - t_points[k])[:, None]
+    tau = np.clip((times - t_points[k])[:, None] / h, 0.0, 1.0)
+    p0, p1, v0, v1, a0, a1 = q[k], q[k + 1], v[k] * h, v[k + 1] * h, a[k] * h ** 2, a[k + 1] * h ** 2
+    d = p1 - p0
+    if qd is None:  # linear
+        c = [p0, d, zero[k], zero[k], zero[k], zero[k]]
+    elif qdd is None:  # cubic Hermite
+        c = [p0, v0, 3 * d - 2 * v0 - v1, -2 * d + v0 + v1, zero[k], zero[k]]
+    else:  # quintic Hermite
+        c = [p0, v0, a0 / 2, 10 * d - 6 * v0 - 4 * v1 - 1.5 * a0 + 0.5 * a1,
+             -15 * d + 8 * v0 + 7 * v1 + 1.5 * a0 - a1, 6 * d - 3 * v0 - 3 * v1 - 0.5 * a0 + 0.5 * a1]
+    pos = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+    vel = (c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))) / h
+    acc = (2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))) / h ** 2
+    outside = (times < t_points[0]) | (times > t_points[-1])
+    vel[outside] = 0.0
+    acc[outside] = 0.0
+    return pos, vel, acc
+
+
+def simulate_points(plan: Plan, trajectory: dict[str, Any] | None = None, rate: float = 500.0, substeps: int = 4,
+                    feedforward: Feedforward = "inverse_dynamics", bandwidth_hz: float = 8.0, settle: float = 0.0,
+                    gains: str = "inertia") -> SimResult:
+    """Run the exported JointTrajectory points themselves through the PID controller: the
+    trajectory given, else the one stored in the plan file (`Plan.exported`), else the plan's
+    export at 100 Hz. The points are vetted first (`check_points`: finite values, strictly
+    increasing times, joint ranges, the plan's speed and acceleration limits and no step between
+    points larger than they allow; a RobotError otherwise), then interpolated between points as
+    a joint_trajectory_controller does (`hermite`) at every control tick."""
+    from demospace.robot.export import applied_limits, check_points, joint_trajectory, seconds
+
+    _check_settings(feedforward, gains, rate, substeps, bandwidth_hz, settle)
+    traj = trajectory if trajectory is not None else (plan.exported or joint_trajectory(plan))
+    vel, acc = applied_limits(plan)
+    report = check_points(traj, plan.robot, vel, acc, where="trajectory points")
+    pts = traj["points"]
+    t_pts = np.asarray([seconds(p["time_from_start"]) for p in pts])
+    q = np.asarray([p["positions"] for p in pts], dtype=np.float64)
+    qd = np.asarray([p["velocities"] for p in pts], dtype=np.float64) if len(pts[0].get("velocities", [])) else None
+    qdd = (np.asarray([p["accelerations"] for p in pts], dtype=np.float64)
+           if qd is not None and len(pts[0].get("accelerations", [])) else None)
+    duration = float(t_pts[-1])
+    n = int(math.ceil((duration + settle) * rate)) + 1
+    times = np.arange(n) / rate
+    q_des, qd_des, qdd_des = hermite(t_pts, q, qd, qdd, times)
+    # the target path at the plan's path position of each tick (the points follow the plan's timing)
+    s = plan.timing.sample(np.minimum(times, plan.duration))["s"]
+    settings = {"source": "exported points", "points": report["points"],
+                "interpolation": "quintic" if qdd is not None else "cubic" if qd is not None else "linear",
+                "point_check": report}
+    return _track(plan, times, q_des, qd_des, qdd_des, plan.target_at(s), rate, substeps, feedforward,
+                  bandwidth_hz, gains, settings)
+
+
+def _track(plan: Plan, times: np.ndarray, q_des: np.ndarray, qd_des: np.ndarray, qdd_des: np.ndarray,
+           ee_target: np.ndarray, rate: float, substeps: int, feedforward: str, bandwidth_hz: float, gains: str,
+           extra: dict[str, Any]) -> SimResult:
+    """The PID loop (module docstring) along desired states at every control tick."""
+    mujoco = require_module("mujoco")
+    robot = plan.robot
+    n = len(times)
+    dt = 1.0 / rate
+    for name, arr in (("positions", q_des), ("velocities", qd_des), ("accelerations", qdd_des)):
+        if not np.all(np.isfinite(arr)):
+            raise RobotError(f"simulate: the desired joint {name} are not finite; nothing is simulated.")
     if feedforward == "inverse_dynamics":
         ff = robot.inverse_dynamics(q_des, qd_des, qdd_des)
     elif feedforward == "gravity":
@@ -132,9 +220,8 @@ def simulate(plan: Plan, rate: float = 500.0, substeps: int = 4, feedforward: Fe
         m.opt.timestep = saved
     ee = np.stack([robot.fk(q)[0] for q in q_log])
     ee_planned = np.stack([robot.fk(q)[0] for q in q_des])
-    ee_target = plan.target_at(des["s"])
     settings = {"rate_hz": rate, "substeps": substeps, "feedforward": feedforward, "bandwidth_hz": bandwidth_hz,
-                "gains": gains}
+                "gains": gains, **extra}
     return SimResult(times, q_log, qd_log, q_des, tau_log, ee, ee_planned, ee_target, sat / n, settings)
 
 
