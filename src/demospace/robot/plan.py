@@ -287,14 +287,15 @@ def plan_from_model(model: TrainedModel | str | Path, z: Any, placement: Placeme
                     **kwargs: Any) -> Plan:
     """Plan the motion a TrainedModel (or model folder) decodes from latent z.
 
-    The default placement centres the model's mean path (z = 0), so that every latent is placed
-    by the same transform and moving a slider moves the robot's path the same way.
+    The default placement centres the path of the default latent box's centre (the training
+    latents' mean), so that every latent is placed by the same transform and moving a slider
+    moves the robot's path the same way.
     """
     from demospace.trained import TrainedModel, load_model
 
     tm = model if isinstance(model, TrainedModel) else load_model(model)
     poses = model_poses(tm, z)
     if placement is None:
-        placement = Placement.centered(model_poses(tm, np.zeros(tm.latent_dim)))
+        placement = Placement.centered(model_poses(tm, tm.default_box()[0].centre))
     src = {"model": str(tm.folder), "family": tm.family, "z": [float(v) for v in np.ravel(z)]}
     return plan_path(poses, placement=placement, source=src, **kwargs)
