@@ -51,12 +51,18 @@ def toppra_solve(robot, path, grid: int) -> tuple[float, float]:
     return float(np.sum(2 * np.diff(gp) / (sd[1:] + sd[:-1]))), time.perf_counter() - t0
 
 
+LIMIT_TEXT = {"dissertation": "A.11.2 limits (1.39/1.22 rad/s, 32/13 Nm)",
+              "driver": "the Gen3 ROS 2 driver's limits (0.8727 rad/s, 1.0/10.0 rad/s^2) and A.11.2 torques"}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--paths", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--grid", type=int, default=100)
     ap.add_argument("--model", type=Path, default=None)
+    ap.add_argument("--limits", choices=["dissertation", "driver"], default="dissertation",
+                    help="joint limits: A.11.2 (speed, torque) or the Gen3 ROS 2 driver's (speed, acceleration)")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
 
@@ -67,7 +73,8 @@ def main() -> None:
     from demospace.robot.plan import model_poses
     from demospace.robot.retime import JointPath, gen3_limits, retime
 
-    robot = RobotModel.gen3()
+    # A.11.2's speed and torque limits (the dissertation's ratio); the CLI's default is the ROS 2 driver's
+    robot = RobotModel.gen3(limits=args.limits)
     if args.model is None:
         data = load(str(FORK)).values.astype(np.float64)
         placement = Placement.centered(data)
@@ -143,7 +150,7 @@ def main() -> None:
 
 {what}{f"; {len(skipped)} of them skipped because IK found no joint path ({', '.join(skipped)})" if skipped else ""}; placed by the default `Placement.centered` (0.75 m in front of the Gen3, 0.2 m up, demo +y -> robot +x),
 fork-in-gripper tool (0.27 m, 0.925 kg payload), DLS IK with rejection-sampled starts, 33-piece least-squares
-joint spline, {args.grid}-point grid, A.11.2 limits (1.39/1.22 rad/s, 32/13 Nm), free end speeds, 1 % safety
+joint spline, {args.grid}-point grid, {LIMIT_TEXT[args.limits]}, free end speeds, 1 % safety
 margin, checked on a {10 * (args.grid - 1) + 1}-point grid. Times are medians of {args.repeats} warm calls.
 
 | path | T(C=0) | T(C=0.05) | T(0) / T(0.05) | T(C=inf) | warp cost at 0.05 | C=inf vs toppra | solve C=0 / 0.05 / inf | worst margin | min manipulability |

@@ -1,6 +1,7 @@
 """Simulated tracking of retimed fork paths: MuJoCo at 500 Hz with the PID joint controller.
 
-For fork demonstrations planned with C_warp = 0.05 (default placement and tool, 100-point grid),
+For fork demonstrations planned with C_warp = 0.05 (default placement and tool, 100-point grid; the
+planner's defaults: rest-to-rest under the Gen3 ROS 2 driver's limits, or --limits / --boundary),
 simulate with inverse-dynamics feedforward, gravity-only feedforward and pure PID (inertia-shaped
 gains, 8 Hz) and, for reference in the same run, per-joint diagonal gains with inverse-dynamics
 feedforward; report the tool-tip tracking error against the planned tool path, the error against
@@ -31,11 +32,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--paths", type=int, default=4)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--limits", choices=["dissertation", "driver"], default="driver",
+                    help="joint limits: the Gen3 ROS 2 driver's (the planner's default) or A.11.2's")
+    ap.add_argument("--boundary", choices=["rest", "free"], default="rest")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     import mujoco
 
     from demospace.data import load
+    from demospace.robot.model import RobotModel
     from demospace.robot.placement import Placement
     from demospace.robot.plan import plan_path
     from demospace.robot.simulate import simulate
@@ -47,7 +52,8 @@ def main() -> None:
     speed: list[float] = []
     dev: list[float] = []
     for i in idx:
-        plan = plan_path(data[i], placement=placement, c_warp=0.05, smooth=21)
+        plan = plan_path(data[i], robot=RobotModel.gen3(limits=args.limits), placement=placement, c_warp=0.05,
+                         smooth=21, boundary=args.boundary)
         dev.append(plan.path_deviation()["max_mm"])
         for ff, gains in MODES:
             walls = []
@@ -71,7 +77,8 @@ def main() -> None:
 
 {args.paths} fork demonstrations (indices {idx.tolist()}, Savitzky-Golay window 21), planned with C_warp = 0.05 on a
 100-point grid (default placement, fork-in-gripper tool with 0.925 kg payload), simulated at 500 Hz control with 4
-physics substeps, PID with 8 Hz closed-loop bandwidth, torques clipped to the A.11.2 limits. Tracking error: tool tip
+physics substeps, PID with 8 Hz closed-loop bandwidth, torques clipped to the A.11.2 limits. Plans: {args.boundary} ends,
+{'the Gen3 ROS 2 driver speed and acceleration limits' if args.limits == 'driver' else 'A.11.2 speed limits'} (`--limits {args.limits} --boundary {args.boundary}`). Tracking error: tool tip
 vs the planned tool path; target error: tool tip vs the target poses (includes the joint-spline fit to the IK
 waypoints, max {max(dev):.2f} mm here).
 
