@@ -36,6 +36,42 @@ def wavy(n: int = 24, steps: int = 200, seed: int = 0) -> Trajectories:
     return Trajectories(np.asarray(out), ("x", "y"), labels=tuple(f"w{i}" for i in range(n)))
 
 
+@pytest.fixture(scope="session")
+def fork() -> np.ndarray:
+    """The fork demonstrations (240, 200, 7), physical units, float64."""
+    if not FORK.exists():
+        pytest.skip("fork_yarn data not available")
+    from demospace.data import load
+
+    return load(str(FORK)).values.astype(np.float64)
+
+
+@pytest.fixture(scope="session")
+def fork_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A beta-VAE trained 40 steps on the fork data: a real pose model for the robot tests."""
+    if not FORK.exists():
+        pytest.skip("fork_yarn data not available")
+    from demospace.api import train
+
+    return train({"data": {"source": str(FORK), "val_fraction": 0.25},
+                  "model": {"family": "beta_vae", "latent_dim": 3, "beta": 0.01},
+                  "train": {"steps": 40, "batch_size": 32, "lr": 1e-3, "checkpoint_every": 40,
+                            "progress": False, "tensorboard": False},
+                  "out": str(tmp_path_factory.mktemp("fork_model") / "fork_model")})
+
+
+@pytest.fixture(scope="session")
+def pca_wavy(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A PCA model (2 latents) of 2-D wavy paths with 50 steps: a fast model folder."""
+    from demospace.api import train
+
+    root = tmp_path_factory.mktemp("pca_wavy")
+    np.savez(root / "wavy.npz", train=wavy(steps=50).values)
+    return train({"data": {"source": str(root / "wavy.npz"), "n_steps": 50, "val_fraction": 0.25},
+                  "model": {"family": "pca", "latent_dim": 2}, "train": {"progress": False},
+                  "out": str(root / "pca")})
+
+
 @pytest.fixture
 def wavy_npz(tmp_path: Path) -> Path:
     traj = wavy()

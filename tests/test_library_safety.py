@@ -12,11 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import wavy
 from safetensors.torch import load_file, save_file
 from typer.testing import CliRunner
 
-from demospace.api import train
 from demospace.cli import app
 from demospace.errors import CheckpointError
 from demospace.latent_box import LatentBox
@@ -42,13 +40,9 @@ def cli(*args: str, code: int = 0) -> str:
     return res.output
 
 
-@pytest.fixture(scope="module")
-def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("safety")
-    np.savez(root / "wavy.npz", train=wavy(steps=50).values)
-    return train({"data": {"source": str(root / "wavy.npz"), "n_steps": 50, "val_fraction": 0.25},
-                  "model": {"family": "pca", "latent_dim": 2}, "train": {"progress": False},
-                  "out": str(root / "pca")})
+@pytest.fixture
+def model(pca_wavy: Path) -> Path:
+    return pca_wavy
 
 
 def _poison(folder: Path) -> str:

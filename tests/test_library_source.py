@@ -12,7 +12,6 @@ import pytest
 from conftest import wavy
 
 from demospace import io_atomic
-from demospace.api import train
 from demospace.data import Normalizer, load
 from demospace.data.training_demos import load_training_demos, training_split
 from demospace.library import Library, SafetyLimits, open_source
@@ -61,19 +60,10 @@ def test_a_failure_while_building_keeps_the_folder(tmp_path: Path) -> None:
 
 
 # --- validation uses it -----------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def pca_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("src_model")
-    np.savez(root / "wavy.npz", train=wavy(steps=50).values)
-    return train({"data": {"source": str(root / "wavy.npz"), "n_steps": 50, "val_fraction": 0.25},
-                  "model": {"family": "pca", "latent_dim": 2}, "train": {"progress": False},
-                  "out": str(root / "pca")})
-
-
-def test_a_crash_mid_validation_keeps_the_previous_report(pca_model: Path, tmp_path: Path,
+def test_a_crash_mid_validation_keeps_the_previous_report(pca_wavy: Path, tmp_path: Path,
                                                           monkeypatch: pytest.MonkeyPatch) -> None:
     lib = Library(tmp_path / "lib")
-    lib.add(pca_model, task="draw a wave", name="wave")
+    lib.add(pca_wavy, task="draw a wave", name="wave")
     limits = SafetyLimits(workspace={"x": (-10.0, 10.0)})
     lib.validate("wave", limits, n_samples=64, seed=1)
     with monkeypatch.context() as m:

@@ -9,7 +9,6 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from demospace.data import load  # noqa: E402
 from demospace.data.channels import quat_to_mat  # noqa: E402
 from demospace.robot.errors import RobotError  # noqa: E402
 from demospace.robot.ik import IKOptions, solve_path, track  # noqa: E402
@@ -23,13 +22,6 @@ def angle_between(r_a: np.ndarray, r_b: np.ndarray) -> np.ndarray:
     """Angles (rad) between rotations (..., 3, 3)."""
     r = np.einsum("...ij,...kj->...ik", r_a, r_b)
     return np.arccos(np.clip((np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0))
-
-
-@pytest.fixture(scope="module")
-def fork() -> np.ndarray:
-    if not FORK.exists():
-        pytest.skip("fork_yarn data not available")
-    return load(str(FORK)).values.astype(np.float64)
 
 
 @pytest.fixture(scope="module")

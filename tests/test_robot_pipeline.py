@@ -15,7 +15,6 @@ import pytest
 pytest.importorskip("mujoco")
 pytest.importorskip("casadi")
 
-from demospace.api import train  # noqa: E402
 from demospace.data import load  # noqa: E402
 from demospace.robot.errors import RobotError  # noqa: E402
 from demospace.robot.export import end_effector, read_csv, write_csv, write_json  # noqa: E402
@@ -29,22 +28,12 @@ pytestmark = pytest.mark.skipif(not FORK.exists(), reason="fork_yarn data not av
 
 
 @pytest.fixture(scope="module")
-def model_folder(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("robot") / "fork_model"
-    return train({"data": {"source": str(FORK), "val_fraction": 0.25},
-                  "model": {"family": "beta_vae", "latent_dim": 3, "beta": 0.01},
-                  "train": {"steps": 40, "batch_size": 32, "lr": 1e-3, "checkpoint_every": 40,
-                            "progress": False, "tensorboard": False},
-                  "out": str(out)})
+def plan(fork_model: Path) -> Plan:
+    return plan_from_model(fork_model, [0.5, -0.5, 0.2], c_warp=0.05, grid=60)
 
 
-@pytest.fixture(scope="module")
-def plan(model_folder: Path) -> Plan:
-    return plan_from_model(model_folder, [0.5, -0.5, 0.2], c_warp=0.05, grid=60)
-
-
-def test_plan_from_a_trained_model(plan: Plan, model_folder: Path) -> None:
-    tm = load_model(model_folder)
+def test_plan_from_a_trained_model(plan: Plan, fork_model: Path) -> None:
+    tm = load_model(fork_model)
     decoded = tm.decode([[0.5, -0.5, 0.2]])[0]  # physical units, decoded through TrainedModel
     np.testing.assert_allclose(plan.placement.apply(decoded)[:, :3], plan.target[:, :3], atol=1e-9)
     summ = plan.summary()
@@ -139,21 +128,21 @@ def _discrete_peak(plan: Plan, s: np.ndarray, sd: np.ndarray) -> float:
     return float(max(peaks))
 
 
-def test_plan_a_recording_and_errors(model_folder: Path, demo_plan: Plan) -> None:
+def test_plan_a_recording_and_errors(fork_model: Path, demo_plan: Plan) -> None:
     assert demo_plan.timing.sd[0] == 0 and demo_plan.summary()["torque_margin"] >= 0
     with pytest.raises(RobotError, match=r"pose path must be \(T, 7\)"):
         plan_path(np.zeros((20, 3)))
-    tm = load_model(model_folder)  # a model with other channels is refused
+    tm = load_model(fork_model)  # a model with other channels is refused
 
     tm.normalizer.channels_ = ["x", "y", "z", "a", "b", "c", "d"]
     with pytest.raises(RobotError, match="needs poses"):
         model_poses(tm, [0, 0, 0])
     with pytest.raises(RobotError, match="not a demospace robot plan"):
-        bad = Path(model_folder) / "config.json"
+        bad = Path(fork_model) / "config.json"
         Plan.load(bad)
 
 
-def test_cli_plan_and_simulate(model_folder: Path, tmp_path: Path) -> None:
+def test_cli_plan_and_simulate(fork_model: Path, tmp_path: Path) -> None:
     import typer
     from typer.testing import CliRunner
 
@@ -168,7 +157,7 @@ def test_cli_plan_and_simulate(model_folder: Path, tmp_path: Path) -> None:
     register(app)
     runner = CliRunner()
     out = tmp_path / "plan.json"
-    r = runner.invoke(app, ["robot", "plan", str(model_folder), "--z", "0,0.3,-0.3", "--c-warp", "0.05",
+    r = runner.invoke(app, ["robot", "plan", str(fork_model), "--z", "0,0.3,-0.3", "--c-warp", "0.05",
                             "--grid", "40", "--out", str(out), "--csv", str(tmp_path / "plan.csv")])
     assert r.exit_code == 0, r.output
     assert "duration" in r.output and out.exists() and (tmp_path / "plan.csv").exists()
@@ -176,7 +165,7 @@ def test_cli_plan_and_simulate(model_folder: Path, tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     assert "tracking error max" in r.output
     assert json.loads((tmp_path / "sim.json").read_text())["tracking_error_max_mm"] < 2.0
-    r = runner.invoke(app, ["robot", "plan", str(model_folder), "--z", "0,1"])
+    r = runner.invoke(app, ["robot", "plan", str(fork_model), "--z", "0,1"])
     assert r.exit_code == 2 and "--z needs 3 numbers" in r.output
     r = runner.invoke(app, ["robot", "simulate", str(tmp_path / "missing.json")])
     assert r.exit_code == 2 and "does not exist" in r.output

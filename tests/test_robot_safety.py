@@ -18,7 +18,6 @@ pytest.importorskip("casadi")
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from demospace.data import load  # noqa: E402
 from demospace.robot.errors import RobotError  # noqa: E402
 from demospace.robot.export import check_points, joint_trajectory  # noqa: E402
 from demospace.robot.ik import IKOptions, solve_path  # noqa: E402
@@ -49,13 +48,6 @@ needs_fork = pytest.mark.skipif(not FORK.exists(), reason="fork_yarn data not av
 @pytest.fixture(scope="module")
 def driver() -> RobotModel:
     return RobotModel.gen3()
-
-
-@pytest.fixture(scope="module")
-def fork() -> np.ndarray:
-    if not FORK.exists():
-        pytest.skip("fork_yarn data not available")
-    return load(str(FORK)).values.astype(np.float64)
 
 
 @pytest.fixture(scope="module")
@@ -216,12 +208,12 @@ def test_non_finite_values_fail_closed(rest_plan: Plan, fork: np.ndarray) -> Non
         check_points(traj, rest_plan.robot)
 
 
-def test_a_nan_weight_model_is_refused(model_folder: Path) -> None:
+def test_a_nan_weight_model_is_refused(fork_model: Path) -> None:
     import torch
 
     from demospace.trained import load_model
 
-    tm = load_model(model_folder)
+    tm = load_model(fork_model)
     with torch.no_grad():
         for p in tm.model.parameters():
             p.fill_(math.nan)
@@ -284,20 +276,6 @@ def test_colliding_starts_and_paths_are_rejected(driver: RobotModel, fork: np.nd
 
 
 # --- property test -----------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def model_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    if not FORK.exists():
-        pytest.skip("fork_yarn data not available")
-    from demospace.api import train
-
-    out = tmp_path_factory.mktemp("safety") / "fork_model"
-    return train({"data": {"source": str(FORK), "val_fraction": 0.25},
-                  "model": {"family": "beta_vae", "latent_dim": 3, "beta": 0.01},
-                  "train": {"steps": 40, "batch_size": 32, "lr": 1e-3, "checkpoint_every": 40,
-                            "progress": False, "tensorboard": False},
-                  "out": str(out)})
-
-
 def _assert_safe(plan: Plan) -> None:
     """Every limit on a 10x resampled grid and in time, at rest at both ends, collision-free."""
     finer, _ = fine_check(plan.timing, plan.constraints(), factor=10 * int(plan.limits["check_factor"]))
@@ -318,8 +296,8 @@ BOX = 1.0
 @needs_fork
 @settings(max_examples=4, deadline=None, derandomize=True, database=None)
 @given(z=st.lists(st.floats(-BOX, BOX, allow_nan=False), min_size=3, max_size=3))
-def test_every_plan_of_a_latent_in_the_box_is_safe(model_folder: Path, z: list[float]) -> None:
-    _assert_safe(plan_from_model(model_folder, z, grid=40))
+def test_every_plan_of_a_latent_in_the_box_is_safe(fork_model: Path, z: list[float]) -> None:
+    _assert_safe(plan_from_model(fork_model, z, grid=40))
 
 
 @needs_fork
