@@ -207,6 +207,33 @@ def test_export_writes_csv_and_json_and_refuses_outside_the_box(server, model: P
     assert status == 403 and "outside" in res["error"] and "z1=" in res["error"]
 
 
+def test_dns_rebinding_host_and_origin_are_refused(server) -> None:
+    port = server.server_address[1]
+    exports = set(server.explorer.export_dir.glob("*"))
+    rebinding = {"Host": f"attacker.example:{port}", "Origin": f"http://attacker.example:{port}"}
+    status, res = request(server, "POST", "/api/export", json.dumps({"z": [0.0, 0.0]}), rebinding)
+    assert status == 403 and "attacker.example" in res["error"]
+    assert set(server.explorer.export_dir.glob("*")) == exports  # nothing was written
+    for path in ("/", "/api/info"):
+        assert request(server, "GET", path, headers={"Host": f"attacker.example:{port}"})[0] == 403
+    assert request(server, "GET", "/api/info", headers={"Host": f"localhost:{port}",
+                                                        "Origin": f"http://evil.example:{port}"})[0] == 403
+    for host in (f"127.0.0.1:{port}", f"localhost:{port}", "127.0.0.1", f"LOCALHOST.:{port}"):
+        assert request(server, "GET", "/api/info", headers={"Host": host})[0] == 200, host
+    assert request(server, "POST", "/api/decode", '{"z": [0, 0]}',
+                   {"Host": f"localhost:{port}", "Origin": f"http://localhost:{port}"})[0] == 200
+
+
+def test_host_check_accepts_loopback_and_the_bind_address_only() -> None:
+    from demospace.explore.server import host_allowed
+
+    assert host_allowed("127.0.0.1:8765", "127.0.0.1") and host_allowed("[::1]:80", "127.0.0.1")
+    assert host_allowed("192.168.1.5:8765", "192.168.1.5") and host_allowed("192.168.1.5", "0.0.0.0")
+    assert not host_allowed("192.168.1.6:8765", "192.168.1.5")
+    for foreign in ("attacker.example", "127.0.0.1.attacker.example:80", "", "my-laptop.local"):
+        assert not host_allowed(foreign, "0.0.0.0"), foreign
+
+
 def test_export_refused_outside_a_validated_box(model: Path, tmp_path: Path) -> None:
     lib = Library(tmp_path / "lib")
     lib.add(model, task="draw a wave", name="wave")

@@ -1,4 +1,5 @@
-"""Trainer: determinism, exact resume after SIGKILL, NaN handling, annealing, model folders."""
+"""Trainer: determinism, exact resume after SIGKILL / SIGINT / SIGTERM, NaN handling, annealing,
+model folders."""
 
 from __future__ import annotations
 
@@ -63,6 +64,39 @@ def test_sigkill_and_resume_gives_identical_weights(tmp_path, wavy_npz) -> None:
     assert a.keys() == b.keys()
     assert all(torch.equal(a[k], b[k]) for k in a)
     steps = [json.loads(line)["step"] for line in (killed / "log.jsonl").read_text().splitlines()]
+    assert steps == list(range(1, 31))
+
+
+SIGNALLED = textwrap.dedent("""
+    import json, os, signal, sys
+    from demospace.training.trainer import Trainer
+    cfg, at, name = json.loads(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+    original = Trainer._step
+    def step(self, i):
+        out = original(self, i)
+        if i == at:  # after the optimiser step, before the loop counts it: the old Ctrl-C hazard
+            os.kill(os.getpid(), getattr(signal, name))
+        return out
+    Trainer._step = step
+    from demospace.api import train
+    train(cfg)
+""")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["SIGINT", "SIGTERM"])
+def test_sigint_and_sigterm_checkpoint_at_a_step_boundary_and_resume_exactly(tmp_path, wavy_npz, name) -> None:
+    full, stopped = tmp_path / "full", tmp_path / "stopped"
+    assert _run(_config(wavy_npz, full)) == 0
+    proc = subprocess.run([sys.executable, "-c", SIGNALLED, json.dumps(_config(wavy_npz, stopped)), "24", name],
+                          capture_output=True, text=True)
+    assert proc.returncode != 0 and f"stopped by {name} at step 25/30" in proc.stderr, proc.stderr[-2000:]
+    state = json.loads((stopped / "checkpoint" / "state.json").read_text())
+    assert (state["step"], state["status"]) == (25, "interrupted")  # not the 20 of the last periodic one
+    assert _run(_config(wavy_npz, stopped), resume=True) == 0
+    a, b = load_file(full / "weights.safetensors"), load_file(stopped / "weights.safetensors")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    steps = [json.loads(line)["step"] for line in (stopped / "log.jsonl").read_text().splitlines()]
     assert steps == list(range(1, 31))
 
 

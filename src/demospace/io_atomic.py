@@ -1,7 +1,8 @@
 """Crash-safe writes: files and whole folders are replaced by renames, never left half written.
 
 A file is written to a temporary file in its folder, flushed to disk and renamed
-onto its name (`atomic_path`, `atomic_write_bytes`, `atomic_write_json`). A
+onto its name (`atomic_path`, `atomic_write_bytes`, `atomic_write_json`); it gets the mode
+a plain `open` would give it (0666 less the umask), not mkstemp's 0600. A
 folder that must change as one unit (a checkpoint, a validation report) is built
 in a temporary sibling and swapped in (`replace_folder`, `swap_folder`): the
 previous folder is renamed aside to ``.<name>.old`` before the new one is renamed
@@ -33,12 +34,27 @@ def atomic_path(path: Path) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp made it 0600 (a writer may have kept that)
         with open(tmp, "rb+") as f:  # writable: Windows refuses to flush a read-only handle
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def current_umask() -> int:
+    """The process's umask (read from /proc where there is one: setting it to read it back
+    is not thread-safe)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:

@@ -6,7 +6,10 @@ bundled ``plotly.min.js`` from the plotly package; nothing from a CDN),
 ``{"z": [...]}``). Every request is validated; a bad one gets a 4xx JSON answer
 ``{"error": "..."}`` and the server carries on. The server binds to 127.0.0.1
 unless told otherwise and refuses non-loopback addresses without
-``allow_remote=True`` (it has no authentication).
+``allow_remote=True`` (it has no authentication). Against DNS rebinding (a foreign web
+page whose name was re-pointed at 127.0.0.1), every request's Host header, and its Origin
+when it sends one, must name a loopback host, the bind address, or (bound to every
+interface) an IP address; any other name is refused with 403 (`host_allowed`).
 """
 
 from __future__ import annotations
@@ -51,6 +54,23 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def host_allowed(netloc: str, bound: str) -> bool:
+    """Whether `netloc` (a Host header, or an Origin's host[:port]) names this server bound to
+    `bound`: a loopback address or 'localhost', the bind address itself, or any IP address when
+    bound to every interface (0.0.0.0, ::). Names other than those are DNS-rebinding material."""
+    host = urlsplit(f"//{netloc}").hostname if netloc else None
+    if not host:
+        return False
+    host = host.lower().rstrip(".")
+    if is_loopback(host) or host == bound.lower():
+        return True
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        return False
+    return bound in ("0.0.0.0", "::", "")
 
 
 class ExplorerServer(ThreadingHTTPServer):
@@ -115,6 +135,7 @@ class ExplorerHandler(BaseHTTPRequestHandler):
                 self.wfile.flush()
                 return
             try:
+                self._check_host()
                 method()
             except RequestError as exc:
                 self._json(exc.status, {"error": str(exc)}, close=True)
@@ -164,6 +185,17 @@ class ExplorerHandler(BaseHTTPRequestHandler):
     def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - stdlib signature
         if getattr(self.server, "verbose", False):
             super().log_message(format, *args)
+
+    def _check_host(self) -> None:
+        """403 unless Host (and Origin, when sent) name this server (`host_allowed`)."""
+        bound = str(self.server.server_address[0])
+        host = self.headers.get("Host") or ""
+        if not host_allowed(host, bound):
+            raise RequestError(403, f"Host {host[:80]!r} is not this explorer's address; open it as "
+                                    "http://127.0.0.1:<port>/ (other host names are refused).")
+        origin = self.headers.get("Origin")
+        if origin and origin != "null" and not host_allowed(urlsplit(origin).netloc, bound):
+            raise RequestError(403, "cross-origin requests are refused.")
 
     # --- routes -------------------------------------------------------------------------
     def _path(self) -> str:

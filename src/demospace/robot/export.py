@@ -56,6 +56,19 @@ def _check_rate(rate: float) -> None:
         raise RobotError(f"export rate must be a positive number of samples per second; got {rate}.")
 
 
+#: the most JointTrajectory points an export samples (a 1 min plan at 1 kHz is 60 001): a bound on
+#: the memory and file size of a mistyped --rate
+MAX_SAMPLES = 200_000
+
+
+def _check_samples(duration: float, rate: float) -> None:
+    n = max(2, math.ceil(duration * rate) + 1)
+    if n > MAX_SAMPLES:
+        raise RobotError(f"export: {duration:.3g} s at {rate:.6g} Hz is {n:,} trajectory points, more than the "
+                         f"limit of {MAX_SAMPLES:,}; choose a lower --rate "
+                         f"(at most {MAX_SAMPLES / duration:,.0f} Hz for this plan).")
+
+
 def _require_finite(name: str, values: np.ndarray, where: str = "export") -> None:
     bad = ~np.isfinite(values)
     if bad.any():
@@ -74,6 +87,7 @@ def _samples(plan: Exportable, rate: float) -> dict[str, np.ndarray]:
     if not (math.isfinite(duration) and duration > 0):
         raise RobotError(f"export: the plan's duration is {duration} s (its timing is not finite); nothing is "
                          "written (a safety check fails closed).")
+    _check_samples(duration, rate)
     smp = plan.timing.sample_rate(rate)
     for key in ("t", "q", "qd", "qdd"):
         _require_finite(f"sample {key}", smp[key])

@@ -3,6 +3,10 @@
 A backend gets a list of tasks (plain dicts: id, params, seed, config, folder) and yields
 `(task, outcome)` as each trial ends, in completion order. The outcome is what
 `demospace.sweep.trial.execute_trial` returns; a worker that dies becomes a failed outcome.
+
+Local pool workers stop with their sweep: each watches its parent process, and when the
+sweep is killed (even by SIGKILL) it sends itself SIGTERM (the trainer checkpoints at the
+next step boundary and the trial is recorded as stopped) and exits after at most `GRACE` s.
 """
 
 from __future__ import annotations
@@ -10,6 +14,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import threading
+import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -23,6 +29,14 @@ Outcome = dict[str, Any]
 
 _DIED = ("its worker process died ({}) while running it (killed, or out of memory?); "
          "re-run the sweep with --retry-failed to try it again.")
+
+
+#: seconds a stopped worker (Ctrl-C, or its sweep was killed) gets to checkpoint its trial
+GRACE = 30.0
+#: how often (seconds) a pool worker checks that its sweep process is still alive
+PARENT_POLL = 0.5
+#: set while a pool worker runs a trial
+_BUSY = threading.Event()
 
 
 class Backend:
@@ -54,7 +68,7 @@ class LocalBackend(Backend):
 
     name = "local"
     #: seconds to wait for interrupted workers to checkpoint before stopping them
-    GRACE = 30.0
+    GRACE = GRACE
 
     def __init__(self, workers: int | None = None) -> None:
         if workers is not None and workers < 0:
@@ -64,7 +78,7 @@ class LocalBackend(Backend):
 
     def _pool(self, n: int) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_ignore_sigint_between_trials)
+                                   initializer=_init_worker, initargs=(os.getpid(),))
 
     def run(self, tasks: Sequence[Task]) -> Iterator[tuple[Task, Outcome]]:
         if not tasks:
@@ -81,7 +95,7 @@ class LocalBackend(Backend):
             while queue or running:
                 while queue and len(running) < n:
                     try:
-                        running[pool.submit(execute_trial, {**queue[-1], "pool_worker": True})] = queue[-1]
+                        running[pool.submit(_pool_trial, {**queue[-1], "pool_worker": True})] = queue[-1]
                         queue.pop()
                     except BrokenProcessPool:  # a worker died: the pool cannot take work, make a new one
                         pool.shutdown(wait=False)
@@ -112,13 +126,41 @@ class LocalBackend(Backend):
         finally:
             for proc in procs:
                 if proc.is_alive():
-                    proc.terminate()
+                    proc.terminate()  # a second signal: the trainer stops at once, keeping its last checkpoint
+            for proc in procs:
+                proc.join(timeout=5.0)
+                if proc.is_alive():
+                    proc.kill()
             pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _ignore_sigint_between_trials() -> None:
-    """Pool-worker initialiser: Ctrl-C is ignored while idle (execute_trial enables it per trial)."""
+def _init_worker(parent: int) -> None:
+    """Pool-worker initialiser: Ctrl-C is ignored while idle (execute_trial enables it per
+    trial), and a thread stops the worker when its sweep process `parent` goes away."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent,), name="demospace-parent-watch", daemon=True).start()
+
+
+def _watch_parent(parent: int, poll: float = PARENT_POLL, grace: float = GRACE) -> None:
+    """Wait until the process `parent` is gone (this worker is re-parented), then stop: SIGTERM
+    lets a running trial checkpoint at its next step and record itself stopped; exit after
+    the trial ends or `grace` seconds, whichever is first."""
+    while os.getppid() == parent:
+        time.sleep(poll)
+    os.kill(os.getpid(), signal.SIGTERM)  # idle (default handler): ends the worker here
+    deadline = time.monotonic() + grace
+    while _BUSY.is_set() and time.monotonic() < deadline:
+        time.sleep(poll)
+    os._exit(1)
+
+
+def _pool_trial(task: Task) -> Outcome:
+    """`execute_trial` in a pool worker, marked busy for `_watch_parent`."""
+    _BUSY.set()
+    try:
+        return execute_trial(task)
+    finally:
+        _BUSY.clear()
 
 
 class RayBackend(Backend):

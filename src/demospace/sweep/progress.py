@@ -1,10 +1,11 @@
-"""A live count of finished / running / failed trials with an ETA (tqdm, one line)."""
+"""A live count of finished / running / failed trials with an ETA (tqdm, one line; in a log
+that is not a terminal, one plain line per 10 % of the trials, `demospace.training.trainer.progress_bar`)."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from tqdm.auto import tqdm
+from demospace.training.trainer import progress_bar
 
 
 class SweepProgress:
@@ -14,8 +15,8 @@ class SweepProgress:
     def __init__(self, total: int, finished: int = 0, failed: int = 0, enabled: bool = True,
                  desc: str = "sweep") -> None:
         self.total, self.finished, self.failed, self.stopped, self.running = total, finished, failed, 0, 0
-        self.bar = tqdm(total=total, initial=finished + failed, unit="trial", desc=desc, smoothing=0,
-                        disable=not enabled, dynamic_ncols=True, mininterval=0.2)
+        self.bar = progress_bar(total, initial=finished + failed, unit="trial", desc=desc, enabled=enabled,
+                                smoothing=0, mininterval=0.2)
         self.enabled = enabled
         self._postfix(refresh=False)
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import json
-import os
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ from demospace.sweep.spec import SweepSpec, Trial, changed_keys, load_sweep
 from demospace.sweep.trial import (
     checkpoint_step,
     is_finished,
+    pid_lock,
     read_metrics,
     read_state,
     record_failure,
@@ -135,27 +135,13 @@ def plan_sweep(spec: SweepSpec, retry_failed: bool = False) -> SweepPlan:
 @contextlib.contextmanager
 def _locked(folder: Path) -> Iterator[None]:
     """Hold an exclusive lock on the sweep folder (released by the OS even on SIGKILL)."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - Windows: no lock
-        yield
-        return
     folder.mkdir(parents=True, exist_ok=True)
-    with (folder / LOCK).open("a+") as f:
-        try:
-            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            f.seek(0)
-            raise DemospaceError(f"{folder}: another sweep is running in this folder (pid "
-                                 f"{f.read().strip() or '?'}); wait for it or choose another --out.") from None
-        f.seek(0)
-        f.truncate()
-        f.write(str(os.getpid()))
-        f.flush()
-        try:
-            yield
-        finally:
-            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+    def busy(pid: str) -> DemospaceError:
+        return DemospaceError(f"{folder}: another sweep is running in this folder (pid {pid}); wait for it "
+                              "or choose another --out.")
+    with pid_lock(folder / LOCK, 0.0, busy):
+        yield
 
 
 def _write_sweep_json(spec: SweepSpec) -> None:
@@ -224,8 +210,9 @@ def run_sweep(sweep: SweepSpec | str | Path | Mapping[str, Any], *, out: str | P
                     tasks = [task_for(t, plan.folder(t)) for t in plan.run]
                     for task, outcome in be.run(tasks):
                         trial = by_id[task["id"]]
-                        state = {k: v for k, v in outcome.items() if k != "metrics"}
-                        if read_state(plan.folder(trial)) != state:  # workers without the shared folder
+                        state = {k: v for k, v in outcome.items() if k not in ("metrics", "busy")}
+                        # workers without the shared folder; a busy trial belongs to another process
+                        if not outcome.get("busy") and read_state(plan.folder(trial)) != state:
                             write_state(plan.folder(trial), state)
                         rows[trial.id] = _row(plan, trial, state, outcome.get("metrics"))
                         write_results(spec.out, list(rows.values()), spec.keys)

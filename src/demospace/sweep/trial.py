@@ -3,19 +3,25 @@
 A trial's folder is a normal model folder plus `trial.json`, the sweep's record of it:
 its values, seed, run config, status (pending, running, finished, stopped, failed),
 error, and one entry per attempt (start, end, seconds, step it resumed from, host, pid).
+
+A worker holds an exclusive lock on the trial folder (`LOCK`, with its pid in it) while it
+runs the trial, so a re-run sweep never trains a trial that a worker of a killed sweep
+(an orphan, stopping at its next step) still writes: it waits up to `LOCK_WAIT` seconds
+for it, then reports the trial stopped without touching it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import socket
 import time
 import traceback
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from demospace.errors import DemospaceError
 from demospace.io_atomic import atomic_write_json
@@ -25,6 +31,13 @@ STATE = "trial.json"
 ERROR_LOG = "error.txt"
 #: training statuses (metrics.json training.status) that mean "done"
 DONE = ("finished", "fitted")
+LOCK = ".trial.lock"
+#: seconds a worker waits for another process that still runs the trial (see the module doc)
+LOCK_WAIT = 60.0
+
+
+class TrialBusy(DemospaceError):
+    """Another process (pid in the message) is running the trial."""
 
 
 def _now() -> str:
@@ -91,11 +104,64 @@ def execute_trial(task: Mapping[str, Any]) -> dict[str, Any]:
 
     Returns the trial's final state (as written to trial.json) with the metrics added, so
     a backend whose workers do not share the sweep folder can still stream results back."""
+    folder = Path(task["folder"])
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        with trial_lock(folder, float(task.get("lock_wait", LOCK_WAIT))):
+            return _execute(task, folder)
+    except TrialBusy as busy:  # nothing of the trial is touched: the other process owns it
+        return {**(read_state(folder) or new_state(task)), "status": "stopped", "error": str(busy),
+                "busy": True, "metrics": read_metrics(folder)}
+
+
+def trial_lock(folder: Path, wait: float = LOCK_WAIT) -> contextlib.AbstractContextManager[None]:
+    """Hold the trial folder's lock; `TrialBusy` when another process still holds it after `wait` s."""
+    def busy(pid: str) -> TrialBusy:
+        return TrialBusy(f"trial {Path(folder).name} is still being run by process {pid} (a worker of an "
+                         "earlier, killed sweep?); re-run the sweep once it has stopped.")
+    return pid_lock(Path(folder) / LOCK, wait, busy)
+
+
+@contextlib.contextmanager
+def pid_lock(path: Path, wait: float, busy: Callable[[str], BaseException]) -> Iterator[None]:
+    """Hold an exclusive lock on the file `path`, with this process's pid written in it (the
+    OS releases it even on SIGKILL); when another process still holds it after `wait` seconds,
+    raise ``busy(its pid)``. No lock where there is no fcntl (Windows)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows: no lock
+        yield
+        return
+    with Path(path).open("a+") as f:
+        deadline = time.monotonic() + wait
+        while not _try_lock(f, fcntl):
+            if time.monotonic() >= deadline:
+                f.seek(0)
+                raise busy(f.read().strip() or "?")
+            time.sleep(0.1)
+        f.seek(0)
+        f.truncate()
+        f.write(str(os.getpid()))
+        f.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+def _try_lock(f: IO[str], fcntl: Any) -> bool:
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False
+    return True
+
+
+def _execute(task: Mapping[str, Any], folder: Path) -> dict[str, Any]:
+    """`execute_trial` with the trial's lock held."""
     from demospace.training.run import train_run
     from demospace.training.run_config import parse_run_config
 
-    folder = Path(task["folder"])
-    folder.mkdir(parents=True, exist_ok=True)
     state = read_state(folder) or new_state(task)
     state.update(config=task["config"], status="running", error=None)
     attempt = {"started": _now(), "resumed_from": checkpoint_step(folder),

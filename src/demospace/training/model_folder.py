@@ -14,6 +14,8 @@ consumers then warn, naming the path). Weights that hold NaN or inf are refused 
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -25,7 +27,7 @@ import demospace
 from demospace.config import to_dict
 from demospace.data.training_demos import is_path_source
 from demospace.errors import CheckpointError, ConfigError
-from demospace.io_atomic import atomic_write_json
+from demospace.io_atomic import atomic_write_json, previous_folder
 from demospace.models import build_model, model_class
 from demospace.models.base import LatentModel
 from demospace.training import checkpoint as ckpt
@@ -36,12 +38,63 @@ _LOADERS = {"trajectory": "demospace.load_model (the trajectory commands: info, 
             "image": "demospace.images.load_image_model (demospace info / sample / jacobian)"}
 
 
-def claim_folder(folder: Path, resume: bool) -> Path:
-    """Create the output folder; one that already holds a model needs `resume`."""
-    if folder.exists() and any(folder.iterdir()) and not resume and (folder / ckpt.CONFIG).exists():
-        raise ConfigError(f"{folder} already holds a model; pass --resume to continue it, or choose another --out.")
+#: train keys that may change on --resume: the budget (it may grow) and what only shapes the output
+RESUMABLE_TRAIN_KEYS = ("steps", "epochs", "max_minutes", "progress", "tensorboard", "threads",
+                        "log_every", "checkpoint_every")
+
+
+def claim_folder(folder: Path, resume: bool, fresh: bool = False) -> Path:
+    """Create the output folder; one that already holds a model needs `resume` (continue it)
+    or `fresh` (a new run in it: its checkpoint and metrics are removed, the rest is overwritten)."""
+    if folder.exists() and not resume and not fresh and (folder / ckpt.CONFIG).exists():
+        raise ConfigError(f"{folder} already holds a model; pass --resume to continue it, --new-run to train "
+                          "it again from scratch (overwriting it), or choose another --out.")
+    if fresh:
+        for old in (folder / ckpt.CHECKPOINT, previous_folder(folder / ckpt.CHECKPOINT)):
+            shutil.rmtree(old, ignore_errors=True)
+        (folder / ckpt.METRICS).unlink(missing_ok=True)
     folder.mkdir(parents=True, exist_ok=True)
     return folder
+
+
+def _plain(obj: Any) -> Any:
+    """`obj` as JSON would read it back (tuples as lists, paths as strings)."""
+    return json.loads(json.dumps(obj, default=str))
+
+
+def resume_differences(previous: Mapping[str, Any], folder: Path, run: RunConfig,
+                       model: LatentModel) -> list[str]:
+    """The config keys (``data.source``, ``model.beta``, ``train.lr`` ...) in which `run` and
+    `model` differ from the run that wrote `previous` (the folder's config.json); the
+    budget and output keys in `RESUMABLE_TRAIN_KEYS` are not compared, nor keys the folder's
+    config lacks (written by a version before they existed)."""
+    previous = resolve_data_source(dict(previous), folder)
+    diff: list[str] = []
+    if previous.get("family") != model.family:
+        diff.append("model.family")
+    else:
+        legacy = type(model).legacy_keys
+        before = {legacy.get(k, k): v for k, v in dict(previous.get("model") or {}).items()}
+        now = _plain(to_dict(model.config))
+        diff += [f"model.{k}" for k in sorted(now) if k in before and now[k] != before[k]]
+    data = _plain({**to_dict(run.data), "source": portable_source(run.data.source)})
+    old_data = dict(previous.get("data") or {})
+    diff += [f"data.{k}" for k in sorted(data) if k in old_data and data[k] != old_data[k]]
+    train = _plain(to_dict(run.train))
+    old_train = dict(previous.get("train") or {})
+    diff += [f"train.{k}" for k in sorted(train)
+             if k not in RESUMABLE_TRAIN_KEYS and k in old_train and train[k] != old_train[k]]
+    return diff
+
+
+def check_resume_config(previous: Mapping[str, Any], folder: Path, run: RunConfig, model: LatentModel) -> None:
+    """Refuse to resume `folder` with a config other than the one it was trained with."""
+    diff = resume_differences(previous, folder, run, model)
+    if diff:
+        raise ConfigError(f"{folder}: --resume with a changed config ({', '.join(diff)} differ from "
+                          f"{folder / ckpt.CONFIG}); resuming would mix two runs. Only the budget "
+                          "(train.steps, train.epochs, train.max_minutes) may grow. Use the folder's config, "
+                          "another --out, or --new-run to train again from scratch.")
 
 
 def write_model_config(folder: Path, run: RunConfig, model: LatentModel, data_facts: Mapping[str, Any],

@@ -3,10 +3,16 @@ data source -> (split, normaliser) -> model -> trainer -> model folder.
 
 The config sections are in `demospace.training.run_config`; what depends on the kind of
 data (trajectories, images) is the run's `DataAdapter` (`demospace.training.adapter`).
+
+Resuming never loses a trained model: a finished run is left as it is (with a message), a
+folder with weights but no checkpoint is refused (there is nothing to continue from), and
+so is a config other than the one the folder was trained with (`check_resume_config`).
 """
 
 from __future__ import annotations
 
+import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -17,31 +23,78 @@ from demospace.io_atomic import atomic_write_json
 from demospace.models import build_model, families, model_class
 from demospace.training import checkpoint as ckpt
 from demospace.training.adapter import adapter_class
-from demospace.training.model_folder import claim_folder, write_model_config
+from demospace.training.model_folder import check_resume_config, claim_folder, write_model_config
 from demospace.training.run_config import RunConfig
-from demospace.training.trainer import Trainer
+from demospace.training.trainer import Trainer, resume_checkpoint
+
+#: metrics.json training statuses of a run that ended
+DONE = ("finished", "fitted")
+_FINISHED = "{folder}: training already finished ({steps} steps); nothing to resume, the model is unchanged."
 
 
-def train_run(run: RunConfig, resume: bool = False, out: str | Path | None = None) -> Path:
-    """Train the model described by `run` and return its model folder."""
+def train_run(run: RunConfig, resume: bool = False, out: str | Path | None = None, fresh: bool = False) -> Path:
+    """Train the model described by `run` and return its model folder.
+
+    `resume` continues the folder's run from its checkpoint (a finished run is left as it
+    is); `fresh` trains from scratch in a folder that already holds a model, replacing it."""
     adapter = adapter_class(run.data.source)(run)
     model_kind = model_class(run.model["family"]).data_kind
     if model_kind != adapter.kind:
         fitting = [f for f in families() if model_class(f).data_kind == adapter.kind]
         raise ConfigError(f"model.family: {run.model['family']} is a model for {model_kind} data; {adapter.what} "
                           f"need {', '.join(fitting)} (data.source is {run.data.source!r}).")
-    folder = claim_folder(Path(out or run.out), resume)
+    folder = claim_folder(Path(out or run.out), resume, fresh)
+    resuming = resume and not fresh
+    previous = ckpt.read_config(folder) if resuming and (folder / ckpt.CONFIG).exists() else None
+    found = resume_checkpoint(folder) if resuming else None
     train, val = adapter.load()
     torch.manual_seed(run.train.seed)  # weight initialisation is part of the seeded run
     params = adapter.model_params({k: v for k, v in run.model.items() if k != "family"})
     model = build_model(run.model["family"], params)
+    trainer = (Trainer(model, train, run.train, folder, evaluate=adapter.validation())
+               if model.trainable else None)
+    if previous is not None:
+        check_resume_config(previous, folder, run, model)
+        done = _already_done(folder, found, 0 if trainer is None else trainer.total)
+        if done is not None:
+            print(done, file=sys.stderr)
+            return folder
     adapter.write_files(folder)
     write_model_config(folder, run, model, adapter.data_facts(), adapter.extra_config())
-    if not model.trainable:
+    if trainer is None:
         adapter.fit(model)
         ckpt.save_tensors(folder / ckpt.WEIGHTS, model.state_dict())
         summary: dict[str, Any] = {"steps": 0, "status": "fitted"}
     else:
-        summary = Trainer(model, train, run.train, folder, evaluate=adapter.validation()).fit(resume=resume)
+        summary = trainer.fit(resume=resuming)
     atomic_write_json(folder / ckpt.METRICS, adapter.metrics(folder, model, summary))
     return folder
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return obj if isinstance(obj, dict) else {}
+
+
+def _already_done(folder: Path, found: Path | None, total: int) -> str | None:
+    """The message for a resumed run that has nothing left to do (None: train on). A folder
+    with trained weights but no checkpoint to continue from is refused."""
+    training = _read(folder / ckpt.METRICS).get("training")
+    training = training if isinstance(training, dict) else {}
+    status, steps = training.get("status"), int(training.get("steps") or 0)
+    if found is not None:
+        state = _read(found / "state.json")
+        steps = int(state.get("step") or 0)
+        finished = status in DONE and state.get("status") == "finished" and steps >= total
+        return _FINISHED.format(folder=folder, steps=steps) if finished else None
+    if not (folder / ckpt.WEIGHTS).exists():
+        return None  # nothing trained yet: start from step 0, nothing is lost
+    if status == "fitted" or (status in DONE and total <= steps):
+        return _FINISHED.format(folder=folder, steps=steps)
+    more = f" to {total} steps (it has {steps})" if status in DONE else ""
+    raise ConfigError(f"{folder} holds trained weights ({ckpt.WEIGHTS}) but no {ckpt.CHECKPOINT}/ to resume "
+                      f"from, so --resume cannot continue it{more}. Pass --new-run to train again from scratch "
+                      "(overwriting the weights), or choose another --out.")

@@ -3,17 +3,27 @@
 Read top to bottom: batches are a deterministic function of (seed, step), all
 other randomness comes from torch's global RNG whose state is checkpointed, so
 a run killed at any moment and resumed from its last checkpoint ends with the
-same weights as an uninterrupted run.
+same weights as an uninterrupted run. SIGINT (Ctrl-C) and SIGTERM (a scheduler) stop the
+loop at the next step boundary, checkpoint there and raise a `TrainingError`, so an
+interrupted run resumes exactly too; a second signal interrupts at once, keeping the last
+checkpoint (never a half-done step).
+
+Progress goes to a tqdm bar on a terminal and, in a log (stderr not a terminal), to one line
+per `LineProgress.EVERY` percent (`progress_bar`).
 """
 
 from __future__ import annotations
 
 import math
+import signal
+import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from types import FrameType
+from typing import Any, Literal, Protocol, TextIO
 
 import numpy as np
 import torch
@@ -21,7 +31,8 @@ from tqdm.auto import tqdm
 
 from demospace.config import require
 from demospace.data.augment import timing_noise
-from demospace.errors import TrainingError
+from demospace.errors import CheckpointError, TrainingError
+from demospace.io_atomic import previous_folder
 from demospace.models.base import LatentModel
 from demospace.training import checkpoint as ckpt
 from demospace.training.schedules import annealed_weights
@@ -94,6 +105,107 @@ def independent_batch_indices(step: int, n: int, batch_size: int, seed: int) -> 
     return torch.randint(n, (batch_size,), generator=g)
 
 
+def resume_checkpoint(folder: Path) -> Path | None:
+    """The checkpoint a resumed run continues from (None: there is none); a ``checkpoint/``
+    folder without its state file is refused, since training would silently restart at step 0."""
+    found = ckpt.find_checkpoint(folder)
+    if found is None:
+        for where in (Path(folder) / ckpt.CHECKPOINT, previous_folder(Path(folder) / ckpt.CHECKPOINT)):
+            if where.exists():
+                raise CheckpointError(f"{where / 'state.json'}: missing, so the checkpoint in {where} cannot be "
+                                      "resumed (it is incomplete or not ours). Restore it, or pass --new-run to "
+                                      "train again from scratch.")
+    return found
+
+
+class Progress(Protocol):
+    """What the trainer and the sweep use of a progress bar (tqdm, or `LineProgress` in a log)."""
+
+    def update(self, n: int = 1) -> Any: ...
+
+    def set_postfix_str(self, s: str = "", refresh: bool = True) -> Any: ...
+
+    def write(self, s: str) -> Any: ...
+
+    def close(self) -> Any: ...
+
+
+class LineProgress:
+    """Progress for a log file: one plain line each time another `every` percent is done (and at
+    the end), instead of a bar redrawn many times a second."""
+
+    EVERY = 10.0
+
+    def __init__(self, total: int, initial: int = 0, desc: str = "", unit: str = "it",
+                 every: float = EVERY, file: TextIO | None = None) -> None:
+        self.total, self.n, self.desc, self.unit = max(0, total), initial, desc, unit
+        self.stride = max(1, math.ceil(self.total * every / 100))
+        self.file, self.postfix, self.t0 = file, "", time.perf_counter()
+        self.shown = initial
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+        if self.n // self.stride > self.shown // self.stride or self.n >= self.total > self.shown:
+            self._line()
+
+    def set_postfix_str(self, s: str = "", refresh: bool = True) -> None:
+        self.postfix = s
+
+    def write(self, s: str) -> None:
+        print(s, file=self.file or sys.stderr, flush=True)
+
+    def _line(self) -> None:
+        self.shown = self.n
+        pct = f" ({100 * self.n / self.total:.0f}%)" if self.total else ""
+        self.write(f"{self.desc}: {self.n}/{self.total} {self.unit}{pct}, {time.perf_counter() - self.t0:.0f} s"
+                   + (f", {self.postfix}" if self.postfix else ""))
+
+    def close(self) -> None:
+        if self.n != self.shown:
+            self._line()
+
+
+def progress_bar(total: int, initial: int = 0, desc: str = "", unit: str = "it", enabled: bool = True,
+                 **tqdm_options: Any) -> Progress:
+    """A tqdm bar on stderr when it is a terminal, else a `LineProgress` (one line per 10 %)."""
+    if enabled and not (getattr(sys.stderr, "isatty", None) and sys.stderr.isatty()):
+        return LineProgress(total, initial=initial, desc=desc, unit=unit)
+    bar: Progress = tqdm(total=total, initial=initial, desc=desc, unit=unit, disable=not enabled,
+                         dynamic_ncols=True, **tqdm_options)
+    return bar
+
+
+def _postfix(values: Mapping[str, float]) -> str:
+    return ", ".join(f"{k}={v:.4g}" for k, v in values.items() if k != "grad_norm")
+
+
+class StopSignals:
+    """While active (in the main thread), SIGINT and SIGTERM only set `received` (the signal's
+    name): the training loop stops at the next step boundary. A second signal raises
+    KeyboardInterrupt at once. A signal the process ignores (SIG_IGN) stays ignored."""
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                if signal.getsignal(sig) is not signal.SIG_IGN:
+                    self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self.received is not None:
+            raise KeyboardInterrupt
+        self.received = signal.Signals(signum).name
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+
 class Batches(Protocol):
     """What the trainer draws batches from: a tensor, or any object with len() and tensor indexing
     (e.g. `demospace.images.data.ImageArray`, which stores images as bytes)."""
@@ -142,12 +254,15 @@ class Trainer:
             self.on_checkpoint()
 
     def fit(self, resume: bool = False) -> dict[str, Any]:
-        """Train to `total` steps (or the time budget); return a summary dict."""
+        """Train to `total` steps (or the time budget); return a summary dict.
+
+        SIGINT / SIGTERM stop at the next step boundary with a checkpoint and a `TrainingError`;
+        a second one raises KeyboardInterrupt at once, keeping the last checkpoint."""
         cfg = self.cfg
         if cfg.threads is not None:
             torch.set_num_threads(cfg.threads)
         start = 0
-        found = ckpt.find_checkpoint(self.folder) if resume else None
+        found = resume_checkpoint(self.folder) if resume else None
         resumed_time = 0.0
         if found is not None:
             state = ckpt.load_checkpoint(found, self.model, self.opt, self.aux_opt)
@@ -157,45 +272,46 @@ class Trainer:
         log = JsonlLog(self.folder / ckpt.LOG, resume_step=start if found else None)
         tb = TensorBoardLog(self.folder / "tensorboard", enabled=cfg.tensorboard)
         t0, last, status = time.perf_counter(), {}, "finished"
-        bar = tqdm(total=self.total, initial=start, disable=not cfg.progress, unit="step",
-                   desc=f"train {self.model.family}", dynamic_ncols=True, mininterval=0.5)
+        bar = progress_bar(self.total, initial=start, desc=f"train {self.model.family}", unit="step",
+                           enabled=cfg.progress, mininterval=0.5)
         self.model.train()
         step = start
-        try:
-            while step < self.total:
-                # the budget is per invocation, so a run stopped by it continues when resumed
-                if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
-                    status = "stopped: time budget"
-                    break
-                last = self._step(step)
-                step += 1
-                record = {"step": step, "time": round(time.perf_counter() - t0 + resumed_time, 3), **last}
-                if self.evaluate is not None and cfg.eval_every and step % cfg.eval_every == 0:
-                    record.update(self._evaluate(self.evaluate))
-                if step % cfg.log_every == 0 or step == self.total:
-                    log.write(record)
-                    tb.write(record)
-                bar.update(1)
-                if step % 10 == 0 or step == self.total:
-                    bar.set_postfix({k: f"{v:.4g}" for k, v in last.items() if k != "grad_norm"},
-                                    refresh=False)
-                if step % cfg.checkpoint_every == 0 and step < self.total:
-                    log.flush()
-                    self.elapsed = time.perf_counter() - t0 + resumed_time
-                    self._save(step, last, "running")
-        except KeyboardInterrupt:
-            status = "interrupted"
-        finally:
-            bar.close()
-            log.close()
-            tb.close()
-        self.elapsed = time.perf_counter() - t0 + resumed_time
-        self._save(step, last, status)
+        with StopSignals() as stop:
+            try:
+                while step < self.total:
+                    if stop.received is not None:  # at a step boundary: the checkpoint below is exact
+                        status = "interrupted"
+                        break
+                    # the budget is per invocation, so a run stopped by it continues when resumed
+                    if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
+                        status = "stopped: time budget"
+                        break
+                    last = self._step(step)
+                    step += 1
+                    record = {"step": step, "time": round(time.perf_counter() - t0 + resumed_time, 3), **last}
+                    if self.evaluate is not None and cfg.eval_every and step % cfg.eval_every == 0:
+                        record.update(self._evaluate(self.evaluate))
+                    if step % cfg.log_every == 0 or step == self.total:
+                        log.write(record)
+                        tb.write(record)
+                    bar.update(1)
+                    if step % 10 == 0 or step == self.total:
+                        bar.set_postfix_str(_postfix(last), refresh=False)
+                    if step % cfg.checkpoint_every == 0 and step < self.total:
+                        log.flush()
+                        self.elapsed = time.perf_counter() - t0 + resumed_time
+                        self._save(step, last, "running")
+            finally:  # a KeyboardInterrupt here came mid-step: the last checkpoint is kept as it is
+                bar.close()
+                log.close()
+                tb.close()
+            self.elapsed = time.perf_counter() - t0 + resumed_time
+            self._save(step, last, status)
         self.model.eval()
         summary = {"steps": step, "total_steps": self.total, "status": status,
                    "seconds": self.elapsed, "final_terms": last}
         if status == "interrupted":
-            raise TrainingError(f"training interrupted at step {step}/{self.total}; checkpoint "
+            raise TrainingError(f"training stopped by {stop.received} at step {step}/{self.total}; checkpoint "
                                 f"saved in {self.folder}. Resume with --resume.")
         return summary
 
