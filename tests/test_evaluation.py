@@ -31,6 +31,9 @@ class _Trained:
     n_steps: int = 200
     normalizer: _Halving = field(default_factory=_Halving)
 
+    def _values(self, data: Trajectories) -> np.ndarray:
+        return data.values  # TrainedModel checks the channels and timesteps here
+
 
 def test_guess_units() -> None:
     assert guess_units("auto", file_has_stats=False, trained_on_normalized_file=True) == "normalized"

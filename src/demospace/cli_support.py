@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any
@@ -47,7 +48,7 @@ def warn(message: str) -> None:
 
 def parse_floats(text: str, flag: str, n: int | None = None, *, why: str = "",
                  example: str | None = None) -> list[float]:
-    """The numbers in `text` (separated by commas and/or spaces), `n` of them when `n` is given.
+    """The finite numbers in `text` (separated by commas and/or spaces), `n` of them when `n` is given.
 
     Anything else is a one-line `DemospaceError` naming `flag` (e.g. ``--z``); `why` says where
     the count comes from (e.g. "this model has 2 latent dimensions") and `example` is a valid
@@ -58,6 +59,10 @@ def parse_floats(text: str, flag: str, n: int | None = None, *, why: str = "",
         vals = [float(v) for v in text.replace(",", " ").split()]
     except ValueError:
         raise DemospaceError(f"{flag} {text!r}: not a list of numbers; {how}, e.g. {flag} {example}.") from None
+    bad = [v for v in vals if not math.isfinite(v)]
+    if bad:
+        raise DemospaceError(f"{flag} {text!r}: {bad[0]} is not a finite number; {how} (no nan or inf), "
+                             f"e.g. {flag} {example}.")
     if n is not None and len(vals) != n:
         because = f" ({why})" if why else ""
         raise DemospaceError(f"{flag} needs {n} numbers{because}; got {len(vals)} in {text!r}: {how}, "

@@ -25,6 +25,9 @@ if TYPE_CHECKING:
 
 C = TypeVar("C", bound="DataclassInstance")
 
+#: the range of an integer config value (what numpy and torch accept as a 64-bit integer)
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+
 
 def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp)).replace("typing.", "")
@@ -70,9 +73,12 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer():
-                return int(value)
-            raise ConfigError(f"{key}: expected an integer, got {value!r}.")
+            if not (isinstance(value, float) and value.is_integer()):
+                raise ConfigError(f"{key}: expected an integer, got {value!r}.")
+            value = int(value)
+        if not INT64_MIN <= value <= INT64_MAX:
+            raise ConfigError(f"{key}: {value} does not fit in 64 bits; use an integer between "
+                              f"{INT64_MIN} and {INT64_MAX}.")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -127,12 +133,29 @@ def read_yaml(path: str | Path, what: str = "config file", error: type[Exception
     try:
         return yaml.safe_load(p.read_text())
     except yaml.YAMLError as exc:
-        raise error(f"{p}: not valid YAML/JSON ({exc}).") from None
+        raise error(f"{p}: not valid YAML/JSON ({yaml_problem(exc)}).") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{p}: not a text file ({exc.reason} at byte {exc.start}); give a YAML or JSON file.") from None
+
+
+def yaml_problem(exc: yaml.YAMLError) -> str:
+    """A YAML parser error as one line: what is wrong and where (line and column, 1-based).
+    A Python tag (``!!python/...``) is named as refused: safe_load never constructs objects."""
+    problem = str(getattr(exc, "problem", None) or exc).replace("\n", " ")
+    if isinstance(exc, yaml.constructor.ConstructorError) and "constructor for the tag" in problem:
+        tag = problem.split("tag", 1)[1].strip(" '")
+        problem = f"the tag {tag!r} is refused (only plain YAML values are read, never Python objects)"
+    context = getattr(exc, "context", None)
+    mark = getattr(exc, "problem_mark", None)
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{context + ': ' if context else ''}{problem}{where}"
 
 
 def set_dotted(d: dict[str, Any], dotted: str, value: Any) -> None:
     """Set `a.b.c` in the nested dict `d`, creating sections as needed."""
     keys = dotted.split(".")
+    if not all(keys):
+        raise ConfigError(f"override key {dotted!r}: write section.key (no empty parts), e.g. model.beta.")
     for k in keys[:-1]:
         d = d.setdefault(k, {})
         if not isinstance(d, dict):
@@ -145,7 +168,11 @@ def parse_override(item: str, example: str = "model.beta=0.1") -> tuple[str, Any
     if "=" not in item:
         raise ConfigError(f"override {item!r}: write it as key.path=value, e.g. {example}.")
     key, value = item.split("=", 1)
-    return key.strip(), yaml.safe_load(value)
+    try:
+        return key.strip(), yaml.safe_load(value)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"override {item!r}: the value is not valid YAML ({yaml_problem(exc)}); "
+                          f"write a plain number, word or [list], e.g. {example}.") from None
 
 
 def to_dict(obj: Any) -> dict[str, Any]:

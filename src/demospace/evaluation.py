@@ -84,7 +84,10 @@ def evaluation_data(trained: TrainedModel, data: str | Path, key: str | None = N
     guessed = units == "auto"
     units = guess_units(units, has_stats, section.get("file_normalization") is not None)
     if units == "normalized":
-        raw = trained.normalizer.transform(traj.values) if has_stats else traj.values
+        # the model's channel and timestep checks before any torch op (a wrong channel count
+        # would otherwise surface as a convolution shape error)
+        values = trained._values(traj)
+        raw = trained.normalizer.transform(values) if has_stats else values
         note = (f"{data} stores no normalisation; its values are taken to be in the model's normalised "
                 "units, like its training file (--units physical to override).") if guessed else None
         return EvaluationData({"data": torch.from_numpy(np.asarray(raw, dtype=np.float32))}, note)

@@ -13,13 +13,18 @@ import numpy as np
 from demospace.errors import DemospaceError
 from demospace.latent_box import LatentBox
 
+#: the most random latents one call draws (each decodes into a whole trajectory)
+MAX_RANDOM = 1_000_000
+
 
 def sample_latents(dim: int, given: Sequence[Sequence[float]] = (), n_random: int = 0, seed: int = 0,
                    box: LatentBox | None = None) -> np.ndarray:
     """(N, dim) float64: the `given` latents, then `n_random` draws (uniform in `box`, else
     N(0, I), from ``np.random.default_rng(seed)``); the origin alone when both are empty."""
-    if n_random < 0:
-        raise DemospaceError(f"--random {n_random}: give a number of latents >= 0.")
+    if not 0 <= n_random <= MAX_RANDOM:
+        raise DemospaceError(f"--random {n_random}: give a number of latents from 0 to {MAX_RANDOM:,}.")
+    if n_random and seed < 0:
+        raise DemospaceError(f"--seed {seed}: give a seed >= 0.")
     if box is not None and box.dim != dim:
         raise DemospaceError(f"the latent box has {box.dim} dimensions; the model has {dim}.")
     zs = np.asarray(given, dtype=float).reshape(-1, dim)

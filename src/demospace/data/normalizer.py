@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from demospace.data.channels import POSITION, QUATERNION, ROLES, infer_roles
-from demospace.data.trajectories import Trajectories
+from demospace.data.trajectories import Trajectories, as_real
 from demospace.errors import CheckpointError, DataError
 from demospace.io_atomic import atomic_write_json
 
@@ -34,10 +34,10 @@ def _quat_groups(roles: Sequence[str]) -> list[list[int]]:
 
 
 def _as_array(x: Trajectories | np.ndarray) -> np.ndarray:
-    arr = x.values if isinstance(x, Trajectories) else np.asarray(x)
+    arr = as_real(x.values if isinstance(x, Trajectories) else x, "Normalizer")
     if arr.ndim != 3:
         raise DataError(f"Normalizer expects (N, T, D) trajectories, got shape {arr.shape}.")
-    return arr.astype(np.float64)
+    return arr
 
 
 class Normalizer:
@@ -183,7 +183,7 @@ class Normalizer:
     def transform(self, data: Trajectories | np.ndarray) -> Any:
         """Physical units -> normalised units (float32); Trajectories in, Trajectories out."""
         self._check_fitted()
-        arr = data.values if isinstance(data, Trajectories) else np.asarray(data, dtype=np.float64)
+        arr = data.values if isinstance(data, Trajectories) else as_real(data, "Normalizer.transform")
         self._check_width(arr)
         out = ((self.sign_consistent(arr) - self.mean_) * self.scale_).astype(np.float32)
         return data.with_values(out) if isinstance(data, Trajectories) else out

@@ -11,18 +11,41 @@ import numpy as np
 from demospace.errors import DataError
 
 DEFAULT_STEPS = 200
+#: the most values (demonstrations x timesteps x channels) a resampled dataset may hold: 2**26,
+#: 256 MiB as float32 (about 1.3 GB at the peak of resampling); more is refused, with the size named
+MAX_VALUES = 2**26
 
 
 def _fail(where: str, problem: str, fix: str) -> DataError:
     return DataError(f"{where}: {problem}. {fix}")
 
 
+def as_real(values: Any, where: str, dtype: Any = np.float64) -> np.ndarray:
+    """`values` as a real `dtype` array; complex values are refused (NumPy would silently drop
+    the imaginary part), as are values that are not numbers (TypeError/ValueError propagate)."""
+    arr = np.asarray(values)
+    if np.iscomplexobj(arr):
+        raise _fail(where, f"values are complex numbers (dtype {arr.dtype})",
+                    "Store real numbers only, e.g. the real part or the magnitude, as float arrays.")
+    return np.asarray(arr, dtype=dtype)
+
+
+def check_size(n: int, n_steps: int, n_channels: int, where: str) -> None:
+    """Refuse a resampled dataset of more than `MAX_VALUES` values, naming its size."""
+    total = n * n_steps * n_channels
+    if total > MAX_VALUES:
+        raise _fail(where, f"{n} demonstrations x {n_steps} steps x {n_channels} channels = {total:,} values "
+                    f"({total * 4 / 2**30:.1f} GiB as float32) is more than the limit of {MAX_VALUES:,} values "
+                    f"({MAX_VALUES * 4 // 2**20} MiB)",
+                    f"Resample to fewer steps (at most {max(2, MAX_VALUES // max(1, n * n_channels)):,} here).")
+
+
 def resample(values: np.ndarray, timestamps: np.ndarray, n_steps: int = DEFAULT_STEPS) -> np.ndarray:
     """Linearly interpolate one recording (T_i, D) sampled at `timestamps` onto
     `n_steps` equally spaced times from its first to its last timestamp."""
-    t = np.asarray(timestamps, dtype=np.float64)
+    t = as_real(timestamps, "timestamps")
     grid = np.linspace(t[0], t[-1], n_steps)
-    v = np.asarray(values, dtype=np.float64)
+    v = as_real(values, "values")
     out = np.empty((n_steps, v.shape[1]), dtype=np.float64)
     for c in range(v.shape[1]):
         out[:, c] = np.interp(grid, t, v[:, c])
@@ -34,8 +57,10 @@ def check_recording(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Validate one recording and return it as float64 (T_i, D) with its timestamps."""
     try:
-        v = np.asarray(values, dtype=np.float64)
+        v = as_real(values, where)
     except (TypeError, ValueError) as exc:
+        if isinstance(exc, DataError):
+            raise
         raise _fail(where, f"values are not numeric ({exc})", "Store numbers only.") from None
     if v.ndim == 1:
         v = v[:, None]
@@ -56,7 +81,12 @@ def check_recording(
     if timestamps is None:
         t = np.linspace(0.0, 1.0, v.shape[0])
     else:
-        t = np.asarray(timestamps, dtype=np.float64).reshape(-1)
+        try:
+            t = as_real(timestamps, f"{where}, timestamps").reshape(-1)
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, DataError):
+                raise
+            raise _fail(where, f"timestamps are not numeric ({exc})", "Store numbers only.") from None
         if t.shape[0] != v.shape[0]:
             raise _fail(where, f"has {t.shape[0]} timestamps for {v.shape[0]} samples",
                         "Give exactly one timestamp per sample.")
@@ -89,8 +119,8 @@ class Trajectories:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        v = np.asarray(self.values, dtype=np.float32)
         where = self.source or "trajectories"
+        v = as_real(self.values, where, np.float32)
         if v.ndim != 3:
             raise _fail(where, f"values must be (N, T, D), got shape {v.shape}", "Reshape the array.")
         if v.shape[0] == 0:
@@ -147,6 +177,8 @@ class Trajectories:
         for i, rec in enumerate(recordings):
             tag = f"{where}, demonstration {i}" + (f" ({names[i]})" if names else "")
             v, t = check_recording(rec, None if timestamps is None else timestamps[i], tag, n_channels)
+            if n_channels is None:  # before resampling anything: the whole output's size
+                check_size(len(recordings), n_steps, v.shape[1], where)
             n_channels = v.shape[1]
             out.append(resample(v, t, n_steps))
             kept_t.append(t)

@@ -44,6 +44,28 @@ BOX_OUTPUT = ("inside_box (batch,) bool: true when every z_j lies in the latent 
               "gives false); z is not clamped, so refuse every row whose flag is false")
 
 
+#: the lowest opset the dynamo exporter writes natively (a lower one goes through ONNX's version
+#: converter, which fails on these graphs and leaves the file at 18 anyway)
+OPSET_MIN = 18
+
+
+def opset_max() -> int:
+    """The highest opset this torch's exporter supports (23 for torch 2.13)."""
+    try:
+        from torch.onnx import _constants
+    except ImportError:  # pragma: no cover - a torch without the module
+        return 23
+    return int(getattr(_constants, "ONNX_MAX_OPSET", 23))
+
+
+def check_opset(opset: int | None) -> None:
+    """Refuse an `opset` outside OPSET_MIN..opset_max() (None: the exporter's default)."""
+    if opset is not None and not OPSET_MIN <= opset <= opset_max():
+        raise ExportError(f"--opset {opset}: the ONNX exporter writes opsets {OPSET_MIN} to {opset_max()}; "
+                          f"choose one in that range (e.g. --opset {OPSET_MIN}), or leave --opset out for the "
+                          "exporter's default.")
+
+
 def inward_float32(box: LatentBox) -> tuple[np.ndarray, np.ndarray]:
     """The box's bounds as float32, each rounded towards the inside of the box."""
     lo, hi = box.lo.astype(np.float32), box.hi.astype(np.float32)
@@ -82,6 +104,7 @@ def export_onnx(source: str | Path | ModelSource, out: str | Path | None = None,
     within 1e-5, is finite, and the flag agrees with the box."""
     from demospace.trained import load_model
 
+    check_opset(opset)  # before the (slow) load and export
     src = open_source(source, library)
     trained = load_model(src.model_folder)
     out = Path(out) if out is not None else Path(f"{src.entry.name if src.entry else src.model_folder.name}.onnx")

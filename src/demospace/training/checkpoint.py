@@ -73,9 +73,14 @@ def read_config(folder: Path) -> dict[str, Any]:
     if cfg.get("format") != FORMAT:
         raise CheckpointError(f"{folder / CONFIG}: not a demospace model config (no "
                               f"\"format\": \"{FORMAT}\").")
-    if int(cfg.get("format_version", -1)) > FORMAT_VERSION:
+    version = cfg.get("format_version", -1)
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise CheckpointError(f"{folder / CONFIG}: \"format_version\" is {version!r}, not an integer; the "
+                              f"file was edited or not written by demospace (this one writes {FORMAT_VERSION}). "
+                              "Restore config.json or retrain with `demospace train`.")
+    if version > FORMAT_VERSION:
         raise CheckpointError(f"{folder}: written by a newer demospace (format version "
-                              f"{cfg.get('format_version')}); upgrade demospace to load it.")
+                              f"{version}); upgrade demospace to load it.")
     for key in ("family", "model"):
         if key not in cfg:
             raise CheckpointError(f"{folder / CONFIG}: missing {key!r}.")

@@ -57,31 +57,72 @@ class RunConfig:
     out: str = "runs/model"
 
 
+#: the range of train.seed and data.split_seed (what numpy's and torch's generators accept)
+SEED_MAX = 2**63 - 1
+SECTIONS = ("data", "model", "train", "out")
+
+
+def _section(raw: Mapping[str, Any], name: str, where: str) -> Mapping[str, Any]:
+    """Section `name` of a run config: a mapping, or empty when absent or null."""
+    value = raw.get(name)
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{where}: section {name!r} must be a mapping of keys to values, got {value!r}; "
+                          f"e.g. {name}: {{{_EXAMPLES[name]}}}.")
+    return value
+
+
+_EXAMPLES = {"data": "source: lasa:Angle", "model": "family: beta_vae, latent_dim: 3", "train": "steps: 1000"}
+
+
+def check_seed(value: int, key: str) -> None:
+    """Refuse a seed outside 0..2**63-1 (numpy and torch overflow or refuse it later)."""
+    if not 0 <= value <= SEED_MAX:
+        raise ConfigError(f"{key}: {value} is out of range; use a seed between 0 and 2**63-1 ({SEED_MAX}).")
+
+
 def parse_run_config(raw: Mapping[str, Any], where: str = "config") -> RunConfig:
     """Validate a whole run config; errors name the key, e.g. `model.beta`."""
     if not isinstance(raw, Mapping):
-        raise ConfigError(f"{where}: expected a mapping with sections data, model, train, out.")
-    unknown = set(raw) - {"data", "model", "train", "out"}
+        raise ConfigError(f"{where}: expected a mapping with sections data, model, train, out at the top level, "
+                          f"got {type(raw).__name__} {raw!r:.60}.")
+    unknown = sorted(str(k) for k in raw if k not in SECTIONS)
     if unknown:
-        raise ConfigError(f"{where}: unknown section(s) {sorted(unknown)}; sections are data, "
-                          "model, train, out.")
-    model = dict(raw.get("model") or {})
+        raise ConfigError(f"{where}: unknown section(s) {unknown}; sections are data, model, train, out.")
+    model = dict(_section(raw, "model", where))
     family = model.pop("family", None)
     if family is None:
         raise ConfigError(f"{where}: model.family is required (e.g. beta_vae, pca).")
+    if not isinstance(family, str):
+        raise ConfigError(f"{where}: model.family must be a family name such as beta_vae, got {family!r}.")
     cls = model_class(family)
     params = to_dict(from_mapping(cls.config_class, model, "model"))  # validates now
     params = {k: v for k, v in params.items() if k in model}
-    return RunConfig(data=from_mapping(DataConfig, raw.get("data"), "data"),
-                     model={"family": family, **params},
-                     train=from_mapping(TrainConfig, raw.get("train"), "train"),
-                     out=str(raw.get("out", "runs/model")))
+    sections = {name: _section(raw, name, where) for name in ("data", "train")}
+    for name, key in (("data", "split_seed"), ("train", "seed")):  # before the generic 64-bit check
+        value = sections[name].get(key)
+        if isinstance(value, int) and not isinstance(value, bool):
+            check_seed(value, f"{name}.{key}")
+    data = from_mapping(DataConfig, sections["data"], "data")
+    train = from_mapping(TrainConfig, sections["train"], "train")
+    check_seed(data.split_seed, "data.split_seed")
+    check_seed(train.seed, "train.seed")
+    out = raw.get("out", "runs/model")
+    if not isinstance(out, str | Path) or not str(out):
+        raise ConfigError(f"{where}: out must be a folder path such as runs/my-model, got {out!r}.")
+    return RunConfig(data=data, model={"family": family, **params}, train=train, out=str(out))
 
 
 def load_run_config(path: str | Path | None, overrides: Sequence[str] = ()) -> RunConfig:
     """Read YAML/JSON and apply `key.path=value` overrides (values parsed as YAML)."""
-    raw = {} if path is None else read_yaml(path) or {}
-    return parse_run_config(apply_overrides(raw, overrides), str(path or "config"))
+    raw = {} if path is None else read_yaml(path)
+    where = str(path or "config")
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, Mapping):
+        parse_run_config(raw, where)  # refuses it, naming the file
+    return parse_run_config(apply_overrides(raw, overrides), where)
 
 
 def apply_overrides(raw: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from demospace.data.trajectories import DEFAULT_STEPS, Trajectories
+from demospace.data.trajectories import DEFAULT_STEPS, Trajectories, as_real
 from demospace.errors import DataError
 
 _DEMO_KEY = re.compile(r"demo_(\d+)")
@@ -51,8 +51,8 @@ def _normalization(
     if "pose_mean" not in files or "pose_scaling" not in files:
         raise DataError(f"{where}: has only one of 'pose_mean' / 'pose_scaling'. Store both "
                         "(shape (1, D)) or neither.")
-    mean = np.asarray(_read(data, "pose_mean", where), dtype=np.float64).reshape(-1)
-    scale = np.asarray(_read(data, "pose_scaling", where), dtype=np.float64).reshape(-1)
+    mean = as_real(_read(data, "pose_mean", where), f"{where}, pose_mean").reshape(-1)
+    scale = as_real(_read(data, "pose_scaling", where), f"{where}, pose_scaling").reshape(-1)
     if mean.shape[0] != d or scale.shape[0] != d:
         raise DataError(f"{where}: pose_mean has {mean.shape[0]} and pose_scaling "
                         f"{scale.shape[0]} entries but the demonstrations have {d} channels. "
@@ -168,7 +168,9 @@ def load_npz(
             converted = []
             for i, rec in enumerate(recordings):
                 try:
-                    v = np.asarray(rec, dtype=np.float64)
+                    v = as_real(rec, f"{where}, demonstration {i}")
+                except DataError:
+                    raise
                 except (TypeError, ValueError):
                     converted.append(rec)  # from_recordings reports it with its demo
                     continue

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from demospace.data.trajectories import DEFAULT_STEPS, Trajectories
+from demospace.data.trajectories import DEFAULT_STEPS, Trajectories, as_real
 from demospace.errors import DataError, DemospaceError
 
 _DEMO = re.compile(r"demo_(\d+)")
@@ -30,7 +30,9 @@ def _read_array(h5py: Any, group: Any, name: str, where: str) -> np.ndarray:
         raise DataError(f"{where}: {name!r} is a group, not an array; it holds "
                         f"{sorted(obj.keys())}. Choose one of those keys.")
     try:
-        arr = np.asarray(obj[()], dtype=np.float64)
+        arr = as_real(obj[()], f"{where}: {name!r}")
+    except DataError:
+        raise
     except (TypeError, ValueError):
         raise DataError(f"{where}: {name!r} is not numeric (dtype {obj.dtype}). "
                         "Choose a numeric key.") from None
