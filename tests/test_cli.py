@@ -38,21 +38,20 @@ def test_end_to_end(tmp_path: Path, config: Path, wavy_npz: Path) -> None:
     assert "A-RMSE" in out.stdout and (model / "weights.safetensors").exists()
     assert json.loads((model / "config.json").read_text())["model"]["beta"] == 0.02
 
-    ev = cli("evaluate", str(model), str(wavy_npz), "--json", str(tmp_path / "ev.json"))
+    ev = cli("evaluate", str(model), str(wavy_npz), "--out", str(tmp_path / "ev.json"))
     result = json.loads((tmp_path / "ev.json").read_text())
     assert set(result["splits"]) == {"train", "val"}  # the training file: its own split
     assert result["splits"]["val"]["armse"] > 0 and "rate_bits" in result["splits"]["val"]
     assert "log2 KL" in ev.stdout
 
-    cli("evaluate", str(model), str(wavy_npz), "--key", "test", "--json", str(tmp_path / "test.json"))
-    scored = json.loads((tmp_path / "test.json").read_text())
+    scored = json.loads(cli("evaluate", str(model), str(wavy_npz), "--key", "test", "--json").stdout)
     assert set(scored["splits"]) == {"data"} and scored["splits"]["data"]["n"] == 8  # all test demos
 
     cli("sample", str(model), "--z", "0,0", "--z", "1,-1", "--out", str(tmp_path / "s.csv"))
     rows = (tmp_path / "s.csv").read_text().splitlines()
     # issue 18: time in seconds, with the duration it assumed (1 s for a plain model folder) in the column name
     assert rows[0] == "sample,time_s(duration=1s),x,y,z1,z2" and len(rows) == 1 + 2 * 200
-    cli("sample", str(model), "--random", "3", "--steps", "50", "--out", str(tmp_path / "s.npz"))
+    cli("sample", str(model), "--random", "3", "--timesteps", "50", "--out", str(tmp_path / "s.npz"))
     with np.load(tmp_path / "s.npz") as f:
         assert f["trajectories"].shape == (3, 50, 2)
 

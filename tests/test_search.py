@@ -135,16 +135,56 @@ def test_cli_search_start_tilt(pca_fork: Path, tmp_path: Path) -> None:
     register(app)
     app.command("noop")(lambda: None)  # a second command keeps `search` a subcommand
     out, js = tmp_path / "found.csv", tmp_path / "found.json"
-    res = CliRunner().invoke(app, ["search", str(pca_fork), "--start-tilt", "45", "--restarts", "4",
-                                   "--out", str(out), "--json", str(js)])
+    res = CliRunner().invoke(app, ["find-latent", str(pca_fork), "--start-tilt", "45", "--restarts", "4",
+                                   "--out", str(out), "--out", str(js)])
     assert res.exit_code == 0, res.output
     facts = json.loads(js.read_text())
     assert facts["start_tilt_deg"] == pytest.approx(45, abs=0.5)
-    assert out.read_text().splitlines()[0] == "time,x,y,z,rw,rx,ry,rz"
-    bad = CliRunner().invoke(app, ["search", str(pca_fork)])
+    assert facts["targets"]["start_tilt_deg"]["met"] and "missed" not in res.output
+    assert out.read_text().splitlines()[0] == "time_s(duration=1s),x,y,z,rw,rx,ry,rz"
+    printed = CliRunner().invoke(app, ["find-latent", str(pca_fork), "--start-tilt", "45", "--restarts", "2",
+                                       "--iterations", "50", "--json"])
+    assert printed.exit_code == 0 and json.loads(printed.stdout)["model"] == facts["model"]
+    bad = CliRunner().invoke(app, ["find-latent", str(pca_fork)])
     assert bad.exit_code == 2 and "at least one target" in bad.output
-    bad = CliRunner().invoke(app, ["search", str(pca_fork), "--start-pos", "1,2"])
+    bad = CliRunner().invoke(app, ["find-latent", str(pca_fork), "--start-pos", "1,2"])
     assert bad.exit_code == 2 and "3 comma-separated" in bad.output
+
+
+def test_cli_old_names_still_work_with_a_warning(pca_fork: Path, tmp_path: Path) -> None:
+    """`search`, `--steps` and `--json FILE` are deprecated aliases of find-latent, --iterations, --out."""
+    app = typer.Typer()
+    register(app)
+    app.command("noop")(lambda: None)
+    js = tmp_path / "old.json"
+    res = CliRunner().invoke(app, ["search", str(pca_fork), "--start-tilt", "45", "--restarts", "2",
+                                   "--steps", "50", "--json", str(js)])
+    assert res.exit_code == 0, res.output
+    assert "find-latent" in res.stderr and "--iterations" in res.stderr and "--out FILE.json" in res.stderr
+    assert json.loads(js.read_text())["start_tilt_deg"] > 0
+
+
+def test_cli_warns_when_the_target_is_missed(pca_fork: Path) -> None:
+    """A box too small for the target: the miss is reported and the result says so (issue 19)."""
+    app = typer.Typer()
+    register(app)
+    app.command("noop")(lambda: None)
+    res = CliRunner().invoke(app, ["find-latent", str(pca_fork), "--start-tilt", "89", "--restarts", "2",
+                                   "--iterations", "30", "--n-sigma", "0.1", "--json"])
+    assert res.exit_code == 0, res.output
+    assert "missed a target: start_tilt_deg" in res.stderr
+    assert json.loads(res.stdout)["targets"]["start_tilt_deg"]["met"] is False
+
+
+def test_target_report() -> None:
+    from demospace.search import missed_targets, target_report
+
+    rep = target_report({"start_tilt_deg": 45.0, "end_position": [0.0, 0.0, 0.0], "start_position": None},
+                        {"start_tilt_deg": 19.5, "end_position": [0.0, 0.005, 0.0]})
+    assert set(rep) == {"start_tilt_deg", "end_position"}
+    assert not rep["start_tilt_deg"]["met"] and rep["start_tilt_deg"]["error"] == pytest.approx(25.5)
+    assert rep["end_position"]["met"]
+    assert missed_targets(rep) == ["start_tilt_deg: reached 19.5 for a target of 45 (off by 25.5 > 1)"]
 
 
 def test_start_pose_picture(pca_fork: Path, tmp_path: Path) -> None:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -14,6 +16,111 @@ from demospace.errors import DemospaceError
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Learn latent spaces of demonstrated trajectories and sample new ones.")
 
+#: `--json` of every command: print the result as JSON on stdout (and nothing else there)
+JsonFlag = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout instead of the table "
+                                                       "(--out FILE.json writes it to a file).")]
+#: the FILE of the deprecated `--json FILE` form, kept as a hidden trailing argument
+LegacyJsonPath = Annotated[Path | None, typer.Argument(hidden=True, metavar="", show_default=False)]
+
+
+def _tidy_help() -> None:
+    """--help without noise: boolean flags show no `<bool>` value placeholder (they take no value),
+    and hidden arguments (the deprecated `--json FILE`) stay out of the usage line."""
+    from typer.core import TyperArgument, TyperOption
+
+    original = TyperOption.display_type_rich
+    if getattr(original, "flag_aware", False):
+        return
+
+    def display_type_rich(self: TyperOption, ctx: Any) -> str | None:
+        return None if self.is_flag or self.count else original(self, ctx)
+
+    usage = TyperArgument.get_usage_pieces
+
+    def get_usage_pieces(self: TyperArgument, ctx: Any) -> list[str]:
+        return [] if self.hidden else usage(self, ctx)
+
+    display_type_rich.flag_aware = True  # type: ignore[attr-defined]
+    TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+    TyperArgument.get_usage_pieces = get_usage_pieces  # type: ignore[method-assign]
+
+
+_tidy_help()
+
+
+def _version(value: bool) -> None:
+    if value:
+        from demospace import __version__
+
+        typer.echo(f"demospace {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: Annotated[bool, typer.Option("--version", is_eager=True, callback=_version,
+                                                help="Print the version and exit.")] = False) -> None:
+    pass
+
+
+def deprecated_alias(old: str, new: str, old_value: Any, new_value: Any) -> Any:
+    """The value of option `new`, given either as `new` or as its deprecated alias `old`
+    (which prints a one-line deprecation warning)."""
+    if old_value is None:
+        return new_value
+    if new_value is not None:
+        raise DemospaceError(f"{old} is the old name of {new}; give only {new}.")
+    warn(f"{old} is deprecated here; use {new} (the old name goes in a future release).")
+    return old_value
+
+
+@contextlib.contextmanager
+def working(what: str, every: float = 10.0) -> Iterator[None]:
+    """Feedback for a long silent step, on stderr (stdout stays the result): "what ..." now, "still
+    what (20 s)" every `every` seconds, one line each (no redraws in logs), and "what: done in 13.2 s"."""
+    import threading
+    import time
+
+    start = time.perf_counter()
+    typer.echo(f"{what} ...", err=True)
+    stop = threading.Event()
+
+    def tick() -> None:
+        while not stop.wait(every):
+            typer.echo(f"  still {what} ({time.perf_counter() - start:.0f} s)", err=True)
+
+    thread = threading.Thread(target=tick, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+    typer.echo(f"{what}: done in {time.perf_counter() - start:.1f} s", err=True)
+
+
+def emit_result(facts: dict[str, Any], *, as_json: bool, out: Path | None, legacy: Path | None,
+                human: Callable[[], None]) -> None:
+    """One way out for a command's result: `--json` prints `facts` as JSON on stdout (nothing else),
+    `--out FILE.json` writes them, otherwise `human()` prints the table. `legacy` is the FILE of the
+    deprecated `--json FILE` form: it writes FILE and prints the table, with a deprecation warning."""
+    if legacy is not None:
+        if not as_json:
+            raise DemospaceError(f"unexpected argument {str(legacy)!r}.")
+        warn("`--json FILE` is deprecated: --json prints JSON, --out FILE.json writes it.")
+        as_json, out = False, legacy
+    if out is not None:
+        if out.suffix.lower() != ".json":
+            raise DemospaceError(f"--out {out}: the result is JSON; give a .json file.")
+        from demospace.io_atomic import atomic_write_json
+
+        atomic_write_json(out, json.loads(json.dumps(facts, default=str)))
+    if as_json:
+        echo_json(facts)
+        return
+    human()
+    if out is not None:
+        typer.echo(f"wrote {out}")
+
 
 @app.command()
 def train(
@@ -23,20 +130,55 @@ def train(
     steps: Annotated[int | None, typer.Option(help="Override train.steps.")] = None,
     epochs: Annotated[int | None, typer.Option(help="Override train.epochs.")] = None,
     seed: Annotated[int | None, typer.Option(help="Override train.seed.")] = None,
+    minutes: Annotated[float | None, typer.Option(help="Override train.max_minutes: stop and checkpoint after "
+                                                       "this much wall time (--resume continues).")] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="Override any key: --set model.beta=0.1")] = None,
+    print_config: Annotated[bool, typer.Option("--print-config", help="Print the resolved config (the file, then "
+                                                                      "the flags and --set, then every default) "
+                                                                      "as YAML and exit without training.")]
+    = False,
 ) -> None:
     """Train a model from a config file; writes a model folder."""
     from demospace.api import train as api_train
+    from demospace.model_report import collapse_warnings
 
     overrides = list(set_ or [])
-    for key, val in (("train.steps", steps), ("train.epochs", epochs), ("train.seed", seed)):
+    for key, val in (("train.steps", steps), ("train.epochs", epochs), ("train.seed", seed),
+                     ("train.max_minutes", minutes)):
         if val is not None:
             overrides.append(f"{key}={val}")
     with user_errors():
+        if print_config:
+            import yaml
+
+            typer.echo(yaml.safe_dump(_resolved_config(config, overrides, out), sort_keys=False).rstrip())
+            typer.echo(f"# model sizes the data fixes ({', '.join(DATA_SIZED)}) are filled in when training")
+            return
         folder = api_train(config, resume=resume, out=out, overrides=tuple(overrides))
         metrics = json.loads((folder / "metrics.json").read_text())
         typer.echo(f"model folder: {folder}")
         _print_scores(_in_mm(metrics, folder))
+        for line in collapse_warnings(metrics):
+            warn(line)
+
+
+#: model keys the training data fixes (`DataAdapter.model_params`): --print-config leaves them out
+DATA_SIZED = ("n_steps", "n_channels", "image_size", "image_channels")
+
+
+def _resolved_config(config: Path, overrides: list[str], out: Path | None) -> dict[str, Any]:
+    """The run config `train` would use: the file, the overrides, then every default (JSON-ready)."""
+    from demospace.config import from_mapping, to_dict
+    from demospace.models import model_class
+    from demospace.training.run_config import load_run_config
+
+    run = load_run_config(config, overrides)
+    family = run.model["family"]
+    params = {k: v for k, v in run.model.items() if k != "family"}
+    full = to_dict(from_mapping(model_class(family).config_class, params, "model"))
+    model = {"family": family, **{k: v for k, v in full.items() if k in params or k not in DATA_SIZED}}
+    resolved = {"data": to_dict(run.data), "model": model, "train": to_dict(run.train), "out": str(out or run.out)}
+    return dict(json.loads(json.dumps(resolved, default=str)))
 
 
 def _print_scores(metrics: dict[str, Any]) -> None:
@@ -85,8 +227,10 @@ def evaluate(
     format: Annotated[str | None, typer.Option(help="Loader name when not auto-detected.")] = None,  # noqa: A002
     units: Annotated[str, typer.Option(help="auto | physical | normalized (already in the model's units).")] = "auto",
     step_pattern: Annotated[str, typer.Option(help="DTW step pattern: symmetric1 | symmetric2.")] = "symmetric1",
-    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the scores here.")] = None,
+    as_json: JsonFlag = False,
+    out: Annotated[Path | None, typer.Option(help="Also write the scores to this .json file.")] = None,
     library: LibraryOpt = None,
+    legacy_json: LegacyJsonPath = None,
 ) -> None:
     """A-RMSE and rate of MODEL on DATA (train/validation splits when DATA is the training set); A-RMSE also
     in millimetres when the normaliser knows the position scale."""
@@ -101,10 +245,7 @@ def evaluate(
             typer.secho(f"note: {chosen.note}", err=True, fg=typer.colors.YELLOW)
         result = with_millimetres(evaluate_trained(trained, chosen.splits, step_pattern), trained.normalizer)
         result.update({"model": src.model_id, "data": str(data)})
-        _print_scores(result)
-        typer.echo(json.dumps(result))
-        if json_out is not None:
-            json_out.write_text(json.dumps(result, indent=2))
+        emit_result(result, as_json=as_json, out=out, legacy=legacy_json, human=lambda: _print_scores(result))
 
 
 def _latents(texts: list[str] | None, dim: int) -> list[list[float]]:
@@ -119,7 +260,8 @@ def sample(
     random: Annotated[int, typer.Option(
         help="Also draw this many latents (uniform in a validated box, else N(0, I)).")] = 0,
     seed: Annotated[int, typer.Option(help="Seed for --random.")] = 0,
-    steps: Annotated[int | None, typer.Option(help="Timesteps to output (default: the model's).")] = None,
+    timesteps: Annotated[int | None, typer.Option(help="Timesteps to output (default: the model's).")] = None,
+    steps: Annotated[int | None, typer.Option("--steps", hidden=True, help="Deprecated: --timesteps.")] = None,
     out: Annotated[Path | None, typer.Option(
         help="Output .csv or .npz (trajectory models; default sample.csv), .png grid or .npz (image models; "
              "default sample.png).")] = None,
@@ -141,6 +283,7 @@ def sample(
         from demospace.sampling import sample_latents
         from demospace.trained import load_model
 
+        steps = deprecated_alias("--steps", "--timesteps", steps, timesteps)
         src = open_source(model, library)  # a model folder, a library entry folder or an entry name
         if is_image_folder(src.model_folder):
             _sample_images(src.model_folder, z, random, seed, out or Path("sample.png"))
@@ -152,7 +295,7 @@ def sample(
         zs = sample_latents(dim, _latents(z, dim), random, seed, src.box if src.validated else None)
         check_latent(src, zs, trained=trained)  # refuses latents outside a validated box
         if steps is not None and steps < 2:
-            raise DemospaceError(f"--steps {steps}: need at least 2 timesteps.")
+            raise DemospaceError(f"--timesteps {steps}: need at least 2 timesteps.")
         if duration is not None and not (math.isfinite(duration) and duration > 0):
             raise DemospaceError(f"--duration {duration}: give a positive number of seconds.")
         seconds = duration or (src.limits.duration if src.limits is not None else None) or 1.0
@@ -206,11 +349,12 @@ def sweep_latent(
 @app.command()
 def info(
     model: Annotated[str, typer.Argument(help=MODEL_HELP)],
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    as_json: JsonFlag = False,
     library: LibraryOpt = None,
 ) -> None:
     """What a model holds: family, latent size, data, training, scores, and its library entry and box."""
     from demospace.evaluation import with_millimetres
+    from demospace.model_report import collapse_warnings
     from demospace.trained import load_model
     from demospace.training import checkpoint as ckpt
 
@@ -233,6 +377,9 @@ def info(
         facts["library_entry"] = None if src.entry is None else {
             "name": src.entry.name, "path": str(src.entry.path), "task": src.entry.task,
             "validated": src.validated, "box": src.box.to_dict(), "box_note": src.box_note}
+        facts["warnings"] = collapse_warnings(facts.get("metrics") or {})
+        for line in facts["warnings"]:
+            warn(line)
         if as_json:
             echo_json(facts)
             return
@@ -258,7 +405,9 @@ def info(
 @app.command()
 def report(
     models: Annotated[list[str], typer.Argument(help="One or more models: " + MODEL_HELP)],
-    out: Annotated[Path, typer.Option(help="Report folder.")] = Path("report"),
+    out: Annotated[Path | None, typer.Option(help="Report folder (default: MODEL/report for one model folder; "
+                                                  "NAME_report here for a library entry, never inside the "
+                                                  "library; report_A_vs_B here for several models).")] = None,
     library: LibraryOpt = None,
 ) -> None:
     """Write a report folder: metrics JSON, latent sweeps, reconstructions, an HTML page
@@ -268,8 +417,13 @@ def report(
 
     with user_errors():
         sources = [open_source(m, library) for m in models]
-        page = write_reports([s.model_folder for s in sources], out, warn=warn,
-                             names=[s.entry.name if s.entry is not None else s.model_folder.name for s in sources])
+        names = [s.entry.name if s.entry is not None else s.model_folder.name for s in sources]
+        if out is None:
+            out = (sources[0].model_folder / "report" if len(sources) == 1 and sources[0].entry is None
+                   else Path(f"{names[0]}_report") if len(sources) == 1
+                   else Path("report_" + "_vs_".join(names[:3]) + (f"_and_{len(names) - 3}_more"
+                                                                   if len(names) > 3 else "")))
+        page = write_reports([s.model_folder for s in sources], out, warn=warn, names=names)
         typer.echo(f"report: {page}")
 
 
@@ -278,13 +432,15 @@ def data(
     source: Annotated[str, typer.Argument(help="Data file, folder or lasa:<Shape>.")],
     key: Annotated[str | None, typer.Option(help="Array key for .npz files.")] = None,
     format: Annotated[str | None, typer.Option(help="Loader name when not auto-detected.")] = None,  # noqa: A002
-    steps: Annotated[int, typer.Option(help="Resample to this many timesteps.")] = 200,
+    timesteps: Annotated[int | None, typer.Option(help="Resample to this many timesteps (default 200).")] = None,
+    steps: Annotated[int | None, typer.Option("--steps", hidden=True, help="Deprecated: --timesteps.")] = None,
 ) -> None:
     """Load a dataset and describe it: size, channels and their normalisation roles."""
     from demospace.data import infer_roles, load
 
     with user_errors():
-        traj = load(source, format=format, n_steps=steps, **({"key": key} if key else {}))
+        n_steps = deprecated_alias("--steps", "--timesteps", steps, timesteps) or 200
+        traj = load(source, format=format, n_steps=n_steps, **({"key": key} if key else {}))
         roles = infer_roles(traj.channels)
         typer.echo(f"{traj.n} demonstrations x {traj.n_steps} steps x {traj.n_channels} channels")
         for j, (c, r) in enumerate(zip(traj.channels, roles, strict=True)):

@@ -8,7 +8,6 @@ one line naming the path.
 from __future__ import annotations
 
 import html
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,37 @@ from demospace.errors import DemospaceError
 from demospace.io_atomic import atomic_write_json
 from demospace.training import checkpoint as ckpt
 from demospace.training.sinks import read_log
+
+#: a posterior whose KL to the prior is below this many nats per latent dimension, on average, has
+#: collapsed: the encoder says (almost) nothing about the demonstration, every latent decodes to about
+#: the same motion (0.1 nats = 0.14 bits; a useful latent carries a few nats)
+COLLAPSE_NATS_PER_LATENT = 0.1
+#: a latent whose encoder means vary by less than this std across the data is unused (prior std 1)
+UNUSED_LATENT_STD = 0.05
+
+
+def collapse_warnings(metrics: dict[str, Any]) -> list[str]:
+    """One line per sign of posterior collapse in a model's `metrics` (metrics.json): the mean KL per
+    latent below `COLLAPSE_NATS_PER_LATENT` nats, or latents whose encoder means barely move
+    (`UNUSED_LATENT_STD`). Models without a KL (PCA, DMP) get none."""
+    splits = metrics.get("splits") or {}
+    name = "train" if "train" in splits else next(iter(splits), None)
+    row = splits.get(name, {}) if name is not None else {}
+    std = list((metrics.get("latent") or {}).get("std") or [])
+    if "kl_nats" not in row or not std:
+        return []
+    dim = len(std)
+    kl = float(row["kl_nats"])
+    if kl / dim < COLLAPSE_NATS_PER_LATENT:
+        return [f"posterior collapse: KL {kl:.3g} nats over {dim} latents on the {name} split "
+                f"({kl / dim:.3g} nats per latent, below {COLLAPSE_NATS_PER_LATENT:g}); the latents carry "
+                "almost no information, so every latent decodes to about the same motion. Lower model.beta, "
+                "anneal it (train.anneal.beta) or train longer."]
+    unused = [f"z{k + 1}" for k, v in enumerate(std) if float(v) < UNUSED_LATENT_STD]
+    if unused:
+        return [f"unused latent(s) {', '.join(unused)}: their encoder means vary by less than "
+                f"{UNUSED_LATENT_STD:g} (prior std 1) across the {name} split, so moving them changes little."]
+    return []
 
 
 def _plot_curve(folder: Path, out: Path) -> Path | None:
@@ -52,8 +82,9 @@ def _plot_curve(folder: Path, out: Path) -> Path | None:
     return out
 
 
-def _report_data(section: dict[str, Any], warn: Warn) -> tuple[Trajectories | None, str]:
-    """(validation split, else training split, of the model's data; or None and the reason)."""
+def _report_data(section: dict[str, Any], warn: Warn) -> tuple[Trajectories | None, str, str]:
+    """(validation split, else training split, of the model's data, which of the two, ""; or None, "" and
+    the reason)."""
     from demospace.data.training_demos import load_training_splits
 
     try:
@@ -61,8 +92,8 @@ def _report_data(section: dict[str, Any], warn: Warn) -> tuple[Trajectories | No
     except (DemospaceError, OSError, ValueError, KeyError, TypeError) as exc:
         why = source_problem(section, exc)
         warn(f"{why}; the report is written without reconstructions, warps and interpolations.")
-        return None, why
-    return (val if val is not None else train), ""
+        return None, "", why
+    return (val, "validation", "") if val is not None else (train, "training", "")
 
 
 def write_report(model_folder: str | Path, out: str | Path,
@@ -82,12 +113,14 @@ def write_report(model_folder: str | Path, out: str | Path,
         folder / ckpt.METRICS).exists() else {}
     metrics = with_millimetres(metrics, trained.normalizer) if metrics else metrics
     atomic_write_json(out / "metrics.json", metrics)
-    pictures = [("Latent sweeps", plot_latent_sweeps(trained, out / "latent_sweeps.png"))]
-    missing = ""
+    pictures = [("Latent sweeps (colour: the swept latent, -σ blue to +σ red)",
+                 plot_latent_sweeps(trained, out / "latent_sweeps.png"))]
+    missing, split = "", "given"
     if data is None:
-        data, missing = _report_data(dict(trained.config.get("data") or {}), warn_user if warn is None else warn)
+        data, split, missing = _report_data(dict(trained.config.get("data") or {}),
+                                            warn_user if warn is None else warn)
     if data is not None:
-        pictures.append(("Validation reconstructions",
+        pictures.append((f"Reconstructions ({split} demonstrations)",
                          plot_reconstructions(trained, data, out / "reconstructions.png")))
         if trained.model.has_timing:
             pictures.append(("Learned time warps", plot_warps(trained, data, out / "warps.png")))
@@ -97,21 +130,40 @@ def write_report(model_folder: str | Path, out: str | Path,
     curve = _plot_curve(folder, out / "training.png")
     if curve is not None:
         pictures.append(("Training", curve))
+    warnings = collapse_warnings(metrics)
+    for line in warnings:
+        (warn_user if warn is None else warn)(line)
+    page = _page(trained, folder, metrics, pictures, missing, warnings)
+    (out / "index.html").write_text(page)
+    return out / "index.html"
+
+
+def _page(trained: Any, folder: Path, metrics: dict[str, Any], pictures: list[tuple[str, Path]], missing: str,
+          warnings: list[str]) -> str:
+    """The report's HTML: facts, scores, warnings, pictures and the training facts as a table."""
+    from demospace.viz.sweeps import position_unit
+
     mm = "mm_per_unit" in metrics
     rows = "".join(
-        f"<tr><td>{html.escape(k)}</td><td>{v['n']}</td><td>{v['armse']:.4f}</td>"
+        f"<tr><td>{html.escape(_SPLIT_NAMES.get(k, k))}</td><td>{v['n']}</td><td>{v['armse']:.4f}</td>"
         + (f"<td>{v['armse_mm']:.2f}</td>" if mm else "")
-        + f"<td>{v['rmse']:.4f}</td><td>{v.get('rate_bits', float('nan')):.3f}</td>"
-        f"<td>{v.get('kl_nats', float('nan')):.3f}</td></tr>"
+        + f"<td>{v['rmse']:.4f}</td><td>{_cell(v.get('rate_bits'))}</td><td>{_cell(v.get('kl_nats'))}</td></tr>"
         for k, v in metrics.get("splits", {}).items())
     figs = "".join(f"<h2>{html.escape(t)}</h2><img src='{p.name}' alt='{html.escape(t)}'>"
                    for t, p in pictures)
+    notes = "".join(f"<p><strong>Warning:</strong> {html.escape(w)}</p>" for w in warnings)
     if missing:
-        figs = f"<p><strong>Warning:</strong> {html.escape(missing)}; no reconstructions are shown.</p>" + figs
+        notes += f"<p><strong>Warning:</strong> {html.escape(missing)}; no reconstructions are shown.</p>"
+    if "val" not in metrics.get("splits", {}):
+        notes += "<p>No validation split (data.val_fraction 0): every score is on the training data.</p>"
+    unit = position_unit(trained)
     units = ("A-RMSE and RMSE in the model's normalised units" + (
-        f"; A-RMSE (mm) in millimetres ({metrics['mm_per_unit']:.4g} mm per normalised unit)" if mm else ""))
+        f"; A-RMSE (mm) in millimetres ({metrics['mm_per_unit']:.4g} mm per normalised unit)" if mm else "")
+        + (f"; positions in the pictures in metres ({unit})" if unit else
+           "; positions in the pictures in the data's own units (not stated by the data"
+           + (", the mm column assumes metres, demospace's convention for poses)" if mm else ")")))
     info = trained.info()
-    page = f"""<!doctype html><html><head><meta charset="utf-8">
+    return f"""<!doctype html><html><head><meta charset="utf-8">
 <title>demospace report: {html.escape(info['family'])}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}img{{max-width:100%}}
 table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:4px 10px}}</style></head>
@@ -120,11 +172,34 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:4px 10px}}
 {html.escape(', '.join(info['channels']))}. Model folder: <code>{html.escape(str(folder))}</code>.</p>
 <table><tr><th>split</th><th>n</th><th>A-RMSE</th>{"<th>A-RMSE (mm)</th>" if mm else ""}<th>RMSE</th>
 <th>rate (bits)</th><th>KL (nats)</th></tr>{rows}</table>
-<p>{units}. <a href="metrics.json">metrics.json</a></p>
+<p>{units}.</p>
+{_training_table(metrics.get("training") or {})}
+{notes}
 {figs}
-<pre>{html.escape(json.dumps(metrics.get('training', {}), indent=2))}</pre></body></html>"""
-    (out / "index.html").write_text(page)
-    return out / "index.html"
+<p>All numbers: <a href="metrics.json">metrics.json</a>.</p></body></html>"""
+
+
+def _cell(value: Any) -> str:
+    """A score for the table; "—" where the model has none (PCA has no rate)."""
+    return f"{value:.3f}" if isinstance(value, int | float) and value == value else "—"
+
+
+#: how the report names the metrics' splits
+_SPLIT_NAMES = {"train": "training", "val": "validation", "data": "given data"}
+
+
+def _training_table(training: dict[str, Any]) -> str:
+    """The training facts (steps, status, time, final loss terms) as a small HTML table."""
+    if not training:
+        return ""
+    facts = {"steps": f"{training.get('steps')} of {training.get('total_steps', training.get('steps'))}"
+             if training.get("steps") else None,
+             "status": training.get("status"),
+             "seconds": f"{float(training['seconds']):.1f}" if "seconds" in training else None,
+             **{f"final {k}": f"{float(v):.4g}" for k, v in (training.get("final_terms") or {}).items()}}
+    cells = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v))}</td></tr>"
+                    for k, v in facts.items() if v is not None)
+    return f"<h2>Training</h2><table>{cells}</table>"
 
 
 def write_reports(model_folders: Sequence[str | Path], out: str | Path, warn: Warn | None = None,

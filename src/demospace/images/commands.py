@@ -101,8 +101,12 @@ def image_bases(
             if loaded[name].config.image_size != 16:
                 raise DataError(f"{folder}: a {loaded[name].config.image_size}-pixel model; the bases are of "
                                 "16x16 patches.")
-        patches = natural_patches(n_patches, seed)
-        panels = linear_bases(patches, n_ica=n_ica, seed=seed)
+        from demospace.cli import working
+
+        with working(f"cutting {n_patches:,} natural 16x16 patches"):
+            patches = natural_patches(n_patches, seed)
+        with working(f"fitting PCA and FastICA ({n_ica} components)"):
+            panels = linear_bases(patches, n_ica=n_ica, seed=seed)
         for name, m in loaded.items():
             _, cols, norms = jacobian_columns(m, patches[0])
             panels[name] = cols[np.argsort(-norms)]

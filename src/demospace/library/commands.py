@@ -205,8 +205,11 @@ def register(app: typer.Typer) -> None:
         from demospace.library.source import open_source
 
         with user_errors():
+            from demospace.cli import working
+
             src = open_source(source, library)
-            path = export_onnx(src, out, opset=opset, check=check)
+            with working("exporting to ONNX" + (" and checking it against PyTorch" if check else "")):
+                path = export_onnx(src, out, opset=opset, check=check)
             typer.echo(f"wrote {path} (inputs z [batch, {src.box.dim}] and t [steps] in [0, 1]; outputs trajectory "
                        f"[batch, steps, channels] in physical units and inside_box [batch]: false for a latent "
                        f"outside the box, whose trajectory must not be used)")

@@ -5,7 +5,6 @@ Registered by `demospace.cli` through `register(app)`.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
@@ -170,31 +169,39 @@ def simulate_cmd(
     timing: Annotated[bool, typer.Option("--timing", help="Simulate the plan's continuous timing instead of the "
                                                           "exported trajectory points.")] = False,
     video: Annotated[Path | None, typer.Option(help="Write an animated GIF of the run.")] = None,
-    json_out: Annotated[Path | None, typer.Option("--json", help="Write the summary as JSON.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON on stdout instead of the "
+                                                         "line.")] = False,
+    out: Annotated[Path | None, typer.Option(help="Also write the summary to this .json file.")] = None,
+    legacy_json: Annotated[Path | None, typer.Argument(hidden=True, metavar="", show_default=False)] = None,
 ) -> None:
     """Simulate a plan in MuJoCo with a PID joint controller (by default the exported points
     themselves, checked first); print tracking errors (mm)."""
     if video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering on headless machines
     with user_errors():
+        from demospace.cli import emit_result, working
         from demospace.robot.plan import Plan
         from demospace.robot.simulate import render_frames, save_gif, simulate, simulate_points
 
         plan = Plan.load(plan_file)
         run = simulate if timing else simulate_points
-        sim = run(plan, rate=rate, feedforward=cast("Any", feedforward), bandwidth_hz=bandwidth, gains=gains)
+        with working(f"simulating {plan.duration:.2f} s of motion at {rate:g} Hz"):
+            sim = run(plan, rate=rate, feedforward=cast("Any", feedforward), bandwidth_hz=bandwidth, gains=gains)
         summ = sim.summary()
         what = "the plan's timing" if timing else "the exported trajectory points"
-        typer.echo(f"simulated {what}: {summ['duration_s']:.3f} s at {rate:g} Hz ({feedforward} feedforward, {gains} "
-                   f"gains): tracking error max {summ['tracking_error_max_mm']:.2f} mm, rms "
-                   f"{summ['tracking_error_rms_mm']:.2f} mm; to the target path max "
-                   f"{summ['target_error_max_mm']:.2f} mm; torque saturated in "
-                   f"{100 * summ['saturated_fraction']:.1f} % of ticks")
-        if json_out is not None:
-            json_out.write_text(json.dumps(summ, indent=2))
+
+        def human() -> None:
+            typer.echo(f"simulated {what}: {summ['duration_s']:.3f} s at {rate:g} Hz ({feedforward} feedforward, "
+                       f"{gains} gains): tracking error max {summ['tracking_error_max_mm']:.2f} mm, rms "
+                       f"{summ['tracking_error_rms_mm']:.2f} mm; to the target path max "
+                       f"{summ['target_error_max_mm']:.2f} mm; torque saturated in "
+                       f"{100 * summ['saturated_fraction']:.1f} % of ticks")
+
+        emit_result(summ, as_json=as_json, out=out, legacy=legacy_json, human=human)
         if video is not None:
-            save_gif(render_frames(plan, sim), video)
-            typer.echo(f"video: {video}")
+            with working("rendering the video"):
+                save_gif(render_frames(plan, sim), video)
+            typer.echo(f"video: {video}", err=as_json)
 
 
 def register(app: typer.Typer) -> None:

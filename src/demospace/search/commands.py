@@ -1,21 +1,21 @@
-"""`demospace search`, added to the CLI by `register(app)`."""
+"""`demospace find-latent` (and its deprecated old name `search`), added to the CLI by `register(app)`."""
 
 from __future__ import annotations
 
-import json
+import functools
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from demospace.cli_support import MODEL_HELP, LibraryOpt, parse_floats, user_errors
+from demospace.cli_support import MODEL_HELP, LibraryOpt, parse_floats, user_errors, warn
 from demospace.errors import DemospaceError
 
 if TYPE_CHECKING:
     from demospace.latent_box import LatentBox
 
 
-def search(
+def find_latent(
     model: Annotated[str, typer.Argument(help=MODEL_HELP)],
     start_tilt: Annotated[float | None, typer.Option(help="Target start-pose tilt, degrees off vertical.")] = None,
     start_pos: Annotated[str | None, typer.Option(help="Target start position x,y,z (metres).")] = None,
@@ -30,26 +30,37 @@ def search(
                                                  "kept inside a validated box).")] = None,
     n_sigma: Annotated[float, typer.Option(help="Half-width of the default box in training-latent std.")] = 2.0,
     restarts: Annotated[int, typer.Option(help="Random restarts (one is the box centre).")] = 16,
-    steps: Annotated[int, typer.Option(help="Adam steps per restart.")] = 300,
+    iterations: Annotated[int | None, typer.Option(help="Adam iterations per restart (default 300).")] = None,
+    steps: Annotated[int | None, typer.Option("--steps", hidden=True, help="Deprecated: --iterations.")] = None,
     lr: Annotated[float, typer.Option(help="Adam step, as a fraction of the box width.")] = 0.05,
     seed: Annotated[int, typer.Option(help="Seed of the random restarts.")] = 0,
-    out: Annotated[Path | None, typer.Option(help="Write the found trajectory (.csv or .npz, physical units).")]
-    = None,
-    json_out: Annotated[Path | None, typer.Option("--json", help="Write the result as JSON.")] = None,
+    out: Annotated[list[Path] | None, typer.Option(
+        help="Write the found trajectory (.csv or .npz, physical units, time in seconds over --duration) or "
+             "the result (.json); repeat for several.")] = None,
+    duration: Annotated[float, typer.Option(help="Seconds the motion is assumed to take, for the time column "
+                                                 "of --out.")] = 1.0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout instead of the "
+                                                         "lines.")] = False,
     library: LibraryOpt = None,
+    legacy_json: Annotated[Path | None, typer.Argument(hidden=True, metavar="", show_default=False)] = None,
 ) -> None:
     """Find a latent inside a box whose trajectory meets start-tilt / start / end targets.
 
     For a validated library entry the search stays inside its validated box (a --box is cut to
-    it), and the found latent must pass the entry's limits."""
+    it), and the found latent must pass the entry's limits. Warns when the found motion misses a
+    target by more than 1 degree / 1 cm (e.g. the box holds no such motion)."""
     import numpy as np
     import torch
 
+    from demospace.cli import deprecated_alias, emit_result
     from demospace.latent_box import LatentBox
     from demospace.library.source import check_latent, load_source
-    from demospace.search import objectives, search_latent
+    from demospace.search import missed_targets, objectives, search_latent, target_report
 
     with user_errors():
+        n_iter = deprecated_alias("--steps", "--iterations", steps, iterations)
+        if not (np.isfinite(duration) and duration > 0):
+            raise DemospaceError(f"--duration {duration}: give a positive number of seconds.")
         src, trained = load_source(model, library)
         ch = trained.channels
         tilt_axis = parse_floats(axis, "--axis", 3)
@@ -68,8 +79,8 @@ def search(
             src.box if src.validated else trained.default_box(n_sigma)[0])
         if src.validated:
             latent_box = _inside(latent_box, src.box)
-        res = search_latent(trained, objectives.combine(*terms), latent_box, restarts=restarts, steps=steps,
-                            lr=lr, seed=seed)
+        res = search_latent(trained, objectives.combine(*terms), latent_box, restarts=restarts,
+                            lr=lr, seed=seed, steps=300 if n_iter is None else n_iter)
         check_latent(src, res.z, trained=trained)  # a validated entry's limits hold for the result
         facts = {**res.summary(), "model": src.model_id}
         if objectives.quaternion_channels_present(ch):
@@ -79,20 +90,40 @@ def search(
             pi = objectives.position_channels(ch)
             facts["start_position"] = res.trajectory[0, pi].tolist()
             facts["end_position"] = res.trajectory[-1, pi].tolist()
-        typer.echo(f"z = {np.array2string(res.z, precision=4, separator=', ')}   objective = {res.value:.6g}")
-        for key in ("start_tilt_deg", "start_position", "end_position"):
-            if key in facts:
-                val = facts[key]
-                shown = f"{val:.3f}" if isinstance(val, float) else ", ".join(f"{v:.4f}" for v in val)
-                typer.echo(f"{key}: {shown}")
-        typer.echo(f"box: lo {np.round(latent_box.lo, 4).tolist()}  hi {np.round(latent_box.hi, 4).tolist()}")
-        if out is not None:
-            from demospace.data.writers import write_trajectories
+        facts["targets"] = target_report({"start_tilt_deg": start_tilt, "start_position": _floats(start_pos),
+                                          "end_position": _floats(end_pos)}, facts)
+        paths = list(out or [])
+        for path in paths:
+            if path.suffix.lower() != ".json":
+                from demospace.data.writers import write_trajectories
 
-            times = np.linspace(0, 1, len(res.trajectory))
-            typer.echo(f"wrote {write_trajectories(out, times, res.trajectory, ch, res.z)}")
-        if json_out is not None:
-            json_out.write_text(json.dumps(facts, indent=2))
+                times = np.linspace(0, 1, len(res.trajectory)) * duration
+                write_trajectories(path, times, res.trajectory, ch, res.z, duration=duration)
+        json_paths = [p for p in paths if p.suffix.lower() == ".json"]
+
+        def human() -> None:
+            typer.echo(f"z = {np.array2string(res.z, precision=4, separator=', ')}   objective = {res.value:.6g}")
+            for key in ("start_tilt_deg", "start_position", "end_position"):
+                if key in facts:
+                    val = facts[key]
+                    shown = f"{val:.3f}" if isinstance(val, float) else ", ".join(f"{v:.4f}" for v in val)
+                    typer.echo(f"{key}: {shown}")
+            typer.echo(f"box: lo {np.round(latent_box.lo, 4).tolist()}  hi {np.round(latent_box.hi, 4).tolist()}")
+            for path in paths:
+                if path.suffix.lower() != ".json":
+                    typer.echo(f"wrote {path}")
+
+        emit_result(facts, as_json=as_json, out=json_paths[0] if json_paths else None, legacy=legacy_json,
+                    human=human)
+        for path in json_paths[1:]:
+            emit_result(facts, as_json=False, out=path, legacy=None, human=lambda: None)
+        for line in missed_targets(facts["targets"]):
+            warn(f"find-latent missed a target: {line}. The box may hold no such motion: widen it "
+                 "(--box, --n-sigma) or add --restarts / --iterations.")
+
+
+def _floats(text: str | None) -> list[float] | None:
+    return None if text is None else parse_floats(text, "target", 3)
 
 
 def _inside(box: LatentBox, validated: LatentBox) -> LatentBox:
@@ -107,6 +138,15 @@ def _inside(box: LatentBox, validated: LatentBox) -> LatentBox:
     return LatentBox(tuple(lo), tuple(hi))
 
 
+@functools.wraps(find_latent)
+def search(*args: object, **kwargs: object) -> None:
+    """Deprecated name of `find-latent` (kept for one release)."""
+    warn("`demospace search` is now `demospace find-latent` (text search of the library is `demospace "
+         "library search`); the old name goes in the next release.")
+    find_latent(*args, **kwargs)  # type: ignore[arg-type]
+
+
 def register(app: typer.Typer) -> None:
-    """Add `demospace search` to the CLI."""
-    app.command("search")(search)
+    """Add `demospace find-latent` (and its deprecated alias `search`) to the CLI."""
+    app.command("find-latent")(find_latent)
+    app.command("search", hidden=True, help="Deprecated: use `demospace find-latent`.")(search)

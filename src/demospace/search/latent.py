@@ -45,6 +45,37 @@ class SearchResult:
                 "box_hi": self.box.hi.tolist(), "restart_values": self.restart_values.tolist()}
 
 
+#: how far from a target a found latent may land before `find-latent` warns: degrees of tilt, metres
+TARGET_TOLERANCE = {"start_tilt_deg": 1.0, "start_position": 0.01, "end_position": 0.01}
+
+
+def target_report(targets: dict[str, Any], achieved: dict[str, Any],
+                  tolerance: dict[str, float] | None = None) -> dict[str, dict[str, Any]]:
+    """Per target (``start_tilt_deg``: degrees; ``start_position`` / ``end_position``: x, y, z in metres),
+    what the found trajectory achieved, the error (absolute degrees, or the distance in metres), the
+    tolerance (`TARGET_TOLERANCE` by default) and whether it was met."""
+    tol = {**TARGET_TOLERANCE, **(tolerance or {})}
+    out: dict[str, dict[str, Any]] = {}
+    for key, goal in targets.items():
+        if goal is None or key not in achieved:
+            continue
+        got = achieved[key]
+        error = float(np.linalg.norm(np.asarray(got, dtype=float) - np.asarray(goal, dtype=float)))
+        out[key] = {"target": goal, "achieved": got, "error": error, "tolerance": tol[key],
+                    "met": bool(error <= tol[key])}
+    return out
+
+
+def missed_targets(report: dict[str, dict[str, Any]]) -> list[str]:
+    """One line per target of `target_report` that was missed, e.g. "start_tilt_deg: reached 19.5 for a
+    target of 45 (off by 25.5 > 1)"."""
+    def shown(v: Any) -> str:
+        return f"{v:.4g}" if isinstance(v, float | int) else "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
+
+    return [f"{key}: reached {shown(r['achieved'])} for a target of {shown(r['target'])} (off by "
+            f"{r['error']:.3g} > {r['tolerance']:g})" for key, r in report.items() if not r["met"]]
+
+
 def _values(objective: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor) -> torch.Tensor:
     v = objective(x)
     if not torch.is_tensor(v):

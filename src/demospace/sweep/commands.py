@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from demospace.cli_support import user_errors
 from demospace.errors import ConfigError
+
+if TYPE_CHECKING:
+    from demospace.sweep.runner import SweepPlan
 
 #: what Ctrl-C during a sweep prints (exit code 130)
 INTERRUPTED = ("interrupted: finished trials are kept and unfinished ones checkpointed; run the same "
@@ -40,7 +43,10 @@ def sweep(
     seeds: Annotated[str | None, typer.Option(help="Seeds: a count (5) or a list (0,3,7).")] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="Override a base key: --set train.steps=200")] = None,
     retry_failed: Annotated[bool, typer.Option(help="Run trials that failed before again.")] = False,
-    dry_run: Annotated[bool, typer.Option(help="Only list the trials and what a run would do.")] = False,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="Only list the trials, what a run would do and how "
+                                                            "long it would take (timed on a few seconds of one "
+                                                            "trial's training when none has finished yet).")]
+    = False,
     progress: Annotated[bool, typer.Option(help="Show the live progress bar.")] = True,
 ) -> None:
     """Run many trainings (grid/random search x seeds); re-running continues where it stopped."""
@@ -60,6 +66,7 @@ def sweep(
         if dry_run:
             for line in plan.describe():
                 typer.echo(f"  {line}")
+            typer.echo(f"  estimate: {estimate(plan)}")
             return
         result = run_sweep(spec, cpus_per_trial=cpus_per_trial, gpus_per_trial=gpus_per_trial,
                            retry_failed=retry_failed, progress=progress)
@@ -70,6 +77,88 @@ def sweep(
         typer.echo(f"table and plots: demospace sweep-report {result.folder}")
         if not result.ok:
             raise typer.Exit(1)
+
+
+def _trial_steps(config: dict[str, Any]) -> int | None:
+    steps = (config.get("train") or {}).get("steps")
+    return int(steps) if isinstance(steps, int) else None
+
+
+def _seconds_per_step(plan: SweepPlan) -> tuple[float, int | None, str] | None:
+    """(seconds per training step, a trial's total steps when known, how it was measured), from the
+    finished trials' metrics.json, else from a few seconds of the first trial to run (in a temporary
+    folder: the sweep folder is not touched)."""
+    import json
+    import tempfile
+
+    timed = []
+    for trial in plan.finished:
+        try:
+            tr = json.loads((plan.folder(trial) / "metrics.json").read_text()).get("training") or {}
+        except (OSError, ValueError):
+            continue
+        if tr.get("steps") and tr.get("seconds"):
+            timed.append((float(tr["seconds"]) / int(tr["steps"]), tr.get("total_steps")))
+    if timed:
+        rate = sum(t for t, _ in timed) / len(timed)
+        return rate, timed[0][1], f"from {len(timed)} finished trial(s)"
+    if not plan.run:
+        return None
+    from demospace.api import train
+    from demospace.config import set_dotted
+    from demospace.sweep.runner import task_for
+
+    config = task_for(plan.run[0], plan.folder(plan.run[0]))["config"]
+    for key, value in (("train.max_minutes", 0.05), ("train.tensorboard", False), ("train.progress", False)):
+        set_dotted(config, key, value)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = train(config, out=Path(tmp) / "probe")
+        tr = json.loads((folder / "metrics.json").read_text()).get("training") or {}
+    if not tr.get("steps"):
+        return None  # a fitted model (PCA): no steps to time
+    return float(tr["seconds"]) / int(tr["steps"]), tr.get("total_steps"), f"timed on {tr['steps']} steps here"
+
+
+def estimate(plan: SweepPlan) -> str:
+    """A rough wall-time estimate of running `plan` on this machine, one line."""
+    import os
+
+    if not plan.run:
+        return "nothing to run."
+    from demospace.errors import DemospaceError
+
+    try:
+        measured = _seconds_per_step(plan)
+    except DemospaceError as exc:
+        return f"unknown: timing the first trial failed ({exc})."
+    if measured is None:
+        return "unknown (no trial trains by steps, or none could be timed)."
+    rate, total, how = measured
+    spec = plan.spec
+    remaining = []
+    for trial in plan.run:
+        steps = _trial_steps(trial.config) or total
+        if steps is not None:
+            remaining.append(max(0, int(steps) - (plan.resume_step.get(trial.id) or 0)))
+    if not remaining:
+        return "unknown (the trials' step counts depend on their data)."
+    workers = spec.workers if spec.workers is not None else (os.cpu_count() or 1)
+    if spec.backend == "local":
+        slots = max(1, min(workers, len(plan.run)))
+    else:
+        slots = max(1, len(plan.run) if spec.workers is None else spec.workers)
+    total_s = rate * sum(remaining)
+    wall = total_s / slots
+    return (f"about {_duration(wall)} of wall time ({len(remaining)} trial(s), {sum(remaining):,} steps at "
+            f"{1000 * rate:.1f} ms/step {how}, {slots} at a time; evaluation and data loading not counted).")
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
 def sweep_report(

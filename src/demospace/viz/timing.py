@@ -14,7 +14,7 @@ import torch  # noqa: E402
 from demospace.data import Trajectories  # noqa: E402
 from demospace.trained import TrainedModel  # noqa: E402
 from demospace.viz.figure import save_figure
-from demospace.viz.sweeps import _xy_channels  # noqa: E402
+from demospace.viz.sweeps import TIME_LABEL, _xy_channels, channel_label  # noqa: E402
 
 
 @torch.no_grad()
@@ -31,8 +31,8 @@ def plot_warps(trained: TrainedModel, data: Trajectories, out: str | Path, n: in
     for i in range(n):
         ax.plot(t.numpy(), phi[i], lw=1.2, label=(data.labels[i] if data.labels and i < 6 else None))
     ax.plot([0, 1], [0, 1], "k--", lw=0.8)
-    ax.set_xlabel("time t")
-    ax.set_ylabel("canonical time s = φ(t)")
+    ax.set_xlabel("time t (normalised, 0 to 1)")
+    ax.set_ylabel("canonical time s = φ(t) (normalised)")
     ax.set_title("learned time warps")
     if data.labels:
         ax.legend(fontsize=7)
@@ -54,13 +54,13 @@ def plot_interpolation(trained: TrainedModel, data: Trajectories, out: str | Pat
                                    ((a + b) / 2, "k:", "average of A and B"), (mid, "r-", "decode of mean latent")):
             ax.plot(traj[:, xy[0]], traj[:, xy[1]], style, lw=1.5, label=label)
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel(channels[xy[0]])
-        ax.set_ylabel(channels[xy[1]])
+        ax.set_xlabel(channel_label(trained, channels[xy[0]]))
+        ax.set_ylabel(channel_label(trained, channels[xy[1]]))
     else:
         t = np.linspace(0, 1, a.shape[0])
         ax.plot(t, a[:, 0], "b-", t, b[:, 0], "g-", t, (a[:, 0] + b[:, 0]) / 2, "k:", t, mid[:, 0], "r-")
-        ax.set_xlabel("time")
-        ax.set_ylabel(channels[0])
+        ax.set_xlabel(TIME_LABEL)
+        ax.set_ylabel(channel_label(trained, channels[0]))
     ax.legend(fontsize=7)
     ax.set_title("interpolating two demonstrations")
     return save_figure(fig, out, dpi=110)
