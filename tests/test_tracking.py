@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from demospace.training.sinks import MlflowLog, Sinks, TensorBoardLog, final_metrics, flat_hparams, open_sinks
@@ -76,3 +77,25 @@ def test_a_configured_tracker_that_is_not_installed_says_how_to_install(monkeypa
     with pytest.raises(ImportError, match=r"demospace\[wandb\]"):
         open_sinks(tmp_path, tensorboard=False, env={"DEMOSPACE_WANDB_PROJECT": "p"})
     assert isinstance(Sinks([]), Sinks)
+
+
+def test_training_logs_to_mlflow_when_configured(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`demospace.train` itself reaches the tracker: per-step metrics, hyperparameters, final scores."""
+    mlflow = pytest.importorskip("mlflow")
+    from conftest import wavy
+
+    from demospace.api import train
+
+    monkeypatch.setenv("MLFLOW_ALLOW_FILE_STORE", "true")
+    uri = (tmp_path / "mlruns").as_uri()
+    monkeypatch.setenv("DEMOSPACE_MLFLOW_TRACKING_URI", uri)
+    monkeypatch.setenv("DEMOSPACE_MLFLOW_EXPERIMENT", "e2e")
+    np.savez(tmp_path / "wavy.npz", train=wavy(12).values)
+    train({"data": {"source": str(tmp_path / "wavy.npz"), "val_fraction": 0.25},
+           "model": {"family": "beta_vae", "latent_dim": 2},
+           "train": {"steps": 4, "batch_size": 4, "log_every": 1, "progress": False, "tensorboard": False},
+           "out": str(tmp_path / "bv")})
+    client = mlflow.tracking.MlflowClient(tracking_uri=uri)
+    (run,) = client.search_runs([client.get_experiment_by_name("e2e").experiment_id])
+    assert run.data.params["model.family"] == "beta_vae" and "final_train_armse" in run.data.metrics
+    assert len(client.get_metric_history(run.info.run_id, "loss")) == 4

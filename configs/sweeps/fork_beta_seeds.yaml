@@ -4,8 +4,6 @@
 # Re-running the same command continues a killed sweep: finished trials are skipped and
 # unfinished ones resume from their last checkpoint. Paths are relative to the current directory.
 base: configs/fork_betavae.yaml       # data, model and train of one run; its `out` is ignored
-set:                                  # overrides of the base (dotted keys)
-  train.tensorboard: false
 grid:
   model.beta: [0.001, 0.01, 0.1, 1.0]
 seeds: 5                              # seeds 0..4, written to train.seed

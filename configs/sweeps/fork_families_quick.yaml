@@ -7,7 +7,6 @@ set:
   train.steps: 300
   train.eval_every: 0
   train.checkpoint_every: 100
-  train.tensorboard: false
 grid:
   model:
     - {family: beta_vae, beta: 0.01}

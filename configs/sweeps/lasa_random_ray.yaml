@@ -9,7 +9,6 @@ base: configs/demo_lasa_betavae.yaml
 set:
   train.steps: 3000
   train.max_minutes: null             # a time budget would stop trials early ("stopped", resumable)
-  train.tensorboard: false
 random:
   samples: 8
   seed: 0                             # the same seed draws the same values, so re-runs resume

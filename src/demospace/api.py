@@ -15,8 +15,9 @@ from demospace.training.run_config import RunConfig, apply_overrides, load_run_c
 
 
 def train(config: RunConfig | Mapping[str, Any] | str | Path, resume: bool = False,
-          out: str | Path | None = None, overrides: tuple[str, ...] = ()) -> Path:
-    """Train from a RunConfig, a config mapping, or a YAML/JSON path; return the model folder."""
+          out: str | Path | None = None, overrides: tuple[str, ...] = (), fresh: bool = False) -> Path:
+    """Train from a RunConfig, a config mapping, or a YAML/JSON path; return the model folder.
+    `resume` continues a run; `fresh` trains from scratch in a folder that already holds a model."""
     if isinstance(config, RunConfig):
         if overrides:
             raise ConfigError("overrides apply to a config mapping or file, not to a parsed RunConfig.")
@@ -25,7 +26,7 @@ def train(config: RunConfig | Mapping[str, Any] | str | Path, resume: bool = Fal
         run = parse_run_config(apply_overrides(config, overrides))
     else:
         run = load_run_config(config, overrides)
-    return train_run(run, resume=resume, out=out)
+    return train_run(run, resume=resume, out=out, fresh=fresh)
 
 
 def evaluate(model: TrainedModel | str | Path, data: Trajectories | str | Path,

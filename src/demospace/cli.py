@@ -127,6 +127,8 @@ def train(
     config: Annotated[Path, typer.Argument(help="YAML/JSON run config (data, model, train, out).")],
     out: Annotated[Path | None, typer.Option(help="Model folder (overrides `out`).")] = None,
     resume: Annotated[bool, typer.Option(help="Continue from the folder's last checkpoint.")] = False,
+    new_run: Annotated[bool, typer.Option("--new-run", help="Train from scratch in a folder that already holds a "
+                                                            "model, replacing it.")] = False,
     steps: Annotated[int | None, typer.Option(help="Override train.steps.")] = None,
     epochs: Annotated[int | None, typer.Option(help="Override train.epochs.")] = None,
     seed: Annotated[int | None, typer.Option(help="Override train.seed.")] = None,
@@ -154,7 +156,7 @@ def train(
             typer.echo(yaml.safe_dump(_resolved_config(config, overrides, out), sort_keys=False).rstrip())
             typer.echo(f"# model sizes the data fixes ({', '.join(DATA_SIZED)}) are filled in when training")
             return
-        folder = api_train(config, resume=resume, out=out, overrides=tuple(overrides))
+        folder = api_train(config, resume=resume, out=out, overrides=tuple(overrides), fresh=new_run)
         metrics = json.loads((folder / "metrics.json").read_text())
         typer.echo(f"model folder: {folder}")
         _print_scores(_in_mm(metrics, folder))

@@ -18,6 +18,7 @@ from typing import Any
 
 import torch
 
+from demospace.config import to_dict
 from demospace.errors import ConfigError
 from demospace.io_atomic import atomic_write_json
 from demospace.models import build_model, families, model_class
@@ -25,6 +26,7 @@ from demospace.training import checkpoint as ckpt
 from demospace.training.adapter import adapter_class
 from demospace.training.model_folder import check_resume_config, claim_folder, write_model_config
 from demospace.training.run_config import RunConfig
+from demospace.training.sinks import final_metrics, flat_hparams, open_sinks
 from demospace.training.trainer import Trainer, resume_checkpoint
 
 #: metrics.json training statuses of a run that ended
@@ -61,13 +63,21 @@ def train_run(run: RunConfig, resume: bool = False, out: str | Path | None = Non
             return folder
     adapter.write_files(folder)
     write_model_config(folder, run, model, adapter.data_facts(), adapter.extra_config())
-    if trainer is None:
-        adapter.fit(model)
-        ckpt.save_tensors(folder / ckpt.WEIGHTS, model.state_dict())
-        summary: dict[str, Any] = {"steps": 0, "status": "fitted"}
-    else:
-        summary = trainer.fit(resume=resuming)
-    atomic_write_json(folder / ckpt.METRICS, adapter.metrics(folder, model, summary))
+    sink = open_sinks(folder, tensorboard=run.train.tensorboard)  # TensorBoard and the configured trackers
+    try:
+        if trainer is None:
+            adapter.fit(model)
+            ckpt.save_tensors(folder / ckpt.WEIGHTS, model.state_dict())
+            summary: dict[str, Any] = {"steps": 0, "status": "fitted"}
+        else:
+            trainer.sink = sink
+            summary = trainer.fit(resume=resuming)
+        metrics = adapter.metrics(folder, model, summary)
+        atomic_write_json(folder / ckpt.METRICS, metrics)
+        sink.log_summary(flat_hparams({"data": to_dict(run.data), "model": run.model, "train": to_dict(run.train)}),
+                         final_metrics(metrics))
+    finally:
+        sink.close()
     return folder
 
 

@@ -36,7 +36,7 @@ from demospace.io_atomic import previous_folder
 from demospace.models.base import LatentModel
 from demospace.training import checkpoint as ckpt
 from demospace.training.schedules import annealed_weights
-from demospace.training.sinks import JsonlLog, TensorBoardLog
+from demospace.training.sinks import JsonlLog, Sink, open_sinks
 
 
 @dataclass
@@ -70,6 +70,7 @@ class TrainConfig:
 
     def check(self) -> None:
         require(self.epochs >= 1, "epochs", f"must be >= 1, got {self.epochs}.")
+        require(0 <= self.seed <= 2**63 - 1, "seed", f"must be in 0..2**63-1, got {self.seed}.")
         require(self.steps is None or self.steps >= 1, "steps", f"must be >= 1, got {self.steps}.")
         require(self.batch_size >= 1, "batch_size", f"must be >= 1, got {self.batch_size}.")
         require(self.lr > 0 and math.isfinite(self.lr), "lr", f"must be > 0, got {self.lr}.")
@@ -225,13 +226,15 @@ class Trainer:
 
     def __init__(self, model: LatentModel, train_x: torch.Tensor | Batches, config: TrainConfig,
                  folder: Path, evaluate: Callable[[LatentModel], dict[str, float]] | None = None,
-                 on_checkpoint: Callable[[], None] | None = None) -> None:
+                 on_checkpoint: Callable[[], None] | None = None, sink: Sink | None = None) -> None:
         for name in config.anneal:
             if name not in model.annealable:
                 raise TrainingError(f"train.anneal.{name}: {model.family} has no annealable weight "
                                     f"{name!r}; annealable: {list(model.annealable) or 'none'}.")
         self.model, self.x, self.cfg, self.folder = model, train_x, config, Path(folder)
         self.evaluate, self.on_checkpoint = evaluate, on_checkpoint
+        #: where the metric records go beside log.jsonl (default: TensorBoard and the configured trackers)
+        self.sink = sink
         self.total = config.steps or config.epochs * steps_per_epoch(len(train_x), config.batch_size)
         aux = model.auxiliary_optimizer()
         if aux is not None:
@@ -270,7 +273,7 @@ class Trainer:
         else:
             torch.manual_seed(cfg.seed)
         log = JsonlLog(self.folder / ckpt.LOG, resume_step=start if found else None)
-        tb = TensorBoardLog(self.folder / "tensorboard", enabled=cfg.tensorboard)
+        tb = self.sink if self.sink is not None else open_sinks(self.folder, tensorboard=cfg.tensorboard)
         t0, last, status = time.perf_counter(), {}, "finished"
         bar = progress_bar(self.total, initial=start, desc=f"train {self.model.family}", unit="step",
                            enabled=cfg.progress, mininterval=0.5)
@@ -304,7 +307,8 @@ class Trainer:
             finally:  # a KeyboardInterrupt here came mid-step: the last checkpoint is kept as it is
                 bar.close()
                 log.close()
-                tb.close()
+                if self.sink is None:
+                    tb.close()
             self.elapsed = time.perf_counter() - t0 + resumed_time
             self._save(step, last, status)
         self.model.eval()
