@@ -14,10 +14,10 @@ import pytest
 
 from demospace.errors import CheckpointError, ConfigError
 from demospace.io_atomic import atomic_write_bytes, current_umask
+from demospace.progress import LineProgress
 from demospace.training import checkpoint as ckpt
 from demospace.training.run import train_run
 from demospace.training.run_config import parse_run_config
-from demospace.training.trainer import LineProgress
 
 
 def _run(data: Path, out: Path, model: dict | None = None, **train_kw):

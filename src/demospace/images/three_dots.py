@@ -24,9 +24,9 @@ import functools
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from tqdm.auto import tqdm
 
 from demospace.errors import DataError
+from demospace.progress import progress_bar
 
 SIDE = 64
 UPSCALE = 10
@@ -102,10 +102,11 @@ def black_counts(factors: np.ndarray, chunk: int = 256, progress: bool | None = 
     size = SIDE + 2 * _PAD
     buffer = np.zeros((min(chunk, len(fac)), size, size, 2), dtype=np.uint64)  # reused: no page faults per chunk
     show = len(fac) >= 50_000 if progress is None else progress
-    for lo in tqdm(range(0, len(fac), chunk), disable=not show, desc="three-dots images", unit_scale=chunk,
-                   unit="img", leave=False):
+    bar = progress_bar(len(fac), desc="three-dots images", unit="img", enabled=show, leave=False)
+    for lo in range(0, len(fac), chunk):
         part = fac[lo:lo + chunk]
         n = len(part)
+        bar.update(n)
         canvas = buffer[:n]
         canvas.fill(0)
         # windows[n, r, c] is the 12 x 12 block of the canvas starting at pixel (r, c): (n, 65, 65, 2, 12, 12)
@@ -116,6 +117,7 @@ def black_counts(factors: np.ndarray, chunk: int = 256, progress: bool | None = 
             windows[idx, window_start(fy) + _PAD, window_start(fx) + _PAD] |= table[fx, fy]
         bits = np.bitwise_count(canvas[:, _PAD:_PAD + SIDE, _PAD:_PAD + SIDE])
         out[lo:lo + n] = bits[..., 0] + bits[..., 1]
+    bar.close()
     return out
 
 

@@ -27,9 +27,9 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from demospace.errors import DataError
+from demospace.progress import progress_bar
 
 
 def _check(codes: np.ndarray, factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -169,13 +169,16 @@ def local_metrics(represent: Callable[[np.ndarray], np.ndarray], num_values: Seq
         raise DataError("local metrics need n_points >= 2 and n_samples >= 1.")
     rng = np.random.default_rng(seed)
     migs, mods = [], []
-    for _ in tqdm(range(n_samples), disable=not progress, desc=f"local metrics rho={rho}", leave=False):
+    bar = progress_bar(n_samples, desc=f"local metrics rho={rho}", unit="sample", enabled=progress, leave=False)
+    for _ in range(n_samples):
+        bar.update(1)
         _, factors = sample_local_factors(rng, n_points, num_values, rho, fixed)
         codes, f = _check(represent(factors), factors)
         f = f[:, varying_factors(f)]
         mi = mutual_information_matrix(histogram_discretize(codes, bins), f)
         migs.append(mig_from_mi(mi, discrete_entropy(f)))
         mods.append(modularity_from_mi(mi))
+    bar.close()
     with np.errstate(all="ignore"):
         return {"local_mig": float(np.nanmean(migs)) if not np.all(np.isnan(migs)) else float("nan"),
                 "local_modularity": float(np.nanmean(mods)) if not np.all(np.isnan(mods)) else float("nan"),

@@ -1,11 +1,11 @@
 """A live count of finished / running / failed trials with an ETA (tqdm, one line; in a log
-that is not a terminal, one plain line per 10 % of the trials, `demospace.training.trainer.progress_bar`)."""
+that is not a terminal, one plain line per 10 % of the trials, `demospace.progress.progress_bar`)."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from demospace.training.trainer import progress_bar
+from demospace.progress import progress_bar
 
 
 class SweepProgress:
