@@ -28,14 +28,15 @@ def _tidy_help() -> None:
     and hidden arguments (the deprecated `--json FILE`) stay out of the usage line."""
     from typer.core import TyperArgument, TyperOption
 
-    original = TyperOption.display_type_rich
-    if getattr(original, "flag_aware", False):
-        return
+    original = getattr(TyperOption, "display_type_rich", None)
+    usage_of = getattr(TyperArgument, "get_usage_pieces", None)
+    if original is None or usage_of is None or getattr(original, "flag_aware", False):
+        return  # another typer: its help stays as it is rather than the CLI failing to start
 
     def display_type_rich(self: TyperOption, ctx: Any) -> str | None:
         return None if self.is_flag or self.count else original(self, ctx)
 
-    usage = TyperArgument.get_usage_pieces
+    usage = usage_of
 
     def get_usage_pieces(self: TyperArgument, ctx: Any) -> list[str]:
         return [] if self.hidden else usage(self, ctx)
