@@ -162,17 +162,21 @@ def test_a_rmse_in_millimetres_where_the_normaliser_knows_the_scale() -> None:
     from demospace.data import Normalizer
     from demospace.evaluation import mm_per_unit, with_millimetres
 
-    x = np.random.default_rng(0).normal(size=(6, 10, 2)) * 0.05
-    norm = Normalizer().fit(x, ["x", "y"])
+    rng = np.random.default_rng(0)
+    quat = rng.normal(size=(6, 10, 4))
+    pose = np.concatenate([rng.normal(size=(6, 10, 3)) * 0.05, quat / np.linalg.norm(quat, axis=-1, keepdims=True)], -1)
+    norm = Normalizer().fit(pose, ["x", "y", "z", "rw", "rx", "ry", "rz"])  # poses: metres by convention
     assert mm_per_unit(norm) == pytest.approx(1000 / norm.factor_)
     scores = with_millimetres({"splits": {"val": {"n": 2, "armse": 0.1, "rmse": 0.2}}}, norm)
     assert scores["splits"]["val"]["armse_mm"] == pytest.approx(100 / norm.factor_)
+    x = pose[..., :2]
+    assert mm_per_unit(Normalizer().fit(x, ["x", "y"])) is None  # positions alone: no stated unit (LASA)
     assert mm_per_unit(Normalizer().fit(x, ["x", "gripper"])) is None  # an "other" channel: no one scale
 
 
-def test_evaluate_prints_mm_and_sample_writes_seconds(model: Path, tmp_path: Path) -> None:
+def test_evaluate_claims_no_mm_for_unknown_units_and_sample_writes_seconds(model: Path, tmp_path: Path) -> None:
     out = cli("evaluate", str(model), str(json.loads((model / "config.json").read_text())["data"]["source"]))
-    assert "A-RMSE mm" in out and "millimetres" in out
+    assert "A-RMSE" in out and "A-RMSE mm" not in out  # 2-D paths of unknown unit: no millimetres claimed
     cli("sample", str(model), "--z", "0,0", "--z", "0.1,0", "--duration", "2.5", "--out", str(tmp_path / "s.csv"))
     rows = (tmp_path / "s.csv").read_text().splitlines()
     assert rows[0] == "sample,time_s(duration=2.5s),x,y,z1,z2" and len(rows) == 1 + 2 * 50

@@ -106,14 +106,16 @@ DISTANCES = ("armse", "rmse", "armse_warped", "rmse_warped")
 def mm_per_unit(normalizer: Any) -> float | None:
     """Millimetres per normalised unit of A-RMSE / RMSE, or None when the normaliser does not know it.
 
-    Known when every channel is a position or a quaternion and they share the normaliser's
-    one position factor (quaternions times its length_scale, so an orientation error counts
-    as the displacement of a point at that lever arm): a distance d in normalised units is
-    d / factor in position units, metres by demospace's convention (`POSE_CHANNELS`, the
-    length_scale), so 1000 / factor mm."""
+    Known for pose data only: positions plus a quaternion, every channel one of the two, sharing
+    the normaliser's one position factor (quaternions times its length_scale, so an orientation
+    error counts as the displacement of a point at that lever arm). Poses are in metres by
+    demospace's convention (`POSE_CHANNELS`, the length_scale in metres), so a distance d in
+    normalised units is 1000 d / factor mm. Position-only data (LASA's handwriting, ...) has no
+    stated unit, so it gets None rather than a guess."""
     roles = list(getattr(normalizer, "roles_", None) or [])
     scale = np.asarray(getattr(normalizer, "scale_", []), dtype=float)
-    if POSITION not in roles or any(r not in (POSITION, QUATERNION) for r in roles) or scale.shape != (len(roles),):
+    if (POSITION not in roles or QUATERNION not in roles or any(r not in (POSITION, QUATERNION) for r in roles)
+            or scale.shape != (len(roles),)):
         return None
     pos = scale[[j for j, r in enumerate(roles) if r == POSITION]]
     quat = scale[[j for j, r in enumerate(roles) if r == QUATERNION]]
