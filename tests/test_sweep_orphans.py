@@ -8,12 +8,12 @@ import os
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 from pathlib import Path
 
 import pytest
 import yaml
+from test_sweep import KILLABLE  # the same killable sweep process as the SIGKILL test
 
 from demospace.sweep import load_sweep, run_sweep
 from demospace.sweep import trial as trial_mod
@@ -42,13 +42,6 @@ def _alive(pid: int) -> bool:
         except ProcessLookupError:
             return False
         return True
-
-
-KILLABLE = textwrap.dedent("""
-    import sys
-    from demospace.sweep import run_sweep
-    run_sweep(sys.argv[1], progress=False)
-""")
 
 
 @pytest.mark.slow
