@@ -294,4 +294,4 @@ def test_explore_command_prints_the_url_and_refuses_remote_hosts(model: Path, tm
             proc.kill()
             _, err = proc.communicate(timeout=10)
             raise AssertionError(f"explore did not stop on Ctrl-C; its stderr ends:\n{err[-3000:]}") from None
-    assert proc.returncode == 0
+    assert proc.returncode == 0, proc.stderr.read()[-3000:]
