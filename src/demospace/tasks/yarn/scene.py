@@ -1,0 +1,262 @@
+"""The yarn pick-up scene (dissertation 3.7) as a MuJoCo model: plate, fork, yarn.
+
+Everything is in the fork demonstrations' own frame (metres, z up), so a demonstrated or
+decoded fork path drives the fork as it is. The geometry was chosen from the fork data
+(`derive_plate` recomputes it from any such data; tests check these constants against
+`../shared/data/fork_yarn/train.npz`):
+
+* Plate floor: the fork tips' lowest points lie at z = 0.0182 m (sd 0.4 mm over the 240
+  demonstrations); the floor's top is there less the prong radius, so a tip on its path
+  touches the floor. Centre: the smallest circle enclosing every tip point within 3 mm of the
+  floor, (0.4019, 0.7050), radius 0.0760 m, which is the floor radius (+ the prong radius).
+* Wall: after sweeping the floor the tips climb the far wall at 0.0777 m from the centre
+  (median; 0.0757-0.0808 m between 7 and 35 mm above the floor), so the wall rises steeply,
+  leaning out 6 mm over its 30 mm height (79 degrees from horizontal); the rim is 30 mm high,
+  below the 40 mm success height.
+* MuJoCo collides meshes as convex hulls, so the concave plate is built from convex parts: a
+  cylinder for the floor and a ring of `wall_segments` tilted boxes for the wall.
+* Fork (EcoChoice-like plastic fork, convex parts): four prongs as capsules whose tips bend
+  4 mm towards the front face (+Z of the fork frame, the face that pushes the yarn in the
+  demonstrations) to form a lip, a palm and a handle along +Y (the handle direction in the
+  data). The fork frame's origin is the prong tips, the point the demonstrations track.
+  The fork is a mocap body: it follows its path exactly and touches only the yarn (a soft
+  weld with plate contacts fought the walls and went unstable with the fork's tiny inertia).
+  So that a yarn squeezed between fork and plate is pushed out rather than through, the floor
+  is 2 cm thick and the walls 8 mm, and the yarn's contacts are soft.
+* Yarn: 11 overlapping capsules, 7 cm fully stretched, joined by pairs of hinges with
+  stiffness towards resting angles that each trial draws at random (`YarnTrial`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+#: plate centre (x, y) and floor-top height in the demonstration frame (m), from the fork data
+PLATE_CENTER = (0.4019, 0.7050)
+TIP_FLOOR_Z = 0.0182
+
+
+@dataclass(frozen=True)
+class PlateGeometry:
+    """The plate: floor disc plus a ring of wall segments (metres, demonstration frame)."""
+
+    center: tuple[float, float] = PLATE_CENTER
+    floor_z: float = TIP_FLOOR_Z - 0.0009  # floor top: the lowest tip height less the prong radius
+    floor_radius: float = 0.077
+    wall_lean: float = 0.006  # how far the wall leans out over its height
+    rim_height: float = 0.030
+    wall_thickness: float = 0.008
+    wall_segments: int = 36
+    friction: float = 0.3  # smooth plastic; used for yarn contacts (geom priority)
+
+
+@dataclass(frozen=True)
+class ForkGeometry:
+    """A four-prong plastic fork in its tip frame: +Y up the handle, +Z the front face."""
+
+    prong_radius: float = 0.0009
+    prong_spacing: float = 0.0062
+    prong_length: float = 0.036
+    lip_length: float = 0.010  # the bent tip segment
+    lip_offset: float = 0.004  # how far the tips stand out towards +Z
+    palm_length: float = 0.012
+    handle_length: float = 0.12
+    handle_width: float = 0.010
+    thickness: float = 0.0012
+    friction: float = 1.5  # fuzzy yarn catches on the prongs; used for yarn contacts (geom priority)
+
+
+@dataclass(frozen=True)
+class YarnGeometry:
+    """The yarn: a chain of capsules (3.7: eleven, 7 cm fully outstretched)."""
+
+    capsules: int = 11
+    length: float = 0.07
+    radius: float = 0.0025
+    mass: float = 0.002
+    stiffness: float = 2e-4  # N m / rad, towards the resting angle
+    damping: float = 2e-5
+    friction: float = 1.0
+
+    @property
+    def spacing(self) -> float:
+        """Distance between neighbouring capsule centres."""
+        return (self.length - 2 * self.radius) / self.capsules
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """Everything that fixes the scene's MuJoCo model (the per-trial yarn state is not here)."""
+
+    plate: PlateGeometry = field(default_factory=PlateGeometry)
+    fork: ForkGeometry = field(default_factory=ForkGeometry)
+    yarn: YarnGeometry = field(default_factory=YarnGeometry)
+    timestep: float = 0.001
+    camera_height: float = 0.30  # the overhead camera above the plate centre (m)
+    camera_fovy: float = 45.0
+    camera_pixels: int = 240
+
+
+def _fmt(v: Any) -> str:
+    return " ".join(f"{float(x):.6g}" for x in np.ravel(v))
+
+
+def _fork_geoms(f: ForkGeometry) -> list[str]:
+    """Visual prongs, and for contacts the prong area as two solid plates (the lip and the face):
+    soft contacts let a yarn capsule slip between separate thin prongs."""
+    geoms = []
+    lip_y, lip_z = f.lip_length, -f.lip_offset
+    vis = 'class="fork" contype="0" conaffinity="0" group="1"'
+    for i in range(4):
+        x = (i - 1.5) * f.prong_spacing
+        geoms.append(f'<geom {vis} name="prong{i}_lip" type="capsule" size="{f.prong_radius}" '
+                     f'fromto="{_fmt([x, 0.0, 0.0, x, lip_y, lip_z])}"/>')
+        geoms.append(f'<geom {vis} name="prong{i}" type="capsule" size="{f.prong_radius}" '
+                     f'fromto="{_fmt([x, lip_y, lip_z, x, f.prong_length, lip_z])}"/>')
+    half_w = 1.5 * f.prong_spacing + f.prong_radius
+    col = 'class="fork" rgba="0 0 0 0" group="3"'
+    lip_len = math.hypot(lip_y, lip_z)
+    tilt = math.atan2(lip_z, lip_y)  # the lip plate runs from the tip back to the face plane
+    geoms.append(f'<geom {col} name="lip" type="box" size="{_fmt([half_w, lip_len / 2, f.prong_radius])}" '
+                 f'pos="{_fmt([0.0, lip_y / 2, lip_z / 2])}" euler="{_fmt(tilt)} 0 0"/>')
+    face = f.prong_length - lip_y
+    geoms.append(f'<geom {col} name="face" type="box" size="{_fmt([half_w, face / 2, f.prong_radius])}" '
+                 f'pos="{_fmt([0.0, lip_y + face / 2, lip_z])}"/>')
+    y0 = f.prong_length
+    palm = _fmt([half_w, f.palm_length / 2, f.thickness / 2])
+    geoms.append(f'<geom class="fork" name="palm" type="box" size="{palm}" '
+                 f'pos="{_fmt([0.0, y0 + f.palm_length / 2, lip_z])}"/>')
+    y1 = y0 + f.palm_length
+    geoms.append(f'<geom class="fork" name="handle" type="box" '
+                 f'size="{_fmt([f.handle_width / 2, f.handle_length / 2, f.thickness])}" '
+                 f'pos="{_fmt([0.0, y1 + f.handle_length / 2, lip_z])}"/>')
+    return geoms
+
+
+def _wall_geoms(p: PlateGeometry) -> list[str]:
+    geoms = []
+    tilt = math.atan2(p.wall_lean, p.rim_height)  # from vertical, leaning out
+    height = math.hypot(p.wall_lean, p.rim_height)
+    r_mid = p.floor_radius + p.wall_lean / 2 + p.wall_thickness / 2 * math.cos(tilt)
+    half_width = math.pi * (p.floor_radius + p.wall_lean + p.wall_thickness) / p.wall_segments * 1.08
+    for k in range(p.wall_segments):
+        phi = 2 * math.pi * k / p.wall_segments
+        cx, cy = p.center[0] + r_mid * math.cos(phi), p.center[1] + r_mid * math.sin(phi)
+        cz = p.floor_z + p.rim_height / 2 - p.wall_thickness / 2 * math.sin(tilt)
+        # box axes: x radial (thickness), y tangential (width), z up the wall (height)
+        geoms.append(f'<geom class="plate" name="wall{k}" type="box" '
+                     f'size="{_fmt([p.wall_thickness / 2, half_width, height / 2])}" pos="{_fmt([cx, cy, cz])}" '
+                     f'euler="0 {_fmt(tilt)} {_fmt(phi)}"/>')
+    return geoms
+
+
+def _yarn_bodies(y: YarnGeometry) -> str:
+    s, half = y.spacing, y.spacing / 2
+    mass = y.mass / y.capsules
+    joint = (f'stiffness="{y.stiffness:g}" damping="{y.damping:g}" armature="2e-7" '
+             'limited="true" range="-1.2 1.2"')
+    xml = []
+    for i in range(y.capsules):
+        if i == 0:
+            xml.append('<body name="yarn0" pos="0 0 0"><freejoint name="yarn_root"/>')
+        else:
+            xml.append(f'<body name="yarn{i}" pos="{_fmt([s, 0, 0])}">'
+                       f'<joint name="yarn{i}_bend" type="hinge" axis="0 0 1" pos="{_fmt([-half, 0, 0])}" {joint}/>'
+                       f'<joint name="yarn{i}_lift" type="hinge" axis="0 1 0" pos="{_fmt([-half, 0, 0])}" {joint}/>')
+        xml.append(f'<geom class="yarn" name="yarn{i}" type="capsule" size="{y.radius:g}" '
+                   f'fromto="{_fmt([-half, 0, 0, half, 0, 0])}" mass="{mass:g}"/>')
+    xml.append("</body>" * y.capsules)
+    return "".join(xml)
+
+
+def scene_xml(spec: SceneSpec | None = None) -> str:
+    """The MJCF text of the scene (fork, plate, yarn, table, overhead camera and lights)."""
+    sp = spec or SceneSpec()
+    p, f, y = sp.plate, sp.fork, sp.yarn
+    cx, cy = p.center
+    table_top = p.floor_z - 0.02
+    cam = [cx, cy, p.floor_z + sp.camera_height]
+    return f"""<mujoco model="yarn_pickup">
+  <compiler angle="radian"/>
+  <option timestep="{sp.timestep:g}" integrator="implicitfast" cone="elliptic" impratio="10"
+          noslip_iterations="0"/>
+  <visual><global offwidth="{max(640, sp.camera_pixels)}" offheight="{max(480, sp.camera_pixels)}"/>
+    <quality shadowsize="1024"/></visual>
+  <default>
+    <geom solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <default class="plate"><geom rgba="0.93 0.93 0.90 1" friction="{p.friction:g} 0.005 0.0001" condim="3"
+        priority="1"
+        contype="1" conaffinity="1"/></default>
+    <default class="fork"><geom rgba="0.15 0.55 0.25 1" friction="{f.friction:g} 0.005 0.0001" condim="4"
+        priority="1"
+        contype="2" conaffinity="0"/></default>
+    <default class="yarn"><geom rgba="0.85 0.10 0.10 1" friction="{y.friction:g} 0.01 0.001" condim="4"
+        contype="1" conaffinity="3"/></default>
+  </default>
+  <asset>
+    <texture name="wood" type="2d" builtin="checker" rgb1="0.55 0.42 0.30" rgb2="0.50 0.38 0.27"
+             width="64" height="64"/>
+    <material name="table" texture="wood" texrepeat="8 8"/>
+  </asset>
+  <worldbody>
+    <light pos="{_fmt([cx, cy, 1.0])}" dir="0 0 -1" diffuse="0.8 0.8 0.8"/>
+    <light pos="{_fmt([cx + 0.4, cy - 0.4, 0.8])}" dir="-0.4 0.4 -0.8" diffuse="0.3 0.3 0.3"/>
+    <camera name="overhead" pos="{_fmt(cam)}" xyaxes="1 0 0 0 1 0" fovy="{sp.camera_fovy:g}"/>
+    <camera name="side" pos="{_fmt([cx + 0.05, cy - 0.28, p.floor_z + 0.16])}"
+            xyaxes="1 0.15 0 0 0.45 0.89" fovy="45"/>
+    <geom name="table" type="box" size="0.4 0.4 0.01" pos="{_fmt([cx, cy, table_top - 0.01])}"
+          material="table" contype="1" conaffinity="1"/>
+    <geom class="plate" name="floor" type="cylinder" size="{_fmt([p.floor_radius + p.wall_thickness, 0.01])}"
+          pos="{_fmt([cx, cy, p.floor_z - 0.01])}"/>
+    {"".join(_wall_geoms(p))}
+    <body name="fork" mocap="true" pos="{_fmt([cx, cy, p.floor_z + 0.1])}">
+      {"".join(_fork_geoms(f))}
+      <site name="fork_tip" pos="0 0 0" size="0.001"/>
+    </body>
+    {_yarn_bodies(y)}
+  </worldbody>
+</mujoco>
+"""
+
+
+def build_model(spec: SceneSpec | None = None) -> Any:
+    """The compiled MuJoCo model of `scene_xml(spec)`."""
+    from demospace.tasks.errors import require_module
+
+    mujoco = require_module("mujoco")
+    sp = spec or SceneSpec()
+    m = mujoco.MjModel.from_xml_string(scene_xml(sp))
+    for i in range(sp.yarn.capsules):
+        b = m.body(f"yarn{i}").id
+        m.body_inertia[b] = np.maximum(m.body_inertia[b], 2e-9)
+    return m
+
+
+def derive_plate(demos: Any, floor_band: float = 0.003) -> dict[str, float]:
+    """The plate's centre, floor height and radius from fork demonstrations (N, T, >=3) in
+    metres: floor = the mean of each demonstration's lowest tip height; centre and radius = the
+    smallest circle enclosing the tip points within `floor_band` of the floor; wall = the
+    median distance from the centre of the tips while they climb 7-35 mm above the floor."""
+    from scipy.optimize import minimize
+
+    p = np.asarray(demos, dtype=np.float64)[..., :3]
+    z = p[..., 2]
+    zmin = z.min(axis=1)
+    floor = z < (zmin[:, None] + floor_band)
+    pts = p[floor][:, :2]
+    start = (pts.min(0) + pts.max(0)) / 2
+    res = minimize(lambda c: float(np.linalg.norm(pts - c, axis=1).max()), start, method="Nelder-Mead",
+                   options={"xatol": 1e-6, "fatol": 1e-7})
+    c = res.x
+    climb = []
+    for i in range(len(p)):
+        last = int(np.flatnonzero(floor[i])[-1])
+        seg = p[i, last:]
+        sel = (seg[:, 2] > zmin[i] + 0.007) & (seg[:, 2] < zmin[i] + 0.035)
+        climb.append(np.linalg.norm(seg[sel, :2] - c, axis=1))
+    return {"center_x": float(c[0]), "center_y": float(c[1]), "floor_z": float(zmin.mean()),
+            "floor_radius": float(res.fun), "wall_radius": float(np.median(np.concatenate(climb)))}
