@@ -455,7 +455,8 @@ def data(
 
 #: modules that add commands to the app through a `register(app)` function
 EXTENSIONS: tuple[str, ...] = ("demospace.sweep.commands", "demospace.robot.commands", "demospace.explore.commands",
-                               "demospace.library.commands", "demospace.search.commands", "demospace.images.commands")
+                               "demospace.library.commands", "demospace.search.commands", "demospace.images.commands",
+                               "demospace.tasks.commands")
 
 
 def _register_extensions() -> None:

@@ -13,8 +13,13 @@ class TaskError(DemospaceError, ValueError):
 
 
 def require_module(module: str, extra: str = "robot") -> Any:
-    """Import an optional dependency of the task tools, or raise a TaskError saying how to install it."""
+    """Import an optional dependency of the task tools, or raise a TaskError saying how to install it.
+    MuJoCo is imported with MUJOCO_GL=egl unless set: the tasks render offscreen (no display)."""
+    import os
     from importlib import import_module
+
+    if module == "mujoco":
+        os.environ.setdefault("MUJOCO_GL", "egl")
 
     try:
         return import_module(module)
