@@ -27,6 +27,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	sh scripts/install_browser.sh   # Debian chromium + chromedriver for the explorer's browser test
+	sh scripts/install_render.sh    # EGL + Mesa for MuJoCo offscreen rendering (yarn task camera, GIFs)
 	$(PY) -m pytest -q
 
 lint: $(STAMP)

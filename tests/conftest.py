@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+
+# MuJoCo picks its OpenGL backend when first imported: offscreen EGL (no display here)
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 import pytest

@@ -1,0 +1,259 @@
+"""The yarn pick-up task (3.7): scene, rollouts, perception, labels, 1NN, search, CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from demospace.latent_box import LatentBox  # noqa: E402
+from demospace.tasks.errors import TaskError  # noqa: E402
+from demospace.tasks.pool import RolloutPool  # noqa: E402
+from demospace.tasks.search import SearchSettings, cem_search  # noqa: E402
+from demospace.tasks.solve import nearest, trial_seeds  # noqa: E402
+from demospace.tasks.yarn.labels import demo_labels, label_features  # noqa: E402
+from demospace.tasks.yarn.perception import (  # noqa: E402
+    angle_difference,
+    observe_image,
+    read_image,
+    render_overhead,
+    segment,
+)
+from demospace.tasks.yarn.scene import PLATE_CENTER, TIP_FLOOR_Z, SceneSpec, derive_plate  # noqa: E402
+from demospace.tasks.yarn.sim import StringPose, YarnSim, check_path  # noqa: E402
+from demospace.tasks.yarn.task import YarnTask, spread_poses  # noqa: E402
+
+
+def lift_path(dx: float = 0.0, dy: float = 0.0, steps: int = 50) -> np.ndarray:
+    """The fork straight up from 3 cm above the floor, away from any yarn: never a pick-up."""
+    c = np.array(PLATE_CENTER)
+    p = np.zeros((steps, 7))
+    p[:, 0], p[:, 1] = c[0] + dx, c[1] + dy
+    p[:, 2] = np.linspace(TIP_FLOOR_Z + 0.03, TIP_FLOOR_Z + 0.12, steps)
+    p[:, 3] = 1.0
+    return p
+
+
+@pytest.fixture(scope="module")
+def sim() -> YarnSim:
+    return YarnSim()
+
+
+@pytest.fixture(scope="module")
+def renders(sim: YarnSim) -> bool:
+    try:
+        sim.place_yarn(StringPose(0, 0, 0), np.random.default_rng(0))
+        render_overhead(sim)
+    except TaskError as exc:
+        pytest.skip(f"no offscreen rendering here: {exc}")
+    return True
+
+
+# --- scene ----------------------------------------------------------------------------------
+def test_plate_constants_follow_the_fork_data(fork: np.ndarray) -> None:
+    got = derive_plate(fork)
+    spec = SceneSpec()
+    assert got["center_x"] == pytest.approx(PLATE_CENTER[0], abs=5e-4)
+    assert got["center_y"] == pytest.approx(PLATE_CENTER[1], abs=5e-4)
+    assert got["floor_z"] == pytest.approx(TIP_FLOOR_Z, abs=2e-4)
+    # the floor reaches every floor-level tip point, and the wall is where the tips climb
+    assert spec.plate.floor_radius >= got["floor_radius"]
+    assert spec.plate.floor_radius <= got["wall_radius"] + 0.002
+
+
+def test_a_demonstration_steps_stably(sim: YarnSim, fork: np.ndarray) -> None:
+    for seed in range(2):
+        res = sim.rollout(fork[0], StringPose(0.02, 0.03, 0.4), seed)
+        assert res.stable and math.isfinite(res.height)
+        assert res.lowest_capsule > -0.001  # nothing sank through the floor
+
+
+def test_yarn_rests_where_it_is_placed(sim: YarnSim) -> None:
+    """Without contact the yarn stays on the floor at its pose (no popping, no drift)."""
+    res = sim.rollout(lift_path(0.06, -0.04), StringPose(-0.02, 0.01, 1.0), 3)
+    assert res.stable and not res.success
+    pts = sim.yarn_points()
+    assert np.all(np.abs(pts[:, 2] - sim.floor_z - sim.spec.yarn.radius) < 0.001)
+    centre = pts[:, :2].mean(0) - sim.center
+    assert np.hypot(*(centre - [-0.02, 0.01])) < 0.005
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_straight_up_lift_never_succeeds(sim: YarnSim, seed: int) -> None:
+    assert not sim.rollout(lift_path(), StringPose(0.0, 0.0, 0.3), seed).success
+
+
+def test_bad_paths_and_poses_are_one_line_errors() -> None:
+    spec = SceneSpec()
+    with pytest.raises(TaskError, match="off the plate"):
+        StringPose(0.2, 0.0, 0.0).check(spec)
+    with pytest.raises(TaskError, match="finite"):
+        StringPose(float("nan"), 0.0, 0.0).check(spec)
+    with pytest.raises(TaskError, match=r"\(T, 7\)"):
+        check_path(np.zeros((5, 3)))
+    with pytest.raises(TaskError, match="zero quaternion"):
+        check_path(np.zeros((5, 7)))
+
+
+def test_check_path_keeps_one_quaternion_hemisphere() -> None:
+    p = lift_path(steps=4)
+    p[2, 3:] *= -1
+    assert np.all(check_path(p)[:, 3] > 0)
+
+
+# --- perception -----------------------------------------------------------------------------
+@pytest.mark.parametrize("pose", [StringPose(0.0, 0.0, 0.0), StringPose(0.03, -0.02, 0.7),
+                                  StringPose(-0.04, 0.03, 2.0), StringPose(0.05, 0.0, -1.2)])
+def test_perception_recovers_known_string_poses(sim: YarnSim, renders: bool, pose: StringPose) -> None:
+    sim.place_yarn(pose, np.random.default_rng(7))
+    sim.mujoco.mj_forward(sim.m, sim.d)
+    pts = sim.yarn_points()[:, :2] - sim.center
+    obs = observe_image(render_overhead(sim), sim.spec)
+    assert np.hypot(obs.center[0] - pose.dx, obs.center[1] - pose.dy) < 0.003
+    assert math.degrees(angle_difference(obs.angle, pose.theta)) < 3.0
+    # and the same as the capsule centres' own principal axis
+    assert np.hypot(*(np.array(obs.center) - pts.mean(0))) < 0.003
+
+
+def test_perception_errors(renders: bool, sim: YarnSim, tmp_path: Path) -> None:
+    with pytest.raises(TaskError, match="no plate"):
+        observe_image(np.zeros((120, 120, 3), np.uint8))
+    sim.place_yarn(StringPose(0.0, 0.0, 0.0), np.random.default_rng(0))
+    sim.d.qpos[sim.root_q:sim.root_q + 3] = [0.0, 0.0, -1.0]  # the yarn far below the table
+    sim.mujoco.mj_forward(sim.m, sim.d)
+    with pytest.raises(TaskError, match="no yarn"):
+        observe_image(render_overhead(sim))
+    bad = tmp_path / "x.png"
+    bad.write_bytes(b"not a png")
+    with pytest.raises(TaskError, match="not a readable image"):
+        read_image(bad)
+    with pytest.raises(TaskError, match="no such image"):
+        read_image(tmp_path / "missing.png")
+
+
+def test_segmentation_keeps_only_yarn_inside_the_plate(renders: bool, sim: YarnSim) -> None:
+    sim.place_yarn(StringPose(0.0, 0.0, 0.0), np.random.default_rng(0))
+    sim.mujoco.mj_forward(sim.m, sim.d)
+    img = render_overhead(sim).copy()
+    img[:12, :12] = [230, 20, 20]  # a red blob on the table, outside the plate
+    _, yarn, (cc, cr, radius) = segment(img)
+    assert not yarn[:12, :12].any() and yarn.sum() > 100
+    assert radius > 0.3 * img.shape[0]
+
+
+# --- labels, 1NN, search ----------------------------------------------------------------------
+def test_labels_lie_on_the_plate_and_across_the_sweep(fork: np.ndarray) -> None:
+    labels = demo_labels(fork)
+    spec = SceneSpec()
+    assert all(math.hypot(s.dx, s.dy) < spec.plate.floor_radius for s in labels)
+    feats = label_features(labels)
+    assert feats.shape == (len(fork), 4) and np.all(np.isfinite(feats))
+
+
+def test_nearest_returns_the_demonstration_with_the_nearest_label() -> None:
+    rng = np.random.default_rng(0)
+    feats = rng.normal(size=(30, 4))
+    for k in (0, 7, 29):
+        assert nearest(feats[k] + 1e-3, feats) == k
+    with pytest.raises(TaskError):
+        nearest(np.zeros(3), feats)
+
+
+def test_search_stays_in_the_box_and_improves_a_poor_seed() -> None:
+    box = LatentBox((-1.0, -2.0, 0.0), (1.0, 2.0, 3.0))
+    target = np.array([0.6, -1.2, 2.4])
+    seen: list[np.ndarray] = []
+
+    def evaluate(zs: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+        seen.append(zs.copy())
+        noise = np.random.default_rng(int(seeds[0])).normal(0, 0.02, (len(zs), len(seeds)))
+        return np.clip(np.exp(-np.sum((zs - target) ** 2, 1))[:, None] + noise, 0, 1)
+
+    poor = np.array([-0.9, 1.8, 0.1])
+    st = SearchSettings(iterations=6, population=10, trials=2, init_std=0.3, seed=3)
+    res = cem_search(evaluate, box, poor, st)
+    zs = np.concatenate(seen)
+    assert np.all(box.contains(zs))
+    assert np.linalg.norm(res.z - target) < 0.5 * np.linalg.norm(poor - target)
+    assert res.rollouts == st.rollouts
+    again = cem_search(evaluate, box, poor, st)
+    np.testing.assert_array_equal(again.z, res.z)  # seeded: reproducible
+
+
+def test_pool_results_do_not_depend_on_the_worker_count() -> None:
+    task = YarnTask()
+    jobs = [(lift_path(0.01 * k), StringPose(0.0, 0.0, 0.3), s) for k, s in [(0, 0), (1, 1), (2, 2)]]
+    with RolloutPool(task, 1) as one, RolloutPool(task, 2) as two:
+        a, b = one.run(jobs), two.run(jobs)
+    assert [r.height for r in a] == [r.height for r in b]
+
+
+def test_spread_poses_lie_on_the_plate_and_differ() -> None:
+    poses = spread_poses()
+    assert len(poses) == 9 and len({(p.dx, p.dy) for p in poses}) == 9
+    spec = SceneSpec()
+    for p in poses:
+        p.check(spec)
+
+
+def test_trial_seeds_are_below_the_search_seeds() -> None:
+    assert max(trial_seeds(20, 9)) < 1_000_000
+    with pytest.raises(TaskError):
+        trial_seeds(0, 0)
+
+
+# --- CLI ------------------------------------------------------------------------------------
+def _cli(*args: str) -> tuple[int, str]:
+    from typer.testing import CliRunner
+
+    from demospace.cli import app
+
+    res = CliRunner().invoke(app, list(args))
+    return res.exit_code, res.output
+
+
+def test_cli_refuses_a_string_off_the_plate(fork_model: Path, tmp_path: Path) -> None:
+    code, out = _cli("task", "yarn", "--model", str(fork_model), "--string", "0.3,0,0", "--out", str(tmp_path / "o"))
+    assert code == 2 and "off the plate" in out and "Traceback" not in out
+
+
+def test_cli_refuses_a_model_without_a_latent_box(fork_model: Path, tmp_path: Path) -> None:
+    import shutil
+
+    bare = tmp_path / "bare"
+    shutil.copytree(fork_model, bare)
+    metrics = json.loads((bare / "metrics.json").read_text())
+    metrics.pop("latent", None)
+    (bare / "metrics.json").write_text(json.dumps(metrics))
+    code, out = _cli("task", "yarn", "--model", str(bare), "--string", "0,0,0", "--out", str(tmp_path / "o"))
+    assert code == 2 and "no latent box" in out
+
+
+def test_cli_refuses_an_unreadable_image(fork_model: Path, tmp_path: Path) -> None:
+    img = tmp_path / "overhead.png"
+    img.write_text("garbage")
+    code, out = _cli("task", "yarn", "--model", str(fork_model), "--string", "0,0,0", "--image", str(img),
+                     "--out", str(tmp_path / "o"))
+    assert code == 2 and "not a readable image" in out
+
+
+def test_cli_runs_every_method_and_writes_its_files(fork_model: Path, tmp_path: Path, renders: bool) -> None:
+    out = tmp_path / "yarn"
+    code, text = _cli("task", "yarn", "--model", str(fork_model), "--string", "0.0,0.03,0.3", "--out", str(out),
+                      "--trials", "2", "--iterations", "1", "--population", "3", "--search-trials", "1",
+                      "--workers", "1")
+    assert code == 0, text
+    res = json.loads((out / "result.json").read_text())
+    assert set(res["methods"]) == {"random", "1nn", "search"}
+    assert res["rollouts"] == 3 * 2 + SearchSettings(iterations=1, population=3, trials=1).rollouts
+    box = LatentBox(tuple(res["latent_box"]["lower"]), tuple(res["latent_box"]["upper"]))
+    assert box.contains(np.array(res["methods"]["search"]["z"]))
+    assert res["observation"]["center_m"] == pytest.approx([0.0, 0.03], abs=0.003)
+    motion = np.loadtxt(out / "motion.csv", delimiter=",", skiprows=1)
+    assert motion.shape[1] == 8 and np.all(np.diff(motion[:, 0]) > 0)
+    assert (out / "overhead.png").is_file()
