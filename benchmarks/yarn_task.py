@@ -1,0 +1,157 @@
+"""The yarn pick-up task in simulation (dissertation 3.7): random demonstration vs 1NN vs latent search.
+
+For `--poses` fixed string poses spread over the plate (`spread_poses`), observe the scene
+from the overhead camera, then score on `--trials` trials with fresh random resting angles
+(the same seeds for every method): a random demonstration, the 1NN demonstration (label
+features nearest to the observed ones) and the latent-search result seeded with the 1NN
+embedding (CEM in the model's latent box; its own trials use other seeds). Also scored: the
+1NN embedding decoded by the model (the search's starting point). Reports success rates with
+Wilson 95 % intervals, rollouts, wall time and rollouts per second (one rollout alone, and the
+pool), and a picture per pose; writes its section of docs/BENCHMARKS.md.
+
+    .venv/bin/python benchmarks/yarn_task.py [--model pretrained/fork_timewarpvae_b0.01] \
+        [--poses 9] [--trials 20] [--iterations 4] [--population 8] [--search-trials 4] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from _doc import machine, write_section
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG = ROOT / "docs" / "figures" / "yarn_task.png"
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default=str(ROOT / "pretrained" / "fork_timewarpvae_b0.01"))
+    ap.add_argument("--poses", type=int, default=9)
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--iterations", type=int, default=4)
+    ap.add_argument("--population", type=int, default=8)
+    ap.add_argument("--search-trials", type=int, default=4)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-doc", action="store_true", help="Print only; leave docs/BENCHMARKS.md alone.")
+    args = ap.parse_args()
+
+    from demospace.progress import progress_bar
+    from demospace.tasks.pool import RolloutPool
+    from demospace.tasks.search import SearchSettings
+    from demospace.tasks.solve import Choice, load_task_model, solve, success_rate, trial_seeds
+    from demospace.tasks.yarn.task import YarnTask, spread_poses
+
+    task = YarnTask()
+    tmodel = load_task_model(args.model)
+    demo_features, labels = task.demo_features(tmodel.demos)
+    poses = spread_poses(args.poses)
+    settings = SearchSettings(iterations=args.iterations, population=args.population, trials=args.search_trials,
+                              seed=args.seed)
+    per_pose = 4 * args.trials + settings.rollouts
+    bar = progress_bar(per_pose * len(poses), desc="yarn benchmark", unit="rollout")
+    rows, counts = [], {m: [0, 0] for m in ("random", "1nn", "1nn_decoded", "search")}
+    t_single = []
+    t0 = time.perf_counter()
+    with RolloutPool(task, args.workers) as pool:
+        for k, pose in enumerate(poses):
+            seed = args.seed * 100 + k
+            obs, _ = task.observe(pose, seed)
+            choices = solve(pool, task, tmodel, pose, obs.features(), ("random", "1nn", "search"), args.trials,
+                            SearchSettings(**{**settings.__dict__, "seed": seed}), seed, demo_features, bar.update)
+            nn = choices["1nn"].demo
+            assert nn is not None
+            decoded = Choice("1nn_decoded", tmodel.decode(tmodel.latents[nn])[0], demo=nn, z=tmodel.latents[nn])
+            decoded.success, decoded.results = success_rate(pool, decoded.path, pose, trial_seeds(args.trials, seed),
+                                                            bar.update)
+            choices["1nn_decoded"] = decoded
+            s = time.perf_counter()
+            task.rollout(choices["1nn"].path, pose, 999)
+            t_single.append(time.perf_counter() - s)
+            row = {"pose": pose, "obs": obs, "nn": nn, "label": labels[nn]}
+            for m, c in choices.items():
+                wins = int(round(c.success * args.trials))
+                counts[m][0] += wins
+                counts[m][1] += args.trials
+                row[m] = c.success
+            row["search_z"] = choices["search"].z
+            rows.append(row)
+        rollouts = pool.rollouts + len(poses)
+    bar.close()
+    wall = time.perf_counter() - t0
+    sim_s = task.duration + task.sim.settle + task.sim.hold
+    single = float(np.median(t_single))
+
+    lines = [f"- Command: `.venv/bin/python benchmarks/yarn_task.py --model {Path(args.model).name} --poses {args.poses} "
+             f"--trials {args.trials} --iterations {args.iterations} --population {args.population} "
+             f"--search-trials {args.search_trials} --workers {args.workers}`",
+             f"- Machine: {machine()}; {args.workers} worker processes, 1 thread each.",
+             f"- Model: `{args.model}` ({tmodel.trained.family}, latent box: {tmodel.box_note}); "
+             f"{len(tmodel.demos)} demonstrations with labels from `tasks/yarn/labels.py`.",
+             f"- Success: {task.success_rule()}; each method scored on the same {args.trials} trials per pose "
+             "(fresh random resting angles); the search's own trials use other seeds.",
+             f"- Search budget per pose: {settings.rollouts} rollouts ({args.iterations} iterations x "
+             f"{args.population} candidates x {args.search_trials} trials + the final re-scoring).",
+             f"- Rollouts: {rollouts} in {wall / 60:.1f} min ({rollouts / wall:.1f} rollouts/s with the pool); one rollout "
+             f"alone {single:.2f} s wall for {sim_s:.1f} s simulated ({sim_s / single:.1f} simulated s per wall s; the "
+             f"pool: {rollouts * sim_s / wall:.1f}).", "",
+             "| method | success | 95 % CI (Wilson) | dissertation |", "| --- | --- | --- | --- |"]
+    ref = {"random": "-", "1nn": "53 %", "1nn_decoded": "-", "search": "71 %"}
+    names = {"random": "random demonstration", "1nn": "1NN (replayed demonstration)",
+             "1nn_decoded": "1NN embedding, decoded (search start)", "search": "latent search from 1NN"}
+    for m in ("random", "1nn", "1nn_decoded", "search"):
+        k, n = counts[m]
+        lo, hi = wilson(k, n)
+        lines.append(f"| {names[m]} | {k}/{n} = {k / n:.0%} | {lo:.0%} - {hi:.0%} | {ref[m]} |")
+    lines += ["", "| pose (dx, dy m; theta rad) | observed centre (m) | 1NN demo | random | 1NN | decoded 1NN | search |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        p, o = r["pose"], r["obs"]
+        lines.append(f"| {p.dx:+.3f}, {p.dy:+.3f}; {p.theta:+.2f} | {o.center[0]:+.3f}, {o.center[1]:+.3f} | "
+                     f"{tmodel.names[r['nn']]} | {r['random']:.0%} | {r['1nn']:.0%} | {r['1nn_decoded']:.0%} | "
+                     f"{r['search']:.0%} |")
+    _figure(rows, args.trials)
+    lines += ["", f"![yarn task per pose](figures/{FIG.name})"]
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_doc:
+        write_section("yarn_task", "## Yarn pick-up in simulation (3.7)\n\n" + text)
+
+
+def _figure(rows: list[dict], trials: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = ("random", "1nn", "1nn_decoded", "search")
+    x = np.arange(len(rows))
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    for j, m in enumerate(methods):
+        ax.bar(x + (j - 1.5) * 0.2, [r[m] for r in rows], 0.2, label=m)
+    ax.set_xticks(x, [f"{r['pose'].dx:+.2f},{r['pose'].dy:+.2f}\n{r['pose'].theta:+.1f}" for r in rows], fontsize=7)
+    ax.set_ylabel(f"success ({trials} trials)")
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=7, ncols=4)
+    fig.tight_layout()
+    FIG.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(FIG, dpi=110)
+
+
+if __name__ == "__main__":
+    main()
