@@ -25,7 +25,7 @@ from demospace.tasks.yarn.perception import (  # noqa: E402
     segment,
 )
 from demospace.tasks.yarn.scene import PLATE_CENTER, TIP_FLOOR_Z, SceneSpec, derive_plate  # noqa: E402
-from demospace.tasks.yarn.sim import StringPose, YarnSim, check_path  # noqa: E402
+from demospace.tasks.yarn.sim import StringPose, YarnSim, check_path, principal_angle  # noqa: E402
 from demospace.tasks.yarn.task import YarnTask, spread_poses  # noqa: E402
 
 
@@ -61,9 +61,10 @@ def test_plate_constants_follow_the_fork_data(fork: np.ndarray) -> None:
     assert got["center_x"] == pytest.approx(PLATE_CENTER[0], abs=5e-4)
     assert got["center_y"] == pytest.approx(PLATE_CENTER[1], abs=5e-4)
     assert got["floor_z"] == pytest.approx(TIP_FLOOR_Z, abs=2e-4)
-    # the floor reaches every floor-level tip point, and the wall is where the tips climb
-    assert spec.plate.floor_radius >= got["floor_radius"]
-    assert spec.plate.floor_radius <= got["wall_radius"] + 0.002
+    # the wall (floor fillet to rim) spans where the tips climb it
+    radii = [r for r, _ in spec.plate.wall_profile]
+    assert min(radii) <= got["wall_radius"] <= max(radii)
+    assert spec.plate.floor_radius <= got["floor_radius"]
 
 
 def test_a_demonstration_steps_stably(sim: YarnSim, fork: np.ndarray) -> None:
@@ -112,12 +113,13 @@ def test_check_path_keeps_one_quaternion_hemisphere() -> None:
 def test_perception_recovers_known_string_poses(sim: YarnSim, renders: bool, pose: StringPose) -> None:
     sim.place_yarn(pose, np.random.default_rng(7))
     sim.mujoco.mj_forward(sim.m, sim.d)
-    pts = sim.yarn_points()[:, :2] - sim.center
-    obs = observe_image(render_overhead(sim), sim.spec)
-    assert np.hypot(obs.center[0] - pose.dx, obs.center[1] - pose.dy) < 0.003
-    assert math.degrees(angle_difference(obs.angle, pose.theta)) < 3.0
-    # and the same as the capsule centres' own principal axis
+    pts = sim.yarn_points()[:, :2] - sim.center  # where the yarn lies (a shape that would reach the
+    obs = observe_image(render_overhead(sim), sim.spec)  # fillet is moved in, so compare with it)
     assert np.hypot(*(np.array(obs.center) - pts.mean(0))) < 0.003
+    assert math.degrees(angle_difference(obs.angle, principal_angle(pts))) < 3.0
+    if np.hypot(pose.dx, pose.dy) < 0.03:
+        assert np.hypot(obs.center[0] - pose.dx, obs.center[1] - pose.dy) < 0.003
+        assert math.degrees(angle_difference(obs.angle, pose.theta)) < 3.0
 
 
 def test_perception_errors(renders: bool, sim: YarnSim, tmp_path: Path) -> None:
@@ -150,7 +152,7 @@ def test_segmentation_keeps_only_yarn_inside_the_plate(renders: bool, sim: YarnS
 def test_labels_lie_on_the_plate_and_across_the_sweep(fork: np.ndarray) -> None:
     labels = demo_labels(fork)
     spec = SceneSpec()
-    assert all(math.hypot(s.dx, s.dy) < spec.plate.floor_radius for s in labels)
+    assert all(math.hypot(s.dx, s.dy) < spec.plate.wall_profile[-1][0] for s in labels)
     feats = label_features(labels)
     assert feats.shape == (len(fork), 4) and np.all(np.isfinite(feats))
 
@@ -257,3 +259,11 @@ def test_cli_runs_every_method_and_writes_its_files(fork_model: Path, tmp_path: 
     motion = np.loadtxt(out / "motion.csv", delimiter=",", skiprows=1)
     assert motion.shape[1] == 8 and np.all(np.diff(motion[:, 0]) > 0)
     assert (out / "overhead.png").is_file()
+
+
+def test_a_scripted_scoop_succeeds_where_a_far_yarn_fails(sim: YarnSim, fork: np.ndarray) -> None:
+    """Demonstration 192 scoops a yarn lying across its path before the wall (4 of 5 seeds when
+    the scene was tuned), and never one on the far side of the plate."""
+    near = [sim.rollout(fork[192], StringPose(0.0133, 0.0338, 3.383), s).success for s in range(5)]
+    far = [sim.rollout(fork[192], StringPose(-0.0023, -0.0449, 3.383), s).success for s in range(3)]
+    assert sum(near) >= 3 and not any(far)

@@ -9,22 +9,38 @@ decoded fork path drives the fork as it is. The geometry was chosen from the for
   demonstrations); the floor's top is there less the prong radius, so a tip on its path
   touches the floor. Centre: the smallest circle enclosing every tip point within 3 mm of the
   floor, (0.4019, 0.7050), radius 0.0760 m, which is the floor radius (+ the prong radius).
-* Wall: after sweeping the floor the tips climb the far wall at 0.0777 m from the centre
-  (median; 0.0757-0.0808 m between 7 and 35 mm above the floor), so the wall rises steeply,
-  leaning out 6 mm over its 30 mm height (79 degrees from horizontal); the rim is 30 mm high,
-  below the 40 mm success height.
+* Wall: the tips' climb traces the wall's profile. Binned by height, the median tip radius
+  rises from 72.6 mm at 2.5 mm to 74.0 (4 mm), 75.4 (6), 76.2 (8), 77.2 (11), 77.9 (15),
+  78.6 (20) and 79.2 mm at 26 mm (p10-p90 within +-1 mm up to 20 mm, so the tips follow a
+  surface there): the floor turns up into the wall through a fillet (47 degrees at the bottom,
+  steepening to 84 near the rim). `WALL_PROFILE` is that median profile offset by the prong
+  radius (the tracked point is the prongs' centreline end), as (radius, height) knots from
+  (70.7 mm, 0) to (80.4 mm, 30 mm); the rim is 30 mm high, below the 40 mm success height.
+  (An earlier single straight wall at the median climbing radius stood 2-3 mm inside the
+  path at the bottom: the fork jammed the yarn into its foot, where it stayed.)
 * MuJoCo collides meshes as convex hulls, so the concave plate is built from convex parts: a
-  cylinder for the floor and a ring of `wall_segments` tilted boxes for the wall.
-* Fork (EcoChoice-like plastic fork, convex parts): four prongs as capsules whose tips bend
-  4 mm towards the front face (+Z of the fork frame, the face that pushes the yarn in the
-  demonstrations) to form a lip, a palm and a handle along +Y (the handle direction in the
-  data). The fork frame's origin is the prong tips, the point the demonstrations track.
+  cylinder for the floor and, in each of `wall_segments` azimuth sectors, one box per
+  profile interval, its inner face on the profile.
+* Fork (EcoChoice-like plastic fork, convex parts): four prongs whose ends curl towards the
+  front face (+Z of the fork frame, the face that pushes the yarn and climbs the wall in the
+  demonstrations) on a 7 mm radius until their tangent is `tip_bend` = 2.0 rad from the
+  handle axis, i.e. curled back past horizontal when the fork is upright, so the head ends in
+  a short scoop (spoon-like lip standing 10 mm out from the face); then the flat face, a palm
+  and a handle along +Y (the handle direction in the data). The fork frame's origin is the
+  prong tips, the point the demonstrations track. Why the curl: the demonstrations hold the
+  fork nearly upright (handle 0-14 degrees from vertical) while the tip climbs the wall, and a
+  yarn squeezed between a near-vertical face and the wall jams (its contact normals oppose
+  within the friction cones) and cannot rest on a face 76 degrees steep; with a straight or
+  4 mm lip no demonstration ever lifted the yarn, with the lip curled to 0.9 / 1.3 rad the
+  yarn rode up to 20-40 mm and slid off, curled to 1.6 / 2.0 rad it is carried out of the
+  plate in some trials. For contacts the prong area is solid plates (`bend_pieces` boxes
+  along the curl, then the face): soft contacts let a capsule slip between separate prongs.
   The fork is a mocap body: it follows its path exactly and touches only the yarn (a soft
   weld with plate contacts fought the walls and went unstable with the fork's tiny inertia).
   So that a yarn squeezed between fork and plate is pushed out rather than through, the floor
   is 2 cm thick and the walls 8 mm, and the yarn's contacts are soft.
 * Yarn: 11 overlapping capsules, 7 cm fully stretched, joined by pairs of hinges with
-  stiffness towards resting angles that each trial draws at random (`YarnTrial`).
+  stiffness towards resting angles that each trial draws at random (`sim.YarnSim.place_yarn`).
 """
 
 from __future__ import annotations
@@ -40,18 +56,32 @@ PLATE_CENTER = (0.4019, 0.7050)
 TIP_FLOOR_Z = 0.0182
 
 
+#: the wall's inner surface as (radius from the plate centre, height above the floor) knots (m):
+#: the demonstrations' median tip profile while climbing, offset by the prong radius (`derive_plate`)
+WALL_PROFILE = ((0.0707, 0.0), (0.0733, 0.0028), (0.0761, 0.0065), (0.0781, 0.0117), (0.0795, 0.0208),
+                (0.0804, 0.0300))
+
+
 @dataclass(frozen=True)
 class PlateGeometry:
     """The plate: floor disc plus a ring of wall segments (metres, demonstration frame)."""
 
     center: tuple[float, float] = PLATE_CENTER
     floor_z: float = TIP_FLOOR_Z - 0.0009  # floor top: the lowest tip height less the prong radius
-    floor_radius: float = 0.077
-    wall_lean: float = 0.006  # how far the wall leans out over its height
-    rim_height: float = 0.030
+    wall_profile: tuple[tuple[float, float], ...] = WALL_PROFILE
     wall_thickness: float = 0.008
     wall_segments: int = 36
     friction: float = 0.3  # smooth plastic; used for yarn contacts (geom priority)
+
+    @property
+    def floor_radius(self) -> float:
+        """Where the flat floor ends and the wall's fillet begins."""
+        return self.wall_profile[0][0]
+
+    @property
+    def rim_height(self) -> float:
+        """The wall's top above the floor."""
+        return self.wall_profile[-1][1]
 
 
 @dataclass(frozen=True)
@@ -61,13 +91,29 @@ class ForkGeometry:
     prong_radius: float = 0.0009
     prong_spacing: float = 0.0062
     prong_length: float = 0.036
-    lip_length: float = 0.010  # the bent tip segment
-    lip_offset: float = 0.004  # how far the tips stand out towards +Z
+    tip_bend: float = 2.0  # rad: the prong tips' tangent, from the handle axis towards +Z
+    bend_radius: float = 0.007  # the radius of the tips' curve (the head's concave lip)
+    bend_pieces: int = 4  # boxes that approximate the curved lip for contacts
     palm_length: float = 0.012
     handle_length: float = 0.12
     handle_width: float = 0.010
     thickness: float = 0.0012
     friction: float = 1.5  # fuzzy yarn catches on the prongs; used for yarn contacts (geom priority)
+    lip_friction: float = 1.5  # on the curved lip
+
+    @property
+    def lip_offset(self) -> float:
+        """How far the tips stand out from the face plane towards +Z."""
+        return self.bend_radius * (1 - math.cos(self.tip_bend))
+
+    def centreline(self) -> np.ndarray:
+        """The prongs' centreline in the fork frame's (y, z) plane: the tip (origin), the curved
+        lip's knots, then the straight face up to `prong_length`."""
+        phis = np.linspace(self.tip_bend, 0.0, self.bend_pieces + 1)
+        y = self.bend_radius * (math.sin(self.tip_bend) - np.sin(phis))
+        z = self.bend_radius * (math.cos(self.tip_bend) - np.cos(phis))
+        pts = np.stack([y, z], axis=1)
+        return np.vstack([pts, [[max(self.prong_length, y[-1] + 0.005), z[-1]]]])
 
 
 @dataclass(frozen=True)
@@ -106,27 +152,32 @@ def _fmt(v: Any) -> str:
 
 
 def _fork_geoms(f: ForkGeometry) -> list[str]:
-    """Visual prongs, and for contacts the prong area as two solid plates (the lip and the face):
-    soft contacts let a yarn capsule slip between separate thin prongs."""
+    """Visual prongs, and for contacts the prong area as solid plates (the curved lip in
+    `bend_pieces` boxes, then the flat face): soft contacts let a yarn capsule slip between
+    separate thin prongs."""
     geoms = []
-    lip_y, lip_z = f.lip_length, -f.lip_offset
+    line = f.centreline()
+    lip_z = float(line[-1, 1])
     vis = 'class="fork" contype="0" conaffinity="0" group="1"'
     for i in range(4):
         x = (i - 1.5) * f.prong_spacing
-        geoms.append(f'<geom {vis} name="prong{i}_lip" type="capsule" size="{f.prong_radius}" '
-                     f'fromto="{_fmt([x, 0.0, 0.0, x, lip_y, lip_z])}"/>')
-        geoms.append(f'<geom {vis} name="prong{i}" type="capsule" size="{f.prong_radius}" '
-                     f'fromto="{_fmt([x, lip_y, lip_z, x, f.prong_length, lip_z])}"/>')
+        for j in range(len(line) - 1):
+            (y0, z0), (y1, z1) = line[j], line[j + 1]
+            geoms.append(f'<geom {vis} name="prong{i}_{j}" type="capsule" size="{f.prong_radius}" '
+                         f'fromto="{_fmt([x, y0, z0, x, y1, z1])}"/>')
     half_w = 1.5 * f.prong_spacing + f.prong_radius
     col = 'class="fork" rgba="0 0 0 0" group="3"'
-    lip_len = math.hypot(lip_y, lip_z)
-    tilt = math.atan2(lip_z, lip_y)  # the lip plate runs from the tip back to the face plane
-    geoms.append(f'<geom {col} name="lip" type="box" size="{_fmt([half_w, lip_len / 2, f.prong_radius])}" '
-                 f'pos="{_fmt([0.0, lip_y / 2, lip_z / 2])}" euler="{_fmt(tilt)} 0 0"/>')
-    face = f.prong_length - lip_y
-    geoms.append(f'<geom {col} name="face" type="box" size="{_fmt([half_w, face / 2, f.prong_radius])}" '
-                 f'pos="{_fmt([0.0, lip_y + face / 2, lip_z])}"/>')
-    y0 = f.prong_length
+    for j in range(len(line) - 1):
+        (y0, z0), (y1, z1) = line[j], line[j + 1]
+        length = math.hypot(y1 - y0, z1 - z0)
+        last = j == len(line) - 2
+        ext = 0.0 if last else 4e-4  # overlap the next piece
+        name, fr = ("face", f.friction) if last else (f"lip{j}", f.lip_friction)
+        geoms.append(f'<geom {col} name="{name}" type="box" '
+                     f'size="{_fmt([half_w, length / 2 + ext, f.prong_radius])}" '
+                     f'pos="{_fmt([0.0, (y0 + y1) / 2, (z0 + z1) / 2])}" '
+                     f'euler="{_fmt(math.atan2(z1 - z0, y1 - y0))} 0 0" friction="{fr:g} 0.005 0.0001"/>')
+    y0 = float(line[-1, 0])
     palm = _fmt([half_w, f.palm_length / 2, f.thickness / 2])
     geoms.append(f'<geom class="fork" name="palm" type="box" size="{palm}" '
                  f'pos="{_fmt([0.0, y0 + f.palm_length / 2, lip_z])}"/>')
@@ -138,19 +189,27 @@ def _fork_geoms(f: ForkGeometry) -> list[str]:
 
 
 def _wall_geoms(p: PlateGeometry) -> list[str]:
+    """One box per profile interval and azimuth segment, its inner face on the profile."""
     geoms = []
-    tilt = math.atan2(p.wall_lean, p.rim_height)  # from vertical, leaning out
-    height = math.hypot(p.wall_lean, p.rim_height)
-    r_mid = p.floor_radius + p.wall_lean / 2 + p.wall_thickness / 2 * math.cos(tilt)
-    half_width = math.pi * (p.floor_radius + p.wall_lean + p.wall_thickness) / p.wall_segments * 1.08
+    knots = p.wall_profile
     for k in range(p.wall_segments):
         phi = 2 * math.pi * k / p.wall_segments
-        cx, cy = p.center[0] + r_mid * math.cos(phi), p.center[1] + r_mid * math.sin(phi)
-        cz = p.floor_z + p.rim_height / 2 - p.wall_thickness / 2 * math.sin(tilt)
-        # box axes: x radial (thickness), y tangential (width), z up the wall (height)
-        geoms.append(f'<geom class="plate" name="wall{k}" type="box" '
-                     f'size="{_fmt([p.wall_thickness / 2, half_width, height / 2])}" pos="{_fmt([cx, cy, cz])}" '
-                     f'euler="0 {_fmt(tilt)} {_fmt(phi)}"/>')
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        for j in range(len(knots) - 1):
+            (r0, h0), (r1, h1) = knots[j], knots[j + 1]
+            length = math.hypot(r1 - r0, h1 - h0)
+            ur, uh = (r1 - r0) / length, (h1 - h0) / length  # up the wall
+            nr, nh = uh, -ur  # into the wall
+            ext = 0.001  # past the knots, so that neighbours overlap (the profile is concave: hidden)
+            rc = (r0 + r1) / 2 + nr * p.wall_thickness / 2
+            hc = (h0 + h1) / 2 + nh * p.wall_thickness / 2
+            half_width = math.pi * (max(r0, r1) + p.wall_thickness) / p.wall_segments * 1.08
+            x_axis = [nr * cphi, nr * sphi, nh]
+            y_axis = [-sphi, cphi, 0.0]
+            geoms.append(f'<geom class="plate" name="wall{k}_{j}" type="box" '
+                         f'size="{_fmt([p.wall_thickness / 2, half_width, length / 2 + ext])}" '
+                         f'pos="{_fmt([p.center[0] + rc * cphi, p.center[1] + rc * sphi, p.floor_z + hc])}" '
+                         f'xyaxes="{_fmt(x_axis + y_axis)}"/>')
     return geoms
 
 
@@ -210,7 +269,7 @@ def scene_xml(spec: SceneSpec | None = None) -> str:
             xyaxes="1 0.15 0 0 0.45 0.89" fovy="45"/>
     <geom name="table" type="box" size="0.4 0.4 0.01" pos="{_fmt([cx, cy, table_top - 0.01])}"
           material="table" contype="1" conaffinity="1"/>
-    <geom class="plate" name="floor" type="cylinder" size="{_fmt([p.floor_radius + p.wall_thickness, 0.01])}"
+    <geom class="plate" name="floor" type="cylinder" size="{_fmt([p.wall_profile[-1][0] + p.wall_thickness, 0.01])}"
           pos="{_fmt([cx, cy, p.floor_z - 0.01])}"/>
     {"".join(_wall_geoms(p))}
     <body name="fork" mocap="true" pos="{_fmt([cx, cy, p.floor_z + 0.1])}">
@@ -236,11 +295,13 @@ def build_model(spec: SceneSpec | None = None) -> Any:
     return m
 
 
-def derive_plate(demos: Any, floor_band: float = 0.003) -> dict[str, float]:
+def derive_plate(demos: Any, floor_band: float = 0.003) -> dict[str, Any]:
     """The plate's centre, floor height and radius from fork demonstrations (N, T, >=3) in
     metres: floor = the mean of each demonstration's lowest tip height; centre and radius = the
     smallest circle enclosing the tip points within `floor_band` of the floor; wall = the
-    median distance from the centre of the tips while they climb 7-35 mm above the floor."""
+    median distance from the centre of the tips while they climb 7-35 mm above the floor;
+    wall_profile = (height above the tip floor, median tip radius) at 2.5-26 mm while climbing
+    (`WALL_PROFILE` is this, offset outwards by the prong radius)."""
     from scipy.optimize import minimize
 
     p = np.asarray(demos, dtype=np.float64)[..., :3]
@@ -252,11 +313,19 @@ def derive_plate(demos: Any, floor_band: float = 0.003) -> dict[str, float]:
     res = minimize(lambda c: float(np.linalg.norm(pts - c, axis=1).max()), start, method="Nelder-Mead",
                    options={"xatol": 1e-6, "fatol": 1e-7})
     c = res.x
-    climb = []
+    climb, prof = [], []
+    heights = np.array([2.5, 4, 6, 8, 11, 15, 20, 26]) * 1e-3
+    halves = np.array([0.5, 0.75, 1, 1, 1.5, 2, 2.5, 3]) * 1e-3
     for i in range(len(p)):
         last = int(np.flatnonzero(floor[i])[-1])
         seg = p[i, last:]
         sel = (seg[:, 2] > zmin[i] + 0.007) & (seg[:, 2] < zmin[i] + 0.035)
         climb.append(np.linalg.norm(seg[sel, :2] - c, axis=1))
+        seg = p[i, max(0, last - 30):]
+        h, r = seg[:, 2] - zmin[i], np.linalg.norm(seg[:, :2] - c, axis=1)
+        prof.append([r[np.abs(h - hh) < w] for hh, w in zip(heights, halves, strict=True)])
+    profile = [(float(hh), float(np.median(np.concatenate([q[j] for q in prof]))))
+               for j, hh in enumerate(heights)]
     return {"center_x": float(c[0]), "center_y": float(c[1]), "floor_z": float(zmin.mean()),
-            "floor_radius": float(res.fun), "wall_radius": float(np.median(np.concatenate(climb)))}
+            "floor_radius": float(res.fun), "wall_radius": float(np.median(np.concatenate(climb))),
+            "wall_profile": profile}

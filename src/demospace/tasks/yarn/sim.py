@@ -4,7 +4,10 @@ A trial is a string pose (centre x, y in metres from the plate centre, angle the
 long axis) plus a seed for the yarn's random resting angles: each joint between capsules
 rests at an in-plane angle drawn from N(0, `bend_sd`), which curls and shortens the chain and
 makes the trial stochastic (3.7). The chain starts flat on the floor in its resting shape,
-its centroid on the pose's centre and its principal axis along theta.
+its centroid on the pose's centre and its principal axis along theta; the centre must lie
+within 5 mm of the flat floor's edge (`PlateGeometry.floor_radius`, where the wall's fillet
+starts); a drawn shape that would still reach past the flat floor (into the wall) is moved
+towards the plate centre until it fits.
 
 A rollout settles the yarn (`settle` s, fork held at the path's first pose), drives the fork's
 mocap target along the path in `duration` seconds (positions linearly, orientations by
@@ -40,7 +43,7 @@ class StringPose:
         vals = (self.dx, self.dy, self.theta)
         if not all(math.isfinite(v) for v in vals):
             raise TaskError(f"string pose must be three finite numbers DX,DY,THETA; got {vals}.")
-        limit = spec.plate.floor_radius - 0.01
+        limit = spec.plate.floor_radius - 0.005
         r = math.hypot(self.dx, self.dy)
         if r > limit:
             raise TaskError(f"string pose ({self.dx:.3f}, {self.dy:.3f}) m is {r:.3f} m from the plate centre: off the "
@@ -56,7 +59,7 @@ class RolloutResult:
     success: bool
     height: float  # yarn centre-of-mass height above the floor at the end (m)
     lowest_capsule: float  # the lowest capsule's height above the floor at the end (m)
-    stable: bool  # False if the simulation produced NaN or the yarn left the scene
+    stable: bool  # False if the simulation diverged (NaN, MuJoCo's reset) or the yarn left the scene
 
     def score(self) -> float:
         """A smooth surrogate to rank trials: success counts 1, else the final height's fraction of 40 mm."""
@@ -122,6 +125,15 @@ class YarnSim:
         c, s = math.cos(rot), math.sin(rot)
         target = self.center + np.array([pose.dx, pose.dy])
         root = target - np.array([c * centroid[0] - s * centroid[1], s * centroid[0] + c * centroid[1]])
+        # a chain reaching past the flat floor would start inside the wall: move it in until it fits
+        world = root + pts @ np.array([[c, s], [-s, c]])
+        reach = np.linalg.norm(world - self.center, axis=1).max() + self.spec.yarn.spacing / 2 + self.spec.yarn.radius
+        room = self.spec.plate.floor_radius
+        if reach > room:
+            away = target - self.center
+            norm = float(np.linalg.norm(away))
+            if norm > 1e-9:
+                root = root - away / norm * min(norm, reach - room)
         d.qpos[self.root_q:self.root_q + 3] = [root[0], root[1], self.floor_z + self.spec.yarn.radius + 2e-4]
         d.qpos[self.root_q + 3:self.root_q + 7] = [math.cos(rot / 2), 0.0, 0.0, math.sin(rot / 2)]
         d.qpos[self.bend_q] = bends
@@ -165,7 +177,10 @@ class YarnSim:
         """The yarn's state now, judged against the success height."""
         d = self.d
         xpos = d.xpos[self.yarn_bodies]
-        stable = bool(np.all(np.isfinite(d.qpos))) and bool(np.all(np.abs(xpos[:, :2] - self.center) < 0.5))
+        # MuJoCo resets the state when it diverges and counts that as a bad-acceleration warning
+        diverged = d.warning[self.mujoco.mjtWarning.mjWARN_BADQACC].number > 0
+        stable = not diverged and bool(np.all(np.isfinite(d.qpos))) \
+            and bool(np.all(np.abs(xpos[:, :2] - self.center) < 0.5))
         if not stable:
             return RolloutResult(False, float("nan"), float("nan"), False)
         mass = self.m.body_mass[self.yarn_bodies]
