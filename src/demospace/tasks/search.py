@@ -105,7 +105,8 @@ def cem_search(evaluate: Evaluate, box: LatentBox, seed_z: Any, settings: Search
     mean, std = z0.copy(), st.init_std * widths
     n_elite = max(1, int(round(st.elite * st.population)))
     history: list[dict[str, Any]] = []
-    pool_z, pool_s = [], []
+    pool_z: list[np.ndarray] = []
+    pool_s: list[float] = []
     seed_success = float("nan")
     rollouts = 0
     for it in range(st.iterations):
