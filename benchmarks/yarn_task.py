@@ -25,6 +25,7 @@ from _doc import machine, write_section
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG = ROOT / "docs" / "figures" / "yarn_task.png"
+STRIP = ROOT / "docs" / "figures" / "yarn_scoop.png"
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -55,11 +56,11 @@ def main() -> None:
     from demospace.tasks.pool import RolloutPool
     from demospace.tasks.search import SearchSettings
     from demospace.tasks.solve import Choice, load_task_model, solve, success_rate, trial_seeds
+    from demospace.tasks.yarn.labels import LABEL_SEEDS, LabelCache
     from demospace.tasks.yarn.task import YarnTask, spread_poses
 
     task = YarnTask()
     tmodel = load_task_model(args.model)
-    demo_features, labels = task.demo_features(tmodel.demos)
     poses = spread_poses(args.poses)
     settings = SearchSettings(iterations=args.iterations, population=args.population, trials=args.search_trials,
                               seed=args.seed)
@@ -69,6 +70,7 @@ def main() -> None:
     t_single = []
     t0 = time.perf_counter()
     with RolloutPool(task, args.workers) as pool:
+        demo_features, labels = task.demo_features(tmodel.demos, pool.run)
         for k, pose in enumerate(poses):
             seed = args.seed * 100 + k
             obs, _ = task.observe(pose, seed)
@@ -90,10 +92,15 @@ def main() -> None:
                 counts[m][1] += args.trials
                 row[m] = c.success
             row["search_z"] = choices["search"].z
+            row["paths"] = {m: c.path for m, c in choices.items()}
+            row["wins"] = {m: [i for i, r in enumerate(c.results or []) if r.success] for m, c in choices.items()}
+            row["seeds"] = trial_seeds(args.trials, seed)
             rows.append(row)
         rollouts = pool.rollouts + len(poses)
     bar.close()
     wall = time.perf_counter() - t0
+    label_wins = np.array([f[1] for f in LabelCache().lookup(tmodel.demos, task.spec) if f is not None])
+    label_lifts, label_rate = int(np.sum(label_wins > 0)), float(label_wins.mean() / len(LABEL_SEEDS))
     sim_s = task.duration + task.sim.settle + task.sim.hold
     single = float(np.median(t_single))
 
@@ -102,7 +109,9 @@ def main() -> None:
              f"--search-trials {args.search_trials} --workers {args.workers}`",
              f"- Machine: {machine()}; {args.workers} worker processes, 1 thread each.",
              f"- Model: `{args.model}` ({tmodel.trained.family}, latent box: {tmodel.box_note}); "
-             f"{len(tmodel.demos)} demonstrations with labels from `tasks/yarn/labels.py`.",
+             f"{len(tmodel.demos)} demonstrations with simulated labels (`tasks/yarn/labels.py`: the candidate pose "
+             f"each picks up most often); {label_lifts} of them lift the yarn at their label in at least one of "
+             f"{len(LABEL_SEEDS)} label trials ({label_rate:.0%} of all label trials).",
              f"- Success: {task.success_rule()}; each method scored on the same {args.trials} trials per pose "
              "(fresh random resting angles); the search's own trials use other seeds.",
              f"- Search budget per pose: {settings.rollouts} rollouts ({args.iterations} iterations x "
@@ -112,7 +121,7 @@ def main() -> None:
              f"pool: {rollouts * sim_s / wall:.1f}).", "",
              "| method | success | 95 % CI (Wilson) | dissertation |", "| --- | --- | --- | --- |"]
     ref = {"random": "-", "1nn": "53 %", "1nn_decoded": "-", "search": "71 %"}
-    names = {"random": "random demonstration", "1nn": "1NN (replayed demonstration)",
+    names = {"random": "random demonstration (a fresh one per trial)", "1nn": "1NN (replayed demonstration)",
              "1nn_decoded": "1NN embedding, decoded (search start)", "search": "latent search from 1NN"}
     for m in ("random", "1nn", "1nn_decoded", "search"):
         k, n = counts[m]
@@ -127,10 +136,59 @@ def main() -> None:
                      f"{r['search']:.0%} |")
     _figure(rows, args.trials)
     lines += ["", f"![yarn task per pose](figures/{FIG.name})"]
+    shown = _scoop_strip(task, rows, tmodel, args.trials)
+    if shown:
+        lines += ["", shown, "", f"![a simulated scoop](figures/{STRIP.name})"]
     text = "\n".join(lines)
     print(text)
     if not args.no_doc:
         write_section("yarn_task", "## Yarn pick-up in simulation (3.7)\n\n" + text)
+
+
+def _scoop_strip(task: object, rows: list[dict], tmodel: object, trials: int) -> str:
+    """Still frames (side camera) of one successful trial of a replayed demonstration (1NN, else
+    any method), and of a failed one of the same motion: the picture that the scene lets a real
+    demonstration scoop the yarn, and not always."""
+    from PIL import Image, ImageDraw
+
+    pick = None
+    for m in ("1nn", "search", "1nn_decoded", "random"):
+        for r in rows:
+            if r["wins"].get(m) and len(r["wins"][m]) < trials:
+                pick = (m, r)
+                break
+        if pick:
+            break
+    if pick is None:
+        return ""
+    m, r = pick
+    win = r["wins"][m][0]
+    lose = next(i for i in range(trials) if i not in r["wins"][m])
+    strips = []
+    for i in (win, lose):
+        res, frames, times = task.record(r["paths"][m], r["pose"], r["seeds"][i])  # type: ignore[attr-defined]
+        idx = np.linspace(int(0.3 * 25), len(frames) - 1, 7).round().astype(int)
+        row = []
+        for j in idx:
+            im = Image.fromarray(frames[j])
+            ImageDraw.Draw(im).text((4, 4), f"t={times[j] - 0.3:.1f}s", fill=(0, 0, 0))
+            row.append(np.asarray(im))
+        strips.append(np.concatenate(row, axis=1))
+        label = "lifted" if res.success else "not lifted"
+        strips[-1] = np.asarray(_caption(strips[-1], f"seed {r['seeds'][i]}: {label}, yarn at {1e3 * res.height:.0f} mm"))
+    STRIP.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.concatenate(strips, axis=0)).save(STRIP)
+    p = r["pose"]
+    return (f"Frames: the {m} motion at pose ({p.dx:+.3f}, {p.dy:+.3f}; {p.theta:+.2f}), side camera, one trial it "
+            "succeeds in (top) and one it fails (bottom): the same motion, other resting angles of the yarn.")
+
+
+def _caption(img: np.ndarray, text: str) -> object:
+    from PIL import Image, ImageDraw
+
+    im = Image.fromarray(img)
+    ImageDraw.Draw(im).text((4, img.shape[0] - 14), text, fill=(0, 0, 0))
+    return im
 
 
 def _figure(rows: list[dict], trials: int) -> None:

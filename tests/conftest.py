@@ -7,6 +7,8 @@ from pathlib import Path
 
 # MuJoCo picks its OpenGL backend when first imported: offscreen EGL (no display here)
 os.environ.setdefault("MUJOCO_GL", "egl")
+# caches (e.g. the yarn task's simulated labels) go to a throw-away folder, never the user's home
+os.environ["DEMOSPACE_CACHE"] = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"demospace-test-cache-{os.getpid()}")
 
 import numpy as np
 import pytest

@@ -16,7 +16,18 @@ from demospace.tasks.errors import TaskError  # noqa: E402
 from demospace.tasks.pool import RolloutPool  # noqa: E402
 from demospace.tasks.search import SearchSettings, cem_search  # noqa: E402
 from demospace.tasks.solve import nearest, trial_seeds  # noqa: E402
-from demospace.tasks.yarn.labels import demo_labels, label_features  # noqa: E402
+from demospace.tasks.yarn.labels import (  # noqa: E402
+    BACKS,
+    FLOOR_BAND,
+    LABEL_SEEDS,
+    LATERALS,
+    SHIPPED,
+    LabelCache,
+    cached_labels,
+    demo_labels,
+    label_candidates,
+    label_features,
+)
 from demospace.tasks.yarn.perception import (  # noqa: E402
     angle_difference,
     observe_image,
@@ -149,12 +160,46 @@ def test_segmentation_keeps_only_yarn_inside_the_plate(renders: bool, sim: YarnS
 
 
 # --- labels, 1NN, search ----------------------------------------------------------------------
-def test_labels_lie_on_the_plate_and_across_the_sweep(fork: np.ndarray) -> None:
-    labels = demo_labels(fork)
+def test_label_candidates_lie_on_the_floor_across_the_sweep_end(fork: np.ndarray) -> None:
     spec = SceneSpec()
-    assert all(math.hypot(s.dx, s.dy) < spec.plate.wall_profile[-1][0] for s in labels)
-    feats = label_features(labels)
+    for demo in fork[::40]:
+        cands = label_candidates(demo, spec)
+        assert len(cands) == len(BACKS) * len(LATERALS)
+        z = demo[:, 2]
+        end = int(np.flatnonzero(z < z.min() + FLOOR_BAND)[-1])
+        heading = demo[end, :2] - demo[end - 15, :2]
+        for c in cands:
+            c.check(spec)  # on the floor
+            across = math.atan2(heading[1], heading[0]) + math.pi / 2
+            assert angle_difference(2 * c.theta, 2 * across) < 1e-6
+    feats = label_features(demo_labels(fork))  # the geometric rule, for comparison
     assert feats.shape == (len(fork), 4) and np.all(np.isfinite(feats))
+
+
+def test_shipped_labels_are_current_for_the_fork_data(fork: np.ndarray) -> None:
+    """benchmarks/yarn_labels.py wrote them for this scene and rule: rerun it if this fails."""
+    found = LabelCache(shipped=SHIPPED).lookup(fork, SceneSpec())
+    assert all(f is not None for f in found), "rerun benchmarks/yarn_labels.py"
+    wins = np.array([f[1] for f in found if f is not None])
+    assert wins.mean() > 0.25  # the labels are poses the demonstrations do pick up
+
+
+def test_labels_are_simulated_once_and_then_cached(fork: np.ndarray, tmp_path: Path) -> None:
+    task = YarnTask()
+    cache = LabelCache(tmp_path, shipped=None)
+    calls: list[int] = []
+
+    def run(jobs: list) -> list:
+        calls.append(len(jobs))
+        return task.run_serial(jobs)
+
+    demo = fork[192:193]
+    first, wins = cached_labels(demo, task.spec, run, cache)
+    assert calls == [len(BACKS) * len(LATERALS) * len(LABEL_SEEDS)]
+    assert first[0] in label_candidates(demo[0], task.spec) and 0 <= wins[0] <= len(LABEL_SEEDS)
+    again, _ = cached_labels(demo, task.spec, run, cache)
+    assert again == first and len(calls) == 1  # from the cache file, no rollouts
+    assert cache.lookup(demo, SceneSpec(timestep=0.0005)) == [None]  # another scene: not reused
 
 
 def test_nearest_returns_the_demonstration_with_the_nearest_label() -> None:

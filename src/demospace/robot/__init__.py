@@ -22,7 +22,7 @@ from typing import Any
 from demospace.robot.errors import RobotError
 
 _EXPORTS = {
-    "RobotModel": "model", "Tool": "model", "FORK_IN_GRIPPER": "model", "wrap_offsets": "model",
+    "RobotModel": "model", "Tool": "model", "StaticGeom": "model", "FORK_IN_GRIPPER": "model", "wrap_offsets": "model",
     "CollisionChecker": "collision", "Clearance": "collision",
     "Placement": "placement", "smooth_poses": "placement",
     "IKOptions": "ik", "IKResult": "ik", "solve_path": "ik",

@@ -1,4 +1,5 @@
-"""Collision checking with MuJoCo contacts: the arm against itself and the table.
+"""Collision checking with MuJoCo contacts: the arm against itself, the table and the robot's
+`environment` (fixed obstacles such as a plate, `model.StaticGeom`, part of the robot's model).
 
 The robot's own model has contacts disabled (its dynamics never feel them, see model.py); a
 `CollisionChecker` keeps a copy with contacts on and every geom's margin set to `horizon`, so
@@ -48,7 +49,7 @@ class Clearance:
 
 
 class CollisionChecker:
-    """Self- and table collisions of one robot model (see the module docstring)."""
+    """Self-, table and environment collisions of one robot model (see the module docstring)."""
 
     def __init__(self, robot: _Robot, horizon: float = DEFAULT_HORIZON) -> None:
         mujoco = require_module("mujoco")

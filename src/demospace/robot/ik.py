@@ -129,8 +129,10 @@ def track(robot: RobotModel, poses: np.ndarray, q0: Any, options: IKOptions | No
     return IKResult(out, perr, rerr, manip)
 
 
-def _acceptable(robot: RobotModel, res: IKResult, opt: IKOptions) -> str | None:
-    """None if the path is usable, else why not. NaN fails every test (written as `not ok`)."""
+def path_problem(robot: RobotModel, res: IKResult, opt: IKOptions) -> str | None:
+    """None if the tracked path is usable, else why not: "not finite", "not reached (...)", "leaves
+    the joint ranges", "jumps between waypoints", "passes near a singularity (...)", "collides
+    (...)"; the words before " (" name the reason. NaN fails every test (written as `not ok`)."""
     if not np.all(np.isfinite(res.q)):
         return "not finite"
     if not (res.position_error.max() <= opt.accept_position and res.orientation_error.max() <= opt.accept_orientation):
@@ -170,7 +172,7 @@ def solve_path(robot: RobotModel, poses: Any, q0: Any | None = None,
         raise RobotError("inverse kinematics: the given start configuration is not finite.")
     if q0 is not None:
         res = track(robot, poses, q0, opt)
-        why = _acceptable(robot, res, opt)
+        why = path_problem(robot, res, opt)
         if why:
             raise RobotError(f"inverse kinematics from the given start configuration: the path {why}. "
                              "Pass another start (or none, to search one), or move the path (placement).")
@@ -185,7 +187,7 @@ def solve_path(robot: RobotModel, poses: Any, q0: Any | None = None,
     accepted = tries = 0
     for tries in range(1, opt.samples + 1):  # noqa: B007 (tries is reported)
         res = track(robot, poses, rng.uniform(lo, hi), opt, stop_early=True)
-        why = _acceptable(robot, res, opt)
+        why = path_problem(robot, res, opt)
         if why:
             key = why.split(" (")[0]
             reasons[key] = reasons.get(key, 0) + 1

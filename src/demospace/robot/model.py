@@ -11,7 +11,9 @@ actuators' rated speeds; torque 32 Nm for 1-4 and 13 Nm for 5-7; no acceleration
 site or body and the limits.
 
 Contacts are disabled in every loaded model, so collision geometry never changes the
-dynamics (`demospace.robot.collision` checks collisions in its own copy).
+dynamics (`demospace.robot.collision` checks collisions in its own copy). `environment`: fixed
+obstacles around the arm (`StaticGeom`, e.g. a plate on the table), added to the world body so
+that the same collision checks cover them (they have no mass; the dynamics never see them).
 
 Everything here is in the robot base frame, SI units, joint order of the model.
 """
@@ -84,6 +86,43 @@ FORK_IN_GRIPPER = Tool(pos=(0.0, 0.0, 0.27), mass=0.925, com=(0.0, 0.0, 0.06),
                        inertia=(0.0015, 0.0015, 0.00074), collision_length=0.15, collision_radius=0.045)
 
 
+GEOM_TYPES = ("box", "cylinder", "capsule", "sphere", "ellipsoid")
+
+
+@dataclass(frozen=True)
+class StaticGeom:
+    """A fixed obstacle in the base frame: a MuJoCo primitive `type` (one of `GEOM_TYPES`) with
+    MuJoCo's `size` (half sizes; radius, half length ...), centre `pos` (m) and orientation `quat`
+    (rw, rx, ry, rz). Collision-checked against the arm and the tool's collision capsule."""
+
+    name: str
+    type: str
+    size: tuple[float, float, float]
+    pos: tuple[float, float, float]
+    quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> StaticGeom:
+        try:
+            size, pos, quat = (tuple(float(x) for x in d[k]) for k in ("size", "pos", "quat"))
+            geom = cls(str(d["name"]), str(d["type"]), size, pos, quat)  # type: ignore[arg-type]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise RobotError(f"environment geom: {exc}; expected keys name, type, size, pos, quat.") from None
+        return geom.check()
+
+    def check(self) -> StaticGeom:
+        """This geom, or a RobotError naming what is wrong with it."""
+        vals = (*self.size, *self.pos, *self.quat)
+        if (self.type not in GEOM_TYPES or len(self.size) != 3 or len(self.pos) != 3 or len(self.quat) != 4
+                or not all(np.isfinite(vals)) or np.linalg.norm(self.quat) < 1e-9):
+            raise RobotError(f"environment geom {self.name!r}: type must be one of {', '.join(GEOM_TYPES)} with 3 "
+                             f"finite sizes, a finite position and a nonzero quaternion; got {self}.")
+        return self
+
+
 @dataclass
 class RobotModel:
     """A fixed-base arm: MuJoCo model + data, tool site, joint limits.
@@ -91,7 +130,8 @@ class RobotModel:
     Build with `RobotModel.gen3()` or `RobotModel.from_file(...)`; the methods evaluate
     kinematics and dynamics at one configuration (they reuse one `MjData`, so a model is
     not safe to share between threads). acceleration_limits: rad/s^2 per joint, or None
-    (no acceleration limit).
+    (no acceleration limit). environment: the obstacles `from_file` added to `mj` (a record, so
+    that plan files rebuild them).
     """
 
     mj: Any
@@ -102,6 +142,7 @@ class RobotModel:
     ee: str
     tool: Tool = field(default_factory=Tool)
     acceleration_limits: np.ndarray | None = None
+    environment: tuple[StaticGeom, ...] = ()
 
     def __post_init__(self) -> None:
         mujoco = require_module("mujoco")
@@ -125,10 +166,12 @@ class RobotModel:
 
     # --- construction --------------------------------------------------------------
     @classmethod
-    def gen3(cls, tool: Tool | None = FORK_IN_GRIPPER, limits: LimitSet = "driver") -> RobotModel:
+    def gen3(cls, tool: Tool | None = FORK_IN_GRIPPER, limits: LimitSet = "driver",
+             environment: tuple[StaticGeom, ...] = ()) -> RobotModel:
         """The shipped Kinova Gen3 with `tool` (default: the fork in the gripper) and the limits
         of `limits`: "driver" (Kinova's ROS 2 driver's joint speed and acceleration limits,
-        A.11.2 torques) or "dissertation" (A.11.2 speeds and torques, no acceleration limit)."""
+        A.11.2 torques) or "dissertation" (A.11.2 speeds and torques, no acceleration limit);
+        `environment`: obstacles to collision-check besides the table."""
         if limits == "driver":
             vel, acc = GEN3_DRIVER_VELOCITY_LIMITS, GEN3_DRIVER_ACCELERATION_LIMITS
         elif limits == "dissertation":
@@ -136,13 +179,14 @@ class RobotModel:
         else:
             raise RobotError(f"Gen3 limits must be 'driver' or 'dissertation'; got {limits!r}.")
         return cls.from_file(GEN3_XML, ee="flange", velocity_limits=vel, torque_limits=GEN3_TORQUE_LIMITS,
-                             tool=tool or Tool(), source="gen3", acceleration_limits=acc)
+                             tool=tool or Tool(), source="gen3", acceleration_limits=acc, environment=environment)
 
     @classmethod
     def from_file(cls, path: str | Path, ee: str, velocity_limits: Any, torque_limits: Any,
                   tool: Tool | None = None, source: str | None = None,
-                  acceleration_limits: Any | None = None) -> RobotModel:
-        """Load an MJCF or URDF arm. `ee`: the site or body the tool is attached to.
+                  acceleration_limits: Any | None = None, environment: tuple[StaticGeom, ...] = ()) -> RobotModel:
+        """Load an MJCF or URDF arm. `ee`: the site or body the tool is attached to;
+        `environment`: fixed obstacles (base frame) added to the world body.
 
         The model must have only the arm's hinge/slide joints (a fixed base, no gripper
         joints); URDF links joined by fixed joints are merged into their parent by MuJoCo,
@@ -192,20 +236,30 @@ class RobotModel:
             bspec.add_geom(name="demospace_gripper", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                            size=[float(tool.collision_radius), 0, 0], fromto=np.concatenate([p0, end]).tolist(),
                            density=0.0, contype=1, conaffinity=1, rgba=[0.3, 0.3, 0.32, 0.4])
+        environment = tuple(g.check() for g in environment)
+        for g in environment:  # world-body geoms: never checked against the table or each other
+            spec.worldbody.add_geom(name=g.name, type=getattr(mujoco.mjtGeom, f"mjGEOM_{g.type.upper()}"),
+                                    size=list(g.size), pos=list(g.pos), quat=list(g.quat), density=0.0,
+                                    contype=1, conaffinity=1, rgba=[0.85, 0.85, 0.8, 0.6])
         try:
             mj = spec.compile()
         except Exception as exc:
             raise RobotError(f"{path}: cannot attach the tool ({exc}).") from None
         return cls(mj, "demospace_tool", np.asarray(velocity_limits, dtype=np.float64),
                    np.asarray(torque_limits, dtype=np.float64), source or str(path), ee, tool,
-                   None if acceleration_limits is None else np.asarray(acceleration_limits, dtype=np.float64))
+                   None if acceleration_limits is None else np.asarray(acceleration_limits, dtype=np.float64),
+                   environment)
 
     def to_dict(self) -> dict[str, Any]:
-        """What `from_dict` needs to rebuild this robot (stored in plan files)."""
-        return {"source": self.source, "ee": self.ee, "tool": self.tool.to_dict(),
-                "velocity_limits": self.velocity_limits.tolist(), "torque_limits": self.torque_limits.tolist(),
-                "acceleration_limits": None if self.acceleration_limits is None else self.acceleration_limits.tolist(),
-                "joint_names": self.joint_names}
+        """What `from_dict` needs to rebuild this robot (stored in plan files; "environment" only
+        when there are obstacles)."""
+        out = {"source": self.source, "ee": self.ee, "tool": self.tool.to_dict(),
+               "velocity_limits": self.velocity_limits.tolist(), "torque_limits": self.torque_limits.tolist(),
+               "acceleration_limits": None if self.acceleration_limits is None else self.acceleration_limits.tolist(),
+               "joint_names": self.joint_names}
+        if self.environment:
+            out["environment"] = [g.to_dict() for g in self.environment]
+        return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RobotModel:
@@ -213,13 +267,14 @@ class RobotModel:
         try:
             tool = Tool.from_dict(d.get("tool", {}))
             acc = d.get("acceleration_limits")
+            env = tuple(StaticGeom.from_dict(g) for g in d.get("environment") or [])
             if d["source"] == "gen3":
-                rob = cls.gen3(tool)
+                rob = cls.gen3(tool, environment=env)
                 return cls(rob.mj, rob.site, np.asarray(d["velocity_limits"], dtype=np.float64),
                            np.asarray(d["torque_limits"], dtype=np.float64), rob.source, rob.ee, tool,
-                           None if acc is None else np.asarray(acc, dtype=np.float64))
+                           None if acc is None else np.asarray(acc, dtype=np.float64), env)
             return cls.from_file(d["source"], d["ee"], d["velocity_limits"], d["torque_limits"], tool,
-                                 acceleration_limits=acc)
+                                 acceleration_limits=acc, environment=env)
         except KeyError as exc:
             raise RobotError(f"robot description lacks the key {exc}.") from None
 

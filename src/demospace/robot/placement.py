@@ -78,6 +78,13 @@ class Placement:
         t = np.asarray(center, dtype=np.float64) - mid
         return cls(tuple(mat_to_quat(r).tolist()), tuple(t.tolist()))
 
+    def inverse(self) -> Placement:
+        """The transform back from the base frame to the demonstration frame."""
+        r = self.rotation.T
+        t = -r @ np.asarray(self.translation, dtype=np.float64)
+        w, x, y, z = (float(v) for v in check_quaternions(np.asarray(self.quat, dtype=np.float64), "placement"))
+        return Placement((w, -x, -y, -z), (float(t[0]), float(t[1]), float(t[2])))
+
     def to_dict(self) -> dict[str, Any]:
         return {"quat": list(self.quat), "translation": list(self.translation)}
 

@@ -33,6 +33,15 @@ def yarn_cmd(
     backend: Annotated[str, typer.Option(help="process or ray.")] = "process",
     seed: Annotated[int, typer.Option(help="Seed of the trials and the search.")] = 0,
     gif: Annotated[bool, typer.Option("--gif/--no-gif", help="Write trial.gif of a successful trial.")] = True,
+    arm: Annotated[bool, typer.Option("--arm/--no-arm", help="Also run the chosen motion on the simulated Gen3 "
+                                                             "holding the fork (arm_plan.json, result.json's arm).")]
+    = False,
+    arm_trials: Annotated[int, typer.Option(help="Yarn trials of the motion on the simulated arm (with --arm).")] = 5,
+    arm_grip_depth: Annotated[float | None, typer.Option(help="Where the gripper holds the fork (with --arm): its "
+                                                              "fingertips this many metres in from the handle's end "
+                                                              "(default 0.04); negative: the fork sits in a holder, "
+                                                              "the fingertips that far beyond the handle's end.")]
+    = None,
     library: LibraryOpt = None,
 ) -> None:
     """Choose a fork motion that picks up the yarn: observe the plate from above, take the 1NN
@@ -40,16 +49,22 @@ def yarn_cmd(
     with user_errors(interrupted="interrupted: nothing written."):
         result = run_yarn(model, parse_floats(string, "--string", 3, example="0.01,0.02,0.5"), out, method, trials,
                           image, demos, key, iterations, population, search_trials, workers, backend, seed, gif,
-                          library)
+                          library, arm_trials if arm else None, arm_grip_depth)
         rates = ", ".join(f"{m} {v['success_rate']:.0%}" for m, v in result["methods"].items())
+        if "arm" in result:
+            a = result["arm"]
+            rates += f", on the arm {a['success_rate']:.0%}" if "error" not in a else f" ({a['error']})"
         typer.echo(f"yarn at {result['string']}: success {rates} ({result['rollouts']} rollouts, "
                    f"{result['wall_s']:.0f} s) -> {out}")
 
 
 def run_yarn(model: Path, string: list[float], out: Path, method: str, trials: int, image: Path | None,
              demos: Path | None, key: str | None, iterations: int, population: int, search_trials: int,
-             workers: int, backend: str, seed: int, gif: bool, library: Path | None) -> dict[str, Any]:
-    """The `task yarn` command without its printing (see its help)."""
+             workers: int, backend: str, seed: int, gif: bool, library: Path | None,
+             arm_trials: int | None = None, arm_grip_depth: float | None = None) -> dict[str, Any]:
+    """The `task yarn` command without its printing (see its help); arm_trials (not None): also
+    run the chosen motion on the simulated arm that many times (`_run_on_arm`), the fork held
+    `arm_grip_depth` in from its handle's end (None: `fork_tool`'s default)."""
     import time
 
     from demospace.io_atomic import atomic_write_json
@@ -57,13 +72,15 @@ def run_yarn(model: Path, string: list[float], out: Path, method: str, trials: i
     from demospace.tasks.errors import TaskError
     from demospace.tasks.pool import RolloutPool
     from demospace.tasks.search import SearchSettings
-    from demospace.tasks.solve import METHODS, budget, load_task_model, solve
+    from demospace.tasks.solve import METHODS, budget, load_task_model, solve, trial_seeds
     from demospace.tasks.yarn.perception import read_image
     from demospace.tasks.yarn.task import YarnTask
 
     methods = list(METHODS) if method == "all" else [method]
     if any(m not in METHODS for m in methods):
         raise TaskError(f"--method must be one of {', '.join(METHODS)} or all; got {method!r}.")
+    if arm_trials is not None and arm_trials < 1:
+        raise TaskError(f"--arm-trials must be a positive number of trials; got {arm_trials}.")
     task = YarnTask()
     pose = task.situation(string)
     settings = SearchSettings(iterations=iterations, population=population, trials=search_trials, seed=seed).check()
@@ -101,8 +118,30 @@ def run_yarn(model: Path, string: list[float], out: Path, method: str, trials: i
         "methods": {m: c.to_dict(tmodel.names) for m, c in choices.items()},
         "motion": {"method": best.method, "files": written},
         "rollouts": rollouts, "wall_s": time.perf_counter() - t0}
+    if arm_trials is not None:
+        result["arm"] = _run_on_arm(task, best.path, pose, trial_seeds(arm_trials, seed), out, arm_grip_depth)
+        result["motion"]["files"] = [*written, *(["arm_plan.json"] if "error" not in result["arm"] else [])]
+        result["wall_s"] = time.perf_counter() - t0
     atomic_write_json(out / "result.json", result)
     return result
+
+
+def _run_on_arm(task: Any, path: Any, pose: Any, seeds: list[int], out: Path,
+                grip_depth: float | None) -> dict[str, Any]:
+    """The chosen motion on the simulated Gen3 (`tasks.yarn.arm.arm_trials`): its JointTrajectory
+    to OUT/arm_plan.json and the report for result.json; a motion the arm cannot run is reported
+    there as {"error": ...} (the methods' results are still written)."""
+    from demospace.errors import DemospaceError
+    from demospace.robot.export import write_json
+    from demospace.tasks.yarn.arm import arm_trials, fork_tool
+
+    try:
+        tool = fork_tool(task.spec) if grip_depth is None else fork_tool(task.spec, grip_depth)
+        report = arm_trials(path, pose, seeds, spec=task.spec, bend_sd=task.bend_sd, tool=tool)
+        write_json(report.plan, out / "arm_plan.json")
+    except DemospaceError as exc:  # TaskError / RobotError: one line
+        return {"error": str(exc)}
+    return report.to_dict()
 
 
 def _write_motion(out: Path, path: Any, duration: float) -> list[str]:

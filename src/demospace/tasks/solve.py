@@ -1,6 +1,7 @@
 """Choosing a motion for a task situation: a random demonstration, 1NN, or a latent search.
 
-* random: replay a demonstration drawn at random (the floor any method must beat);
+* random: replay a demonstration drawn at random, a fresh one for every trial (the floor any
+  method must beat; `Choice.demo` is the first trial's);
 * 1nn: replay the demonstration whose label features are nearest to the observed ones (3.7);
 * search: decode latents of the model's latent box, starting from the 1NN demonstration's
   embedding (encoder mean), and keep the one that succeeds most often in simulated trials
@@ -154,14 +155,19 @@ def solve(pool: RolloutPool, task: Any, tmodel: TaskModel, situation: Any, featu
         raise TaskError(f"method must be one of {', '.join(METHODS)}; got {', '.join(bad) or 'none'}.")
     st = settings or SearchSettings(seed=seed)
     if demo_features is None:
-        demo_features, _ = task.demo_features(tmodel.demos)
+        demo_features, _ = task.demo_features(tmodel.demos, pool.run)
     nn = nearest(features, demo_features)
     seeds = trial_seeds(trials, seed)
     out: dict[str, Choice] = {}
     for method in methods:
-        if method == "random":
-            k = int(np.random.default_rng(seed).integers(len(tmodel.demos)))
-            choice = Choice("random", tmodel.demos[k], demo=k)
+        if method == "random":  # a fresh random demonstration for every trial
+            ks = np.random.default_rng(seed).integers(len(tmodel.demos), size=len(seeds))
+            choice = Choice("random", tmodel.demos[int(ks[0])], demo=int(ks[0]))
+            choice.results = pool.run([(tmodel.demos[int(k)], situation, s) for k, s in zip(ks, seeds, strict=True)],
+                                      done)
+            choice.success = float(np.mean([r.success for r in choice.results]))
+            out[method] = choice
+            continue
         elif method == "1nn":
             choice = Choice("1nn", tmodel.demos[nn], demo=nn)
         else:

@@ -21,20 +21,25 @@ decoded fork path drives the fork as it is. The geometry was chosen from the for
 * MuJoCo collides meshes as convex hulls, so the concave plate is built from convex parts: a
   cylinder for the floor and, in each of `wall_segments` azimuth sectors, one box per
   profile interval, its inner face on the profile.
-* Fork (EcoChoice-like plastic fork, convex parts): four prongs whose ends curl towards the
-  front face (+Z of the fork frame, the face that pushes the yarn and climbs the wall in the
-  demonstrations) on a 7 mm radius until their tangent is `tip_bend` = 2.0 rad from the
-  handle axis, i.e. curled back past horizontal when the fork is upright, so the head ends in
-  a short scoop (spoon-like lip standing 10 mm out from the face); then the flat face, a palm
-  and a handle along +Y (the handle direction in the data). The fork frame's origin is the
-  prong tips, the point the demonstrations track. Why the curl: the demonstrations hold the
-  fork nearly upright (handle 0-14 degrees from vertical) while the tip climbs the wall, and a
-  yarn squeezed between a near-vertical face and the wall jams (its contact normals oppose
-  within the friction cones) and cannot rest on a face 76 degrees steep; with a straight or
-  4 mm lip no demonstration ever lifted the yarn, with the lip curled to 0.9 / 1.3 rad the
-  yarn rode up to 20-40 mm and slid off, curled to 1.6 / 2.0 rad it is carried out of the
-  plate in some trials. For contacts the prong area is solid plates (`bend_pieces` boxes
-  along the curl, then the face): soft contacts let a capsule slip between separate prongs.
+* Fork (EcoChoice-like plastic fork, convex parts), in its tip frame: the prongs run along +Z
+  and end at the origin (the point the demonstrations track), +Y is the face normal, the handle
+  leaves the head towards -Z, bent up towards +Y by `neck_angle`. The data fix that reading
+  (measured over the 240 demonstrations): on the floor the tip moves along +Z (median cosine
+  0.96), i.e. tines first; at touchdown +Z points 26 degrees below horizontal (p10-p90 19-40),
+  as a fork slides under food; while the tip climbs the wall +Z is level (median 1 degree) and
+  at the end it points 14 degrees up, with +Y (the face) up throughout (its z-component never
+  below 0.89 in the median demonstration): the yarn is carried on the tines. (An earlier
+  version read +Y as the handle, a fork held upright and pushing with its face; it needed a
+  curled hook to lift anything at all.) For contacts the prong area is one solid convex mesh,
+  as wide as the four prongs and 1.8 mm thick, tapering to 0.5 mm at the tips over 8 mm (a
+  plastic fork's tines are thin at the end; the tips slide under the yarn); separate prongs
+  would let a soft-contact capsule slip between them, which the real yarn, thicker than the
+  gaps, cannot. Measured on 160 trials (20 demonstrations at poses by their floor sweep),
+  success did not change beyond noise (8-11 %) with: fork friction 1.0 or 1.5, plate friction
+  0.3 (0.6: 6 %), yarn 4x less stiff, rolling friction, a 3 mm yarn (a 1.75 mm one: 2 %), a wider
+  and longer head, raised prong ridges, 3 or 6 s instead of 4 s per path. The dominant failures
+  are a yarn that only the first few millimetres of the tines get under (it slides off when the
+  fork leaves the wall) and one the head (20 mm wide) misses to the side.
   The fork is a mocap body: it follows its path exactly and touches only the yarn (a soft
   weld with plate contacts fought the walls and went unstable with the fork's tiny inertia).
   So that a yarn squeezed between fork and plate is pushed out rather than through, the floor
@@ -86,34 +91,32 @@ class PlateGeometry:
 
 @dataclass(frozen=True)
 class ForkGeometry:
-    """A four-prong plastic fork in its tip frame: +Y up the handle, +Z the front face."""
+    """A four-prong plastic fork in its tip frame: +Z along the prongs towards their tips (the
+    origin), +Y the face normal (the concave side, up while scooping), the handle towards -Z."""
 
-    prong_radius: float = 0.0009
+    prong_radius: float = 0.0009  # half the prongs' thickness
     prong_spacing: float = 0.0062
-    prong_length: float = 0.036
-    tip_bend: float = 2.0  # rad: the prong tips' tangent, from the handle axis towards +Z
-    bend_radius: float = 0.007  # the radius of the tips' curve (the head's concave lip)
-    bend_pieces: int = 4  # boxes that approximate the curved lip for contacts
-    palm_length: float = 0.012
+    prong_length: float = 0.030
+    palm_length: float = 0.016
+    neck_angle: float = 0.25  # rad: the handle rises out of the head's plane towards +Y
     handle_length: float = 0.12
     handle_width: float = 0.010
-    thickness: float = 0.0012
-    friction: float = 1.5  # fuzzy yarn catches on the prongs; used for yarn contacts (geom priority)
-    lip_friction: float = 1.5  # on the curved lip
+    thickness: float = 0.0018
+    taper_length: float = 0.008  # the prongs thin towards their tips over this length
+    tip_thickness: float = 0.0005
+    friction: float = 1.0  # used for yarn contacts (geom priority)
+
+    def head_vertices(self) -> np.ndarray:
+        """The contact head's corners (12, 3): a plate as wide as the prongs, `2 prong_radius`
+        thick, tapering to `tip_thickness` at the tips (a convex hull, so one mesh geom)."""
+        t, e, w = self.prong_radius, self.tip_thickness / 2, self.head_width / 2
+        return np.array([[sx, sy * h, z] for sx in (-w, w) for sy in (-1, 1)
+                         for h, z in ((t, -self.prong_length), (t, -self.taper_length), (e, 0.0))])
 
     @property
-    def lip_offset(self) -> float:
-        """How far the tips stand out from the face plane towards +Z."""
-        return self.bend_radius * (1 - math.cos(self.tip_bend))
-
-    def centreline(self) -> np.ndarray:
-        """The prongs' centreline in the fork frame's (y, z) plane: the tip (origin), the curved
-        lip's knots, then the straight face up to `prong_length`."""
-        phis = np.linspace(self.tip_bend, 0.0, self.bend_pieces + 1)
-        y = self.bend_radius * (math.sin(self.tip_bend) - np.sin(phis))
-        z = self.bend_radius * (math.cos(self.tip_bend) - np.cos(phis))
-        pts = np.stack([y, z], axis=1)
-        return np.vstack([pts, [[max(self.prong_length, y[-1] + 0.005), z[-1]]]])
+    def head_width(self) -> float:
+        """Across the four prongs."""
+        return 3 * self.prong_spacing + 2 * self.prong_radius
 
 
 @dataclass(frozen=True)
@@ -127,6 +130,8 @@ class YarnGeometry:
     stiffness: float = 2e-4  # N m / rad, towards the resting angle
     damping: float = 2e-5
     friction: float = 1.0
+    rolling: float = 0.001
+    condim: int = 4
 
     @property
     def spacing(self) -> float:
@@ -152,39 +157,27 @@ def _fmt(v: Any) -> str:
 
 
 def _fork_geoms(f: ForkGeometry) -> list[str]:
-    """Visual prongs, and for contacts the prong area as solid plates (the curved lip in
-    `bend_pieces` boxes, then the flat face): soft contacts let a yarn capsule slip between
-    separate thin prongs."""
+    """Visual prongs; for contacts the prong area is one solid plate (soft contacts would let a
+    yarn capsule slip between separate thin prongs, which the real yarn, thicker than the gaps,
+    cannot); then the palm and the handle, bent up out of the head's plane by `neck_angle`."""
     geoms = []
-    line = f.centreline()
-    lip_z = float(line[-1, 1])
     vis = 'class="fork" contype="0" conaffinity="0" group="1"'
     for i in range(4):
         x = (i - 1.5) * f.prong_spacing
-        for j in range(len(line) - 1):
-            (y0, z0), (y1, z1) = line[j], line[j + 1]
-            geoms.append(f'<geom {vis} name="prong{i}_{j}" type="capsule" size="{f.prong_radius}" '
-                         f'fromto="{_fmt([x, y0, z0, x, y1, z1])}"/>')
-    half_w = 1.5 * f.prong_spacing + f.prong_radius
-    col = 'class="fork" rgba="0 0 0 0" group="3"'
-    for j in range(len(line) - 1):
-        (y0, z0), (y1, z1) = line[j], line[j + 1]
-        length = math.hypot(y1 - y0, z1 - z0)
-        last = j == len(line) - 2
-        ext = 0.0 if last else 4e-4  # overlap the next piece
-        name, fr = ("face", f.friction) if last else (f"lip{j}", f.lip_friction)
-        geoms.append(f'<geom {col} name="{name}" type="box" '
-                     f'size="{_fmt([half_w, length / 2 + ext, f.prong_radius])}" '
-                     f'pos="{_fmt([0.0, (y0 + y1) / 2, (z0 + z1) / 2])}" '
-                     f'euler="{_fmt(math.atan2(z1 - z0, y1 - y0))} 0 0" friction="{fr:g} 0.005 0.0001"/>')
-    y0 = float(line[-1, 0])
-    palm = _fmt([half_w, f.palm_length / 2, f.thickness / 2])
-    geoms.append(f'<geom class="fork" name="palm" type="box" size="{palm}" '
-                 f'pos="{_fmt([0.0, y0 + f.palm_length / 2, lip_z])}"/>')
-    y1 = y0 + f.palm_length
+        geoms.append(f'<geom {vis} name="prong{i}" type="capsule" size="{f.prong_radius}" '
+                     f'fromto="{_fmt([x, 0, -f.prong_length, x, 0, -f.prong_radius])}"/>')
+    half_w = f.head_width / 2
+    geoms.append('<geom class="fork" name="head" type="mesh" mesh="fork_head" rgba="0 0 0 0" group="3"/>')
+    z0 = -f.prong_length
+    palm = _fmt([half_w, f.thickness / 2, f.palm_length / 2])
+    at = _fmt([0, 0, z0 - f.palm_length / 2])
+    geoms.append(f'<geom class="fork" name="palm" type="box" size="{palm}" pos="{at}"/>')
+    z1 = z0 - f.palm_length
+    a = f.neck_angle
+    mid = [0.0, math.sin(a) * f.handle_length / 2, z1 - math.cos(a) * f.handle_length / 2]
     geoms.append(f'<geom class="fork" name="handle" type="box" '
-                 f'size="{_fmt([f.handle_width / 2, f.handle_length / 2, f.thickness])}" '
-                 f'pos="{_fmt([0.0, y1 + f.handle_length / 2, lip_z])}"/>')
+                 f'size="{_fmt([f.handle_width / 2, f.thickness / 2, f.handle_length / 2])}" '
+                 f'pos="{_fmt(mid)}" euler="{_fmt(a)} 0 0"/>')
     return geoms
 
 
@@ -247,19 +240,20 @@ def scene_xml(spec: SceneSpec | None = None) -> str:
     <quality shadowsize="1024"/></visual>
   <default>
     <geom solref="0.004 1" solimp="0.95 0.99 0.001"/>
-    <default class="plate"><geom rgba="0.93 0.93 0.90 1" friction="{p.friction:g} 0.005 0.0001" condim="3"
-        priority="1"
+    <default class="plate"><geom rgba="0.93 0.93 0.90 1" friction="{p.friction:g} 0.005 {y.rolling:g}"
+        condim="{y.condim}" priority="1"
         contype="1" conaffinity="1"/></default>
-    <default class="fork"><geom rgba="0.15 0.55 0.25 1" friction="{f.friction:g} 0.005 0.0001" condim="4"
-        priority="1"
+    <default class="fork"><geom rgba="0.15 0.55 0.25 1" friction="{f.friction:g} 0.005 {y.rolling:g}"
+        condim="{y.condim}" priority="1"
         contype="2" conaffinity="0"/></default>
-    <default class="yarn"><geom rgba="0.85 0.10 0.10 1" friction="{y.friction:g} 0.01 0.001" condim="4"
+    <default class="yarn"><geom rgba="0.85 0.10 0.10 1" friction="{y.friction:g} 0.01 {y.rolling:g}" condim="{y.condim}"
         contype="1" conaffinity="3"/></default>
   </default>
   <asset>
     <texture name="wood" type="2d" builtin="checker" rgb1="0.55 0.42 0.30" rgb2="0.50 0.38 0.27"
              width="64" height="64"/>
     <material name="table" texture="wood" texrepeat="8 8"/>
+    <mesh name="fork_head" vertex="{_fmt(f.head_vertices())}"/>
   </asset>
   <worldbody>
     <light pos="{_fmt([cx, cy, 1.0])}" dir="0 0 -1" diffuse="0.8 0.8 0.8"/>

@@ -95,12 +95,13 @@ class YarnSim:
     """One MuJoCo model + data of the scene, reused across rollouts (not thread-safe)."""
 
     def __init__(self, spec: SceneSpec | None = None, bend_sd: float = 0.35, settle: float = 0.3,
-                 hold: float = 0.5) -> None:
+                 hold: float = 0.5, stop_accel: float = 2.0) -> None:
         self.mujoco = require_module("mujoco")
         self.spec = spec or SceneSpec()
         self.m = build_model(self.spec)
         self.d = self.mujoco.MjData(self.m)
         self.bend_sd, self.settle, self.hold = float(bend_sd), float(settle), float(hold)
+        self.stop_accel = float(stop_accel)
         m = self.m
         self.n_caps = self.spec.yarn.capsules
         self.yarn_bodies = np.array([m.body(f"yarn{i}").id for i in range(self.n_caps)])
@@ -164,8 +165,10 @@ class YarnSim:
         quat = np.stack([np.interp(s, grid, path[:, k]) for k in range(3, 7)], axis=1)
         quat /= np.linalg.norm(quat, axis=1, keepdims=True)
         every = max(1, int(round(0.04 / dt)))
+        stop = stopping(pos, dt, self.stop_accel)
+        n_hold = max(0, int(round(self.hold / dt)) - len(stop))
         steps = [(path[0, :3], path[0, 3:])] * int(round(self.settle / dt)) + list(zip(pos, quat, strict=True)) \
-            + [(path[-1, :3], path[-1, 3:])] * int(round(self.hold / dt))
+            + [(q, path[-1, 3:]) for q in stop] + [(stop[-1] if len(stop) else path[-1, :3], path[-1, 3:])] * n_hold
         for k, (p, q) in enumerate(steps):
             d.mocap_pos[0], d.mocap_quat[0] = p, q
             mj.mj_step(m, d)
@@ -191,6 +194,19 @@ class YarnSim:
     def yarn_points(self) -> np.ndarray:
         """Capsule centres (n, 3) now."""
         return self.d.xpos[self.yarn_bodies].copy()
+
+
+def stopping(pos: np.ndarray, dt: float, accel: float) -> np.ndarray:
+    """Positions (n, 3), one per step, that bring a path ending with a velocity (recordings end
+    while the fork still rises) to rest along its last direction at constant deceleration `accel`
+    (m/s^2), instead of an instant stop that would fling the yarn off."""
+    v = (pos[-1] - pos[-2]) / dt
+    speed = float(np.linalg.norm(v))
+    if speed < 1e-9 or not accel > 0:
+        return np.zeros((0, 3))
+    t = np.arange(1, int(math.ceil(speed / accel / dt)) + 1) * dt
+    t = np.minimum(t, speed / accel)
+    return pos[-1] + v[None, :] * (t - 0.5 * accel / speed * t**2)[:, None]
 
 
 def check_path(path: Any) -> np.ndarray:

@@ -7,6 +7,7 @@ a `RolloutPool` can ship it to worker processes. A situation is a `StringPose`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from demospace.tasks.errors import TaskError
-from demospace.tasks.yarn.labels import demo_labels, label_features
+from demospace.tasks.yarn.labels import LabelCache, cached_labels, label_features
 from demospace.tasks.yarn.perception import StringObservation, observe_image, render_overhead
 from demospace.tasks.yarn.scene import SceneSpec
 from demospace.tasks.yarn.sim import SUCCESS_HEIGHT, RolloutResult, StringPose, YarnSim
@@ -61,32 +62,48 @@ class YarnTask:
             image = render_overhead(sim)
         return observe_image(image, self.spec), image
 
-    def demo_features(self, demos: Any) -> tuple[np.ndarray, list[StringPose]]:
-        """(N, 4) features of the demonstrations' string labels, and the labels."""
-        labels = demo_labels(demos, self.spec.plate.center)
+    def demo_features(self, demos: Any, run: Callable[[list[Any]], list[Any]] | None = None,
+                      cache: LabelCache | None = None) -> tuple[np.ndarray, list[StringPose]]:
+        """(N, 4) features of the demonstrations' string labels, and the labels: the simulated
+        labels of `labels.py`, from the cache where known, else rolled out with `run` (e.g. a
+        pool's `run`; default: in this process) and cached."""
+        labels, _ = cached_labels(demos, self.spec, run or self.run_serial, cache)
         return label_features(labels), labels
+
+    def run_serial(self, jobs: list[Any]) -> list[Any]:
+        """Roll (path, pose, seed) jobs out one after the other in this process."""
+        return [self.rollout(*job) for job in jobs]
 
     def rollout(self, path: Any, pose: StringPose, seed: int) -> RolloutResult:
         return self.sim.rollout(path, pose, seed, duration=self.duration)
 
-    def record_gif(self, path: Any, pose: StringPose, seed: int, out: str | Path, size: int = 240) -> RolloutResult:
-        """Roll one trial out and write it as an animated GIF from the side camera (and return the result)."""
-        from PIL import Image
-
+    def record(self, path: Any, pose: StringPose, seed: int, size: int = 240
+               ) -> tuple[RolloutResult, list[np.ndarray], list[float]]:
+        """Roll one trial out, rendering the side camera 25 times per simulated second: the
+        result, the frames and their times (s from the start of the settle)."""
         sim = self.sim
         frames: list[np.ndarray] = []
+        times: list[float] = []
         try:
             renderer = sim.mujoco.Renderer(sim.m, size, int(size * 4 / 3))
         except Exception as exc:
-            raise TaskError(f"cannot render the trial GIF ({exc}); rendering needs EGL (Debian: libegl1 "
+            raise TaskError(f"cannot render the trial ({exc}); rendering needs EGL (Debian: libegl1 "
                             "libgl1-mesa-dri).") from None
 
         def grab(s: YarnSim, t: float) -> None:
             renderer.update_scene(s.d, camera="side")
             frames.append(renderer.render().copy())
+            times.append(t)
 
         with renderer:
             res = sim.rollout(path, pose, seed, duration=self.duration, frames=grab)
+        return res, frames, times
+
+    def record_gif(self, path: Any, pose: StringPose, seed: int, out: str | Path, size: int = 240) -> RolloutResult:
+        """Roll one trial out and write it as an animated GIF from the side camera (and return the result)."""
+        from PIL import Image
+
+        res, frames, _ = self.record(path, pose, seed, size)
         images = [Image.fromarray(f) for f in frames[::2]]
         images[0].save(out, save_all=True, append_images=images[1:], duration=80, loop=0)
         return res
