@@ -19,6 +19,7 @@ from demospace.robot.placement import Placement  # noqa: E402
 from demospace.tasks.errors import TaskError  # noqa: E402
 from demospace.tasks.yarn.arm import (  # noqa: E402
     ARM_PLATE_CENTER,
+    HOLDER_DEPTH,
     ArmReport,
     arm_placement,
     arm_robot,
@@ -33,7 +34,7 @@ from demospace.tasks.yarn.scene import TIP_FLOOR_Z, SceneSpec  # noqa: E402
 #: a demonstration the arm can run when the fork sits 8 cm out in a holder (the fingertips on the
 #: handle's end would meet the plate's rim, see arm.py), and its own string pose
 DEMO = 61
-HOLDER = -0.08
+HOLDER = HOLDER_DEPTH
 
 
 def _tool_pose(robot: RobotModel, flange_pos: list[float], flange_rot: np.ndarray) -> np.ndarray:

@@ -41,12 +41,13 @@ from demospace.tasks.yarn.task import YarnTask, spread_poses  # noqa: E402
 
 
 def lift_path(dx: float = 0.0, dy: float = 0.0, steps: int = 50) -> np.ndarray:
-    """The fork straight up from 3 cm above the floor, away from any yarn: never a pick-up."""
+    """The fork, tines down (its +Z, along the prongs to the tip, pointing down), straight up from
+    3 cm above the floor, away from any yarn: never a pick-up."""
     c = np.array(PLATE_CENTER)
     p = np.zeros((steps, 7))
     p[:, 0], p[:, 1] = c[0] + dx, c[1] + dy
     p[:, 2] = np.linspace(TIP_FLOOR_Z + 0.03, TIP_FLOOR_Z + 0.12, steps)
-    p[:, 3] = 1.0
+    p[:, 4] = 1.0  # half a turn about x
     return p
 
 
@@ -114,8 +115,8 @@ def test_bad_paths_and_poses_are_one_line_errors() -> None:
 
 def test_check_path_keeps_one_quaternion_hemisphere() -> None:
     p = lift_path(steps=4)
-    p[2, 3:] *= -1
-    assert np.all(check_path(p)[:, 3] > 0)
+    p[2, 3:] *= -1  # the same rotation, the other sign
+    np.testing.assert_allclose(check_path(p)[:, 3:], lift_path(steps=4)[:, 3:])
 
 
 # --- perception -----------------------------------------------------------------------------
@@ -307,8 +308,10 @@ def test_cli_runs_every_method_and_writes_its_files(fork_model: Path, tmp_path: 
 
 
 def test_a_scripted_scoop_succeeds_where_a_far_yarn_fails(sim: YarnSim, fork: np.ndarray) -> None:
-    """Demonstration 192 scoops a yarn lying across its path before the wall (4 of 5 seeds when
-    the scene was tuned), and never one on the far side of the plate."""
-    near = [sim.rollout(fork[192], StringPose(0.0133, 0.0338, 3.383), s).success for s in range(5)]
-    far = [sim.rollout(fork[192], StringPose(-0.0023, -0.0449, 3.383), s).success for s in range(3)]
-    assert sum(near) >= 3 and not any(far)
+    """Demonstration 10 scoops a yarn lying across its floor sweep 12 mm before its end (its label
+    turned by 0.3 rad; 5-6 of 8 seeds for poses within a few mm of it), and never one on the
+    opposite side of the plate."""
+    pose = StringPose(-0.00357, 0.05146, 0.0266)
+    near = [sim.rollout(fork[10], pose, s).success for s in range(8)]
+    far = [sim.rollout(fork[10], StringPose(-pose.dx, -pose.dy, pose.theta), s).success for s in range(3)]
+    assert sum(near) >= 5 and not any(far)

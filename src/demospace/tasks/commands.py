@@ -37,11 +37,12 @@ def yarn_cmd(
                                                              "holding the fork (arm_plan.json, result.json's arm).")]
     = False,
     arm_trials: Annotated[int, typer.Option(help="Yarn trials of the motion on the simulated arm (with --arm).")] = 5,
-    arm_grip_depth: Annotated[float | None, typer.Option(help="Where the gripper holds the fork (with --arm): its "
-                                                              "fingertips this many metres in from the handle's end "
-                                                              "(default 0.04); negative: the fork sits in a holder, "
-                                                              "the fingertips that far beyond the handle's end.")]
-    = None,
+    arm_grip_depth: Annotated[float, typer.Option(help="Where the gripper holds the fork (with --arm): its "
+                                                       "fingertips this many metres in from the handle's end; "
+                                                       "negative (the default): the fork sits in a holder, the "
+                                                       "fingertips that far beyond the handle's end (0.04, on "
+                                                       "the bare handle, meets the plate's rim).")]
+    = -0.08,
     library: LibraryOpt = None,
 ) -> None:
     """Choose a fork motion that picks up the yarn: observe the plate from above, take the 1NN
@@ -64,7 +65,7 @@ def run_yarn(model: Path, string: list[float], out: Path, method: str, trials: i
              arm_trials: int | None = None, arm_grip_depth: float | None = None) -> dict[str, Any]:
     """The `task yarn` command without its printing (see its help); arm_trials (not None): also
     run the chosen motion on the simulated arm that many times (`_run_on_arm`), the fork held
-    `arm_grip_depth` in from its handle's end (None: `fork_tool`'s default)."""
+    `arm_grip_depth` in from its handle's end (None: `HOLDER_DEPTH`, the fork in a holder)."""
     import time
 
     from demospace.io_atomic import atomic_write_json
@@ -133,10 +134,10 @@ def _run_on_arm(task: Any, path: Any, pose: Any, seeds: list[int], out: Path,
     there as {"error": ...} (the methods' results are still written)."""
     from demospace.errors import DemospaceError
     from demospace.robot.export import write_json
-    from demospace.tasks.yarn.arm import arm_trials, fork_tool
+    from demospace.tasks.yarn.arm import HOLDER_DEPTH, arm_trials, fork_tool
 
     try:
-        tool = fork_tool(task.spec) if grip_depth is None else fork_tool(task.spec, grip_depth)
+        tool = fork_tool(task.spec, HOLDER_DEPTH if grip_depth is None else grip_depth)
         report = arm_trials(path, pose, seeds, spec=task.spec, bend_sd=task.bend_sd, tool=tool)
         write_json(report.plan, out / "arm_plan.json")
     except DemospaceError as exc:  # TaskError / RobotError: one line

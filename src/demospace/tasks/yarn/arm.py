@@ -14,12 +14,13 @@
   axis pointing down the handle, and the tool frame is the fork frame (its origin the prong tips,
   the point the demonstrations track); payload and gripper collision capsule as
   `FORK_IN_GRIPPER`. Reading it off the scene keeps the hold right whichever way the scene's
-  fork frame is drawn. With the scene's 16.6 cm fork held nearly flat, the handle's end passes
-  over the plate's rim on the demonstrator's side (the handle's axis within about 3 mm of the rim
-  in half of the demonstrations), so a gripper on the handle's end meets the rim in every
-  demonstration; `grip_depth` < 0 models a holder that extends the handle (-0.08: the fingertips
-  8 cm beyond its end, where 188 of the 240 demonstrations keep the gripper's axis 55 mm, its
-  radius plus the clearance, from rim and table).
+  fork frame is drawn. The fork is held nearly flat while it scrapes along the floor and up the
+  wall, so its handle's end passes low over the plate's rim on the demonstrator's side, and a
+  gripper (collision capsule of 45 mm radius) on the bare handle's end meets the rim: with
+  `GRIP_DEPTH` no sampled start works for any of every 20th demonstration (6 tries each).
+  `grip_depth` < 0 models a holder that extends the handle; `HOLDER_DEPTH` (-0.08: the
+  fingertips 8 cm beyond the handle's end) lets 10 of those 12 start, and is what the CLI's
+  `--arm` uses unless told otherwise (the holder itself, a thin rod, is not collision-checked).
 * Collisions (`arm_robot`): the plate's floor and wall boxes, read from the scene's MuJoCo model
   and placed, are the robot's `environment`, so every check of the robot pipeline (IK waypoints,
   the joint spline) covers them besides self-collisions and the table. The fork's tines are meant
@@ -72,6 +73,8 @@ ARM_YAW = -math.pi / 2
 #: about 4 cm long, so the fingers hold the handle's last 4 cm). Negative: the fork sits in a
 #: holder that extends the handle, the fingertips that far beyond its end.
 GRIP_DEPTH = 0.04
+#: the hold the arm can run: the fork in a holder, the fingertips 8 cm beyond the handle's end
+HOLDER_DEPTH = -0.08
 
 _GEOM_NAMES = {"mjGEOM_BOX": "box", "mjGEOM_CYLINDER": "cylinder", "mjGEOM_CAPSULE": "capsule",
                "mjGEOM_SPHERE": "sphere", "mjGEOM_ELLIPSOID": "ellipsoid"}

@@ -165,7 +165,7 @@ class LabelCache:
             out.append(None if v is None else (StringPose(float(v[0]), float(v[1]), float(v[2])), float(v[3])))
         return out
 
-    def store(self, demos: Any, spec: SceneSpec, labels: Sequence[StringPose], wins: Sequence[float],
+    def store(self, demos: Any, spec: SceneSpec, labels: Sequence[StringPose], wins: Sequence[float] | np.ndarray,
               path: Path | None = None) -> Path:
         """Add labels to `path` (default: the user's cache file for this scene), atomically."""
         from demospace.io_atomic import atomic_write_json
