@@ -127,6 +127,7 @@ def main() -> None:
         k, n = counts[m]
         lo, hi = wilson(k, n)
         lines.append(f"| {names[m]} | {k}/{n} = {k / n:.0%} | {lo:.0%} - {hi:.0%} | {ref[m]} |")
+    lines += ["", _reading(counts, tmodel, task)]
     lines += ["", "| pose (dx, dy m; theta rad) | observed centre (m) | 1NN demo | random | 1NN | decoded 1NN | search |",
               "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
@@ -143,6 +144,35 @@ def main() -> None:
     print(text)
     if not args.no_doc:
         write_section("yarn_task", "## Yarn pick-up in simulation (3.7)\n\n" + text)
+
+
+def _reading(counts: dict[str, list[int]], tmodel: object, task: object) -> str:
+    """One paragraph: is 1NN above random and search above 1NN (one-sided Fisher exact tests on the
+    pooled trials), the dissertation's target met, and where the demonstrations' labels lie."""
+    from scipy.stats import fisher_exact
+
+    from demospace.tasks.yarn.labels import LabelCache
+
+    def above(a: str, b: str) -> float:
+        (ka, na), (kb, nb) = counts[a], counts[b]
+        return float(fisher_exact([[ka, na - ka], [kb, nb - kb]], alternative="greater")[1])
+
+    rate = {m: k / n for m, (k, n) in counts.items()}
+    p_nn, p_search = above("1nn", "random"), above("search", "1nn")
+    found = [f for f in LabelCache().lookup(tmodel.demos, task.spec) if f is not None]  # type: ignore[attr-defined]
+    dy = np.array([f[0].dy for f in found])
+    r = np.array([math.hypot(f[0].dx, f[0].dy) for f in found])
+    met = rate["1nn"] >= 0.53 and rate["search"] >= 0.71
+    return (f"Reading: 1NN {rate['1nn']:.0%} vs random {rate['random']:.0%} (one-sided Fisher p = {p_nn:.2g}: "
+            f"{'above' if p_nn < 0.05 else 'not clearly above'} random); search {rate['search']:.0%} vs 1NN "
+            f"(p = {p_search:.2g}: {'above' if p_search < 0.05 else 'not clearly above'} 1NN). The dissertation's "
+            f"53 % -> 71 % is {'met' if met else 'not reproduced'}: "
+            + ("" if met else "few simulated scoops succeed at all (the labels' own success rate above), and ")
+            + f"every demonstration sweeps towards the plate's +y wall, so the labels lie there (dy median "
+            f"{1e3 * np.median(dy):+.0f} mm, quartiles {1e3 * np.quantile(dy, 0.25):+.0f} / "
+            f"{1e3 * np.quantile(dy, 0.75):+.0f} mm; {np.mean(r > 0.04):.0%} more than 40 mm from the centre) "
+            "and a string on the near side of the plate is one that no demonstration, and so no 1NN choice, "
+            "scoops.")
 
 
 def _scoop_strip(task: object, rows: list[dict], tmodel: object, trials: int) -> str:

@@ -202,3 +202,108 @@ def test_quaternion_channel_order_is_read_from_names() -> None:
     assert objectives.quaternion_channels(CHANNELS) == [3, 4, 5, 6]
     assert objectives.quaternion_channels(["x", "y", "z", "qx", "qy", "qz", "qw"]) == [6, 3, 4, 5]
     assert objectives.position_channels(["t", "x", "y", "z"]) == [1, 2, 3]
+
+
+class LeaningFork:
+    """z (B, 3) -> (B, 10, 7) with the 2.5.3 quantities known in closed form: the fork (body y)
+    leans off vertical towards -y by phi = 15 z0 degrees (rotation about world x by 90 + phi), is
+    turned about its own axis by psi = 20 z1 + 0.5 phi degrees first (the prongs' across axis,
+    body x, leaves the horizontal by asin(|sin psi sin phi|)), and comes down along the compass
+    heading 90 + 40 z2 + phi degrees (lowest at the end). Tilt alone leaves roll, heading and the
+    lean's side (phi's sign) to chance; the constraints fix them."""
+
+    latent_dim = 3
+
+    def __call__(self, z: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
+        t = torch.linspace(0, 1, 10) if t is None else t
+        phi = 15 * z[:, 0]
+        psi = torch.deg2rad(20 * z[:, 1] + 0.5 * phi)
+        heading = torch.deg2rad(90 + 40 * z[:, 2] + phi)
+        a = torch.deg2rad(90 + phi)
+        rx = torch.stack([torch.cos(a / 2), torch.sin(a / 2), 0 * a, 0 * a], -1)
+        rz = torch.stack([torch.cos(psi / 2), 0 * psi, torch.sin(psi / 2), 0 * psi], -1)
+        w1, v1 = rx[:, :1], rx[:, 1:]
+        w2, v2 = rz[:, :1], rz[:, 1:]
+        quat = torch.cat([w1 * w2 - (v1 * v2).sum(-1, keepdim=True),
+                          w1 * v2 + w2 * v1 + torch.linalg.cross(v1, v2, dim=-1)], -1)
+        d = torch.stack([torch.cos(heading), torch.sin(heading), 0 * heading], -1)
+        pos = (torch.tensor([0.4, 0.6, 0.1]) + 0.1 * t[None, :, None] * d[:, None, :]
+               - 0.1 * t[None, :, None] * torch.tensor([0.0, 0.0, 1.0]))
+        return torch.cat([pos, quat[:, None, :].expand(-1, len(t), -1)], dim=-1)
+
+
+LEAN_BOX = LatentBox([-5, -3, -2], [5, 3, 2])
+
+
+def test_constraint_measures_match_the_closed_form() -> None:
+    z = torch.tensor([[2.0, 0.5, -0.25], [-3.0, -1.0, 0.5]])
+    x = LeaningFork()(z)
+    phi = 15 * z[:, 0]
+    roll = torch.rad2deg(torch.asin((torch.sin(torch.deg2rad(20 * z[:, 1] + 0.5 * phi)) * torch.sin(
+        torch.deg2rad(phi))).abs()))
+    qi = objectives.quaternion_channels(CHANNELS)
+    np.testing.assert_allclose(objectives.tilt_degrees(x[:, 0, qi]), phi.abs(), atol=1e-3)
+    np.testing.assert_allclose(objectives.prong_roll_degrees(x[:, 0, qi]), roll, atol=1e-3)
+    np.testing.assert_allclose(objectives.approach_heading_degrees(x, CHANNELS), 90 + 40 * z[:, 2] + phi, atol=1e-3)
+    # the handle's top leans towards -y rotated with the heading: away from the food when phi > 0
+    lean = objectives.lean_degrees(x, CHANNELS)
+    assert lean[0] > 90 > lean[1]
+    ok = objectives.constraint_report(x[0], CHANNELS, heading=90.0)
+    assert ok["lean_from_approach_deg"]["met"] and not ok["approach_heading_deg"]["met"]  # 90 - 10 + 30 = 110
+    assert objectives.approach_heading(110.0, CHANNELS, 1.0)(x[:1]).item() == pytest.approx(0.0, abs=1e-6)
+    assert objectives.approach_heading(90.0, CHANNELS, 15.0)(x[:1]).item() == pytest.approx(5.0 ** 2, rel=1e-3)
+    back = LeaningFork()(torch.tensor([[0.0, 0.0, 2.5]]))  # heading 190 = -170 degrees
+    assert objectives.approach_heading(170.0, CHANNELS, 0.0)(back).item() == pytest.approx(20.0 ** 2, rel=1e-3)
+
+
+@pytest.mark.parametrize("tilt", [30.0, 45.0, 60.0])
+def test_constrained_search_keeps_the_approach_level_prongs_and_leans_away(tilt: float) -> None:
+    """2.5.3: the same approach direction, no prong lower than another, tilted away from the food,
+    at 30, 45 and 60 degrees off vertical; the start tilt alone meets none of that reliably."""
+    dec = LeaningFork()
+    goal = objectives.combine((1.0, objectives.start_tilt(tilt, CHANNELS)),
+                              (10.0, objectives.approach_heading(90.0, CHANNELS)),
+                              (10.0, objectives.level_prongs(CHANNELS)), (10.0, objectives.tilt_away(CHANNELS)))
+    res = search_latent(dec, goal, LEAN_BOX, restarts=8, seed=0)
+    x = torch.as_tensor(res.trajectory[None], dtype=torch.float32)
+    assert float(objectives.tilt_degrees(x[0, 0, 3:])) == pytest.approx(tilt, abs=0.5)
+    rep = objectives.constraint_report(res.trajectory, CHANNELS, heading=90.0)
+    assert all(r["met"] for r in rep.values()), rep
+    assert res.z[0] > 0  # phi > 0: leaning away, not the mirror-image tilt towards the food
+    plain = search_latent(dec, objectives.start_tilt(tilt, CHANNELS), LEAN_BOX, restarts=8, seed=0)
+    missed = objectives.constraint_report(plain.trajectory, CHANNELS, heading=90.0)
+    assert not all(r["met"] for r in missed.values())
+
+
+def test_constraints_refuse_bad_settings() -> None:
+    with pytest.raises(objectives.ObjectiveError, match="tolerance"):
+        objectives.approach_heading(90.0, CHANNELS, -1.0)
+    with pytest.raises(objectives.ObjectiveError, match="tolerance"):
+        objectives.level_prongs(CHANNELS, 95.0)
+    with pytest.raises(objectives.ObjectiveError, match="margin"):
+        objectives.tilt_away(CHANNELS, margin_deg=90.0)
+    with pytest.raises(objectives.ObjectiveError, match="quaternion"):
+        objectives.level_prongs(["x", "y", "z"])
+
+
+def test_cli_reports_and_warns_about_the_constraints(pca_fork: Path, tmp_path: Path) -> None:
+    app = typer.Typer()
+    register(app)
+    app.command("noop")(lambda: None)
+    js = tmp_path / "found.json"
+    # the fork-like motions all come down along +x with level prongs: both hold
+    res = CliRunner().invoke(app, ["find-latent", str(pca_fork), "--start-tilt", "45", "--restarts", "4",
+                                   "--approach-heading", "0", "--level-prongs", "--out", str(js)])
+    assert res.exit_code == 0, res.output
+    facts = json.loads(js.read_text())
+    assert set(facts["constraints"]) == {"approach_heading_deg", "prong_roll_deg"}
+    assert all(c["met"] for c in facts["constraints"].values()) and "broke" not in res.output
+    assert facts["start_tilt_deg"] == pytest.approx(45, abs=0.5)
+    # none of them comes from the opposite side: said, not hidden
+    res = CliRunner().invoke(app, ["find-latent", str(pca_fork), "--start-tilt", "45", "--restarts", "2",
+                                   "--approach-heading", "180", "--json"])
+    assert res.exit_code == 0 and "broke a constraint: approach_heading_deg" in res.stderr
+    assert json.loads(res.stdout)["constraints"]["approach_heading_deg"]["met"] is False
+    bad = CliRunner().invoke(app, ["find-latent", str(pca_fork), "--start-tilt", "45", "--level-prongs",
+                                   "--level-tolerance", "120"])
+    assert bad.exit_code == 2 and "constraints: level prongs" in bad.output

@@ -209,3 +209,22 @@ def test_checkpoint_swap_survives_a_crash_between_renames(tmp_path) -> None:
     ckpt.save_checkpoint(tmp_path, model, None, {"step": 4})
     assert not (tmp_path / ".checkpoint.old").exists()
     assert ckpt.load_checkpoint(ckpt.find_checkpoint(tmp_path), model, None)["step"] == 4
+
+
+@pytest.mark.parametrize(("family", "given", "expected"), [
+    ("timewarp_vae", None, 0.1),  # the method (A.9's eta), not its NoAugment ablation
+    ("timewarp_vae", 0.0, 0.0),  # NoAugment: one explicit switch
+    ("timewarp_vae", 0.05, 0.05),
+    ("beta_vae", None, 0.0),
+    ("pca", None, 0.0),
+])
+def test_timing_noise_defaults_to_the_familys_own(family: str, given: float | None, expected: float) -> None:
+    from demospace.training.run_config import parse_run_config
+
+    train = {"steps": 1} if given is None else {"steps": 1, "timing_noise": given}
+    run = parse_run_config({"data": {"source": "x.npz"}, "model": {"family": family}, "train": train})
+    assert run.train.timing_noise == expected
+    # what a model folder records is the resolved value, so reading it back changes nothing
+    again = parse_run_config({"data": {"source": "x.npz"}, "model": {"family": family},
+                              "train": {"steps": 1, "timing_noise": run.train.timing_noise}})
+    assert again.train.timing_noise == expected

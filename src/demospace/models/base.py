@@ -52,6 +52,9 @@ class LatentModel(nn.Module, ABC):
     #: `decode` is a differentiable torch computation (False: e.g. numpy DMP rollouts), so it
     #: can take gradients in z and be exported to ONNX
     torch_decoder: ClassVar[bool] = True
+    #: `train.timing_noise` (eta of the A.9 augmentation) when a run config does not set it: the
+    #: dissertation's 0.1 for the families it trains with the augmentation, 0 elsewhere
+    default_timing_noise: ClassVar[float] = 0.0
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()

@@ -10,7 +10,7 @@ Ablations and variants are switches of this one class: `warper: identity`
 (NoTimewarp), `warper: dtw` (TimewarpVAE-DTW, A.10: the canonical trajectory is
 aligned to the data by DTW inside the loss, with the A-RMSE weighting),
 `t_hidden: []` (NoNonlinearity: T linear in z), and `train.timing_noise: 0`
-(NoAugment).
+(NoAugment; a run config that leaves `train.timing_noise` out gets A.9's eta = 0.1).
 """
 
 from __future__ import annotations
@@ -84,6 +84,7 @@ class TimewarpVAE(LatentModel):
     """TimewarpVAE and its NoTimewarp / NoNonlinearity ablations."""
 
     family = "timewarp_vae"
+    default_timing_noise = 0.1  # A.9: TimewarpVAE is trained with eta = 0.1; 0 is NoAugment
     config_class = TimewarpVAEConfig
     config: TimewarpVAEConfig
     decodes_any_time = True

@@ -25,6 +25,18 @@ def find_latent(
     pos_weight: Annotated[float, typer.Option(help="Weight of squared position errors (per m^2) against "
                                                    "squared tilt errors (per degree^2): 1e4 = 1 cm ~ 1 degree.")]
     = 1e4,
+    approach_heading: Annotated[float | None, typer.Option(
+        help="2.5.3: keep the approach (start to lowest point, seen from above) within --heading-tolerance of "
+             "this compass heading (degrees anticlockwise from +x).")] = None,
+    heading_tolerance: Annotated[float, typer.Option(help="Degrees of slack of --approach-heading.")] = 15.0,
+    level_prongs: Annotated[bool, typer.Option("--level-prongs/--no-level-prongs", help="2.5.3: no prong tipped "
+                                                "lower than another at the start (the fork's across-the-prongs "
+                                                "axis, body x, within --level-tolerance of horizontal).")] = False,
+    level_tolerance: Annotated[float, typer.Option(help="Degrees of slack of --level-prongs.")] = 5.0,
+    tilt_away: Annotated[bool, typer.Option("--tilt-away/--no-tilt-away", help="2.5.3: the fork (--axis) leans "
+                                            "away from the point it comes down on.")] = False,
+    constraint_weight: Annotated[float, typer.Option(help="Weight of the constraints' squared violations "
+                                                          "(degrees^2) against the targets.")] = 10.0,
     box: Annotated[str | None, typer.Option(help="Latent box LO,HI or lo1,hi1,lo2,hi2,... (default: a validated "
                                                  "entry's box, else training latents' mean ± n-sigma std; always "
                                                  "kept inside a validated box).")] = None,
@@ -75,6 +87,20 @@ def find_latent(
             terms.append((pos_weight, objectives.end_position(parse_floats(end_pos, "--end-pos", 3), ch)))
         if not terms:
             raise DemospaceError("give at least one target: --start-tilt, --start-pos or --end-pos.")
+        if not (np.isfinite(constraint_weight) and constraint_weight > 0):
+            raise DemospaceError(f"--constraint-weight {constraint_weight}: give a positive weight.")
+        wanted = {"approach_heading_deg": approach_heading is not None, "prong_roll_deg": level_prongs,
+                  "lean_from_approach_deg": tilt_away}
+        try:
+            if approach_heading is not None:
+                terms.append((constraint_weight, objectives.approach_heading(approach_heading, ch,
+                                                                            heading_tolerance)))
+            if level_prongs:
+                terms.append((constraint_weight, objectives.level_prongs(ch, level_tolerance)))
+            if tilt_away:
+                terms.append((constraint_weight, objectives.tilt_away(ch, tilt_axis)))
+        except objectives.ObjectiveError as exc:
+            raise DemospaceError(f"constraints: {exc}") from None
         latent_box = LatentBox.parse(box, trained.latent_dim) if box else (
             src.box if src.validated else trained.default_box(n_sigma)[0])
         if src.validated:
@@ -90,6 +116,10 @@ def find_latent(
             pi = objectives.position_channels(ch)
             facts["start_position"] = res.trajectory[0, pi].tolist()
             facts["end_position"] = res.trajectory[-1, pi].tolist()
+        if any(wanted.values()):
+            report = objectives.constraint_report(res.trajectory, ch, approach_heading, heading_tolerance,
+                                                  level_tolerance, tilt_axis)
+            facts["constraints"] = {k: v for k, v in report.items() if wanted[k]}
         facts["targets"] = target_report({"start_tilt_deg": start_tilt, "start_position": _floats(start_pos),
                                           "end_position": _floats(end_pos)}, facts)
         paths = list(out or [])
@@ -117,6 +147,11 @@ def find_latent(
                     human=human)
         for path in json_paths[1:]:
             emit_result(facts, as_json=False, out=path, legacy=None, human=lambda: None)
+        for key, rep in facts.get("constraints", {}).items():
+            if not rep["met"]:
+                warn(f"find-latent broke a constraint: {key} is {rep['value']:.1f}. The box may hold no motion "
+                     "that meets the targets and the constraints together: widen it, add --restarts, or relax "
+                     "the tolerance.")
         for line in missed_targets(facts["targets"]):
             warn(f"find-latent missed a target: {line}. The box may hold no such motion: widen it "
                  "(--box, --n-sigma) or add --restarts / --iterations.")

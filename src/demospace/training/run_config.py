@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -106,6 +106,8 @@ def parse_run_config(raw: Mapping[str, Any], where: str = "config") -> RunConfig
             check_seed(value, f"{name}.{key}")
     data = from_mapping(DataConfig, sections["data"], "data")
     train = from_mapping(TrainConfig, sections["train"], "train")
+    if "timing_noise" not in sections["train"]:  # the family's own default, not the trainer's 0
+        train = replace(train, timing_noise=cls.default_timing_noise)
     check_seed(data.split_seed, "data.split_seed")
     check_seed(train.seed, "train.seed")
     out = raw.get("out", "runs/model")

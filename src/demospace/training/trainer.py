@@ -51,7 +51,8 @@ class TrainConfig:
     #: loss weight name -> number of steps over which it rises linearly from 0
     anneal: dict[str, int] = field(default_factory=dict)
     grad_clip: float | None = None
-    #: eta of the A.9 timing-noise augmentation (0 = off)
+    #: eta of the A.9 timing-noise augmentation (0 = off); a run config that leaves it out gets
+    #: its family's `default_timing_noise` (0.1 for TimewarpVAE, `parse_run_config`)
     timing_noise: float = 0.0
     checkpoint_every: int = 500
     log_every: int = 1
