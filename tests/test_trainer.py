@@ -71,6 +71,8 @@ SIGNALLED = textwrap.dedent("""
     import json, os, signal, sys
     from demospace.training.trainer import Trainer
     cfg, at, name = json.loads(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+    # as in a terminal: a shell starts background jobs with SIGINT ignored, which the trainer respects
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     original = Trainer._step
     def step(self, i):
         out = original(self, i)
