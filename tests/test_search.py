@@ -130,10 +130,16 @@ def test_physical_decoder_matches_trained_decode(pca_fork: Path) -> None:
     assert box.dim == 2 and (box.hi > box.lo).all()
 
 
-def test_cli_search_start_tilt(pca_fork: Path, tmp_path: Path) -> None:
+def _app() -> typer.Typer:
+    """The find-latent commands alone (a second command keeps them subcommands)."""
     app = typer.Typer()
     register(app)
-    app.command("noop")(lambda: None)  # a second command keeps `search` a subcommand
+    app.command("noop")(lambda: None)
+    return app
+
+
+def test_cli_search_start_tilt(pca_fork: Path, tmp_path: Path) -> None:
+    app = _app()
     out, js = tmp_path / "found.csv", tmp_path / "found.json"
     res = CliRunner().invoke(app, ["find-latent", str(pca_fork), "--start-tilt", "45", "--restarts", "4",
                                    "--out", str(out), "--out", str(js)])
@@ -153,9 +159,7 @@ def test_cli_search_start_tilt(pca_fork: Path, tmp_path: Path) -> None:
 
 def test_cli_old_names_still_work_with_a_warning(pca_fork: Path, tmp_path: Path) -> None:
     """`search`, `--steps` and `--json FILE` are deprecated aliases of find-latent, --iterations, --out."""
-    app = typer.Typer()
-    register(app)
-    app.command("noop")(lambda: None)
+    app = _app()
     js = tmp_path / "old.json"
     res = CliRunner().invoke(app, ["search", str(pca_fork), "--start-tilt", "45", "--restarts", "2",
                                    "--steps", "50", "--json", str(js)])
@@ -166,9 +170,7 @@ def test_cli_old_names_still_work_with_a_warning(pca_fork: Path, tmp_path: Path)
 
 def test_cli_warns_when_the_target_is_missed(pca_fork: Path) -> None:
     """A box too small for the target: the miss is reported and the result says so (issue 19)."""
-    app = typer.Typer()
-    register(app)
-    app.command("noop")(lambda: None)
+    app = _app()
     res = CliRunner().invoke(app, ["find-latent", str(pca_fork), "--start-tilt", "89", "--restarts", "2",
                                    "--iterations", "30", "--n-sigma", "0.1", "--json"])
     assert res.exit_code == 0, res.output
@@ -287,9 +289,7 @@ def test_constraints_refuse_bad_settings() -> None:
 
 
 def test_cli_reports_and_warns_about_the_constraints(pca_fork: Path, tmp_path: Path) -> None:
-    app = typer.Typer()
-    register(app)
-    app.command("noop")(lambda: None)
+    app = _app()
     js = tmp_path / "found.json"
     # the fork-like motions all come down along +x with level prongs: both hold
     res = CliRunner().invoke(app, ["find-latent", str(pca_fork), "--start-tilt", "45", "--restarts", "4",
