@@ -44,20 +44,22 @@ def main() -> None:
     demos = torch.as_tensor(load(str(FORK)).values, dtype=torch.float64)
     heading = float(np.median(ob.approach_heading_degrees(demos, ch).numpy()))
     qi = ob.quaternion_channels(ch)
-    demo_tilt = ob.tilt_degrees(demos[:, 0, qi]).numpy()
+    axis = ob.FORK_HANDLE  # the prongs' line, and the handle's direction for the lean (tasks/yarn/scene.py)
+    demo_tilt = ob.tilt_degrees(demos[:, 0, qi], axis).numpy()
+    demo_lean = ob.lean_degrees(demos, ch, axis).numpy()
     rows, found = [], {}
     for n_sigma in (2.0, 3.0):
         box = trained.default_box(n_sigma)[0]
         for tilt in TILTS:
             for kind in ("tilt only", "tilt + constraints"):
-                terms = [(1.0, ob.start_tilt(tilt, ch))]
+                terms = [(1.0, ob.start_tilt(tilt, ch, axis))]
                 if kind != "tilt only":
                     terms += [(10.0, ob.approach_heading(heading, ch)), (10.0, ob.level_prongs(ch)),
-                              (10.0, ob.tilt_away(ch))]
+                              (10.0, ob.tilt_away(ch, axis))]
                 res = search_latent(trained, ob.combine(*terms), box, restarts=args.restarts, seed=0)
                 x = torch.as_tensor(res.trajectory)
-                rep = ob.constraint_report(x, ch, heading=heading)
-                reached = float(ob.tilt_degrees(x[0, qi]))
+                rep = ob.constraint_report(x, ch, heading=heading, axis=axis)
+                reached = float(ob.tilt_degrees(x[0, qi], axis))
                 rows.append((n_sigma, tilt, kind, reached, rep))
                 found[(n_sigma, tilt, kind)] = res.trajectory
     lines = [f"- Command: `.venv/bin/python benchmarks/search_constraints.py --model {Path(args.model).name} "
@@ -65,10 +67,13 @@ def main() -> None:
              f"- Machine: {machine()}; 1 thread.",
              f"- Model: `{Path(args.model).name}` ({trained.family}); constraints: approach heading within "
              f"{ob.HEADING_TOLERANCE:.0f} deg of the demonstrations' median {heading:.0f} deg (from +x), prongs' "
-             f"across axis (body x) within {ob.LEVEL_TOLERANCE:.0f} deg of horizontal, fork axis (body y) leaning "
-             "away from the lowest point (> 90 deg from the approach, seen from above); weight 10 per degree^2.",
-             f"- The demonstrations start {np.median(demo_tilt):.0f} deg off vertical (body y; 5-95 %: "
-             f"{np.quantile(demo_tilt, 0.05):.0f}-{np.quantile(demo_tilt, 0.95):.0f} deg).", "",
+             f"across axis (body x) within {ob.LEVEL_TOLERANCE:.0f} deg of horizontal, the handle (body -z, the "
+             "yarn scene's reading of the frame) leaning away from the lowest point (> 90 deg from the approach, "
+             "seen from above); tilt: the prongs' line (body z) off vertical; weight 10 per degree^2.",
+             f"- The demonstrations start with the prongs {np.median(demo_tilt):.0f} deg off vertical (5-95 %: "
+             f"{np.quantile(demo_tilt, 0.05):.0f}-{np.quantile(demo_tilt, 0.95):.0f} deg); "
+             f"{np.mean(demo_lean > 90):.0%} of them lean away from where they come down (median "
+             f"{np.median(demo_lean):.0f} deg).", "",
              "| box | target tilt | search | tilt reached | heading (deg) | prong roll (deg) | lean from approach (deg) "
              "| all constraints met |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for n_sigma, tilt, kind, reached, rep in rows:
@@ -77,17 +82,15 @@ def main() -> None:
         lines.append(f"| {n_sigma:.0f} sigma | {tilt:.0f} | {kind} | {reached:.1f} | {h['value']:.0f} | "
                      f"{r['value']:.1f} | {lean['value']:.0f} | {'yes' if ok else 'no'} |")
     plain = [(reached, rep) for _, tilt, kind, reached, rep in rows if kind == "tilt only"]
-    hit = sum(abs(reached - tilt) <= 1.0 for _, tilt, kind, reached, _ in rows if kind == "tilt only")
-    toward = sum(rep["lean_from_approach_deg"]["value"] < 90 for _, rep in plain)
-    ok = [reached for *_, kind, reached, rep in rows if kind != "tilt only" and all(v["met"] for v in rep.values())]
-    lines += ["", f"Reading: with the tilt alone the search reaches the target (within 1 deg) in {hit} of {len(plain)} "
-              f"runs, but {toward} of {len(plain)} of those starts lean towards the point the fork comes down on, "
-              "and most approach from another heading or tip a prong; with the constraints, the largest tilt "
-              f"that meets all three is {max(ok) if ok else float('nan'):.0f} deg ({len(ok)} of {len(plain)} "
-              "constrained runs meet them all). So this model's tilted starts lean the wrong way: the 2.5.3 "
-              "choice (30 / 45 / 60 deg, leaning away) is not in the fork_yarn model's box; it was made on "
-              "chapter 2's banana-skewering data, which we do not have. The constrained search says so instead "
-              "of returning a start that breaks them (`find-latent` warns). The 30 / 45 / 60 example is tested "
+    met_all = {(n, t): all(v["met"] for v in rep.values()) for n, t, kind, _, rep in rows if kind != "tilt only"}
+    close = {(n, t): abs(r - t) <= 1.0 for n, t, kind, r, _ in rows if kind != "tilt only"}
+    both = [f"{t:.0f} deg ({n:.0f} sigma)" for (n, t) in met_all if met_all[(n, t)] and close[(n, t)]]
+    plain_ok = sum(all(v["met"] for v in rep.values()) for *_, kind, _, rep in rows if kind == "tilt only")
+    lines += ["", f"Reading: with the tilt alone {plain_ok} of {len(plain)} found starts meet all three constraints; "
+              f"with them, the target tilt (within 1 deg) and all three constraints together are reached for "
+              f"{', '.join(both) if both else 'none of the targets'}. The text's targets were chosen on chapter 2's "
+              "banana-skewering data, which we do not have, so this is the method on fork_yarn, not a reproduction; "
+              "`find-latent` warns when a constraint or target is missed. The 30 / 45 / 60 example is also tested "
               "on a decoder whose answers are known in closed form (`tests/test_search.py`).", "",
               f"![start poses](figures/{FIG.name})"]
     _figure(found, trained, heading)
@@ -117,7 +120,7 @@ def _figure(found: dict, trained: object, heading: float) -> None:
         for tilt in TILTS:
             x = found[(3.0, tilt, kind)]
             ax.plot(*x[:, pi].T, color=colours[tilt], lw=1, alpha=0.7, label=f"target {tilt:.0f} deg")
-            draw_pose(ax, x[0, pi], x[0, qi], colours[tilt], length=0.06)
+            draw_pose(ax, x[0, pi], x[0, qi], colours[tilt], axis=ob.FORK_HANDLE, length=0.06)
             pts.append(x[:, pi])
         p = np.concatenate(pts)
         lo, hi = p.min(0), p.max(0)

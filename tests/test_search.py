@@ -235,6 +235,7 @@ class LeaningFork:
 
 
 LEAN_BOX = LatentBox([-5, -3, -2], [5, 3, 2])
+BODY_Y = (0.0, 1.0, 0.0)  # LeaningFork's handle
 
 
 def test_constraint_measures_match_the_closed_form() -> None:
@@ -248,9 +249,9 @@ def test_constraint_measures_match_the_closed_form() -> None:
     np.testing.assert_allclose(objectives.prong_roll_degrees(x[:, 0, qi]), roll, atol=1e-3)
     np.testing.assert_allclose(objectives.approach_heading_degrees(x, CHANNELS), 90 + 40 * z[:, 2] + phi, atol=1e-3)
     # the handle's top leans towards -y rotated with the heading: away from the food when phi > 0
-    lean = objectives.lean_degrees(x, CHANNELS)
+    lean = objectives.lean_degrees(x, CHANNELS, BODY_Y)
     assert lean[0] > 90 > lean[1]
-    ok = objectives.constraint_report(x[0], CHANNELS, heading=90.0)
+    ok = objectives.constraint_report(x[0], CHANNELS, heading=90.0, axis=BODY_Y)
     assert ok["lean_from_approach_deg"]["met"] and not ok["approach_heading_deg"]["met"]  # 90 - 10 + 30 = 110
     assert objectives.approach_heading(110.0, CHANNELS, 1.0)(x[:1]).item() == pytest.approx(0.0, abs=1e-6)
     assert objectives.approach_heading(90.0, CHANNELS, 15.0)(x[:1]).item() == pytest.approx(5.0 ** 2, rel=1e-3)
@@ -265,15 +266,15 @@ def test_constrained_search_keeps_the_approach_level_prongs_and_leans_away(tilt:
     dec = LeaningFork()
     goal = objectives.combine((1.0, objectives.start_tilt(tilt, CHANNELS)),
                               (10.0, objectives.approach_heading(90.0, CHANNELS)),
-                              (10.0, objectives.level_prongs(CHANNELS)), (10.0, objectives.tilt_away(CHANNELS)))
+                              (10.0, objectives.level_prongs(CHANNELS)), (10.0, objectives.tilt_away(CHANNELS, BODY_Y)))
     res = search_latent(dec, goal, LEAN_BOX, restarts=8, seed=0)
     x = torch.as_tensor(res.trajectory[None], dtype=torch.float32)
     assert float(objectives.tilt_degrees(x[0, 0, 3:])) == pytest.approx(tilt, abs=0.5)
-    rep = objectives.constraint_report(res.trajectory, CHANNELS, heading=90.0)
+    rep = objectives.constraint_report(res.trajectory, CHANNELS, heading=90.0, axis=BODY_Y)
     assert all(r["met"] for r in rep.values()), rep
     assert res.z[0] > 0  # phi > 0: leaning away, not the mirror-image tilt towards the food
     plain = search_latent(dec, objectives.start_tilt(tilt, CHANNELS), LEAN_BOX, restarts=8, seed=0)
-    missed = objectives.constraint_report(plain.trajectory, CHANNELS, heading=90.0)
+    missed = objectives.constraint_report(plain.trajectory, CHANNELS, heading=90.0, axis=BODY_Y)
     assert not all(r["met"] for r in missed.values())
 
 
@@ -286,6 +287,15 @@ def test_constraints_refuse_bad_settings() -> None:
         objectives.tilt_away(CHANNELS, margin_deg=90.0)
     with pytest.raises(objectives.ObjectiveError, match="quaternion"):
         objectives.level_prongs(["x", "y", "z"])
+    with pytest.raises(objectives.ObjectiveError, match="quaternion"):
+        objectives.tilt_away(["x", "y", "z"])  # at build time, not inside the search
+    with pytest.raises(objectives.ObjectiveError, match="non-zero"):
+        objectives.tilt_away(CHANNELS, (0.0, 0.0, 0.0))
+    with pytest.raises(objectives.ObjectiveError, match="position"):
+        objectives.approach_heading(0.0, ["rw", "rx", "ry", "rz"])
+    # a path without orientation gets the constraints its channels allow
+    rep = objectives.constraint_report(np.zeros((5, 3)) + np.linspace(0, 1, 5)[:, None] * [1, 0, -1], ["x", "y", "z"])
+    assert set(rep) == {"approach_heading_deg"} and rep["approach_heading_deg"]["value"] == pytest.approx(0.0)
 
 
 def test_cli_reports_and_warns_about_the_constraints(pca_fork: Path, tmp_path: Path) -> None:

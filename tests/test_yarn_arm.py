@@ -153,13 +153,12 @@ def test_cli_runs_the_chosen_motion_on_the_arm(fork_model: Path, tmp_path: Path)
         pytest.skip(f"no offscreen rendering here: {res.output.strip()}")
     assert res.exit_code == 0, res.output
     arm = json.loads((out / "result.json").read_text())["arm"]
-    if "error" in arm:  # the arm cannot run this demonstration: said in one line, nothing else lost
-        assert "\n" not in arm["error"] and arm["error"].startswith("arm: ") and "(arm: " in res.output
-        assert not (out / "arm_plan.json").exists()
-    else:
-        assert arm["trials"] == 1 and arm["start_sampling"]["accepted"] == 1 and "on the arm" in res.output
-        plan = json.loads((out / "arm_plan.json").read_text())
-        assert plan["joint_names"] and len(plan["points"]) > 10
+    assert "error" not in arm, arm.get("error")  # this demonstration's motion runs on the arm
+    assert arm["trials"] == 1 and arm["start_sampling"]["accepted"] == 1 and "on the arm" in res.output
+    plan = json.loads((out / "arm_plan.json").read_text())
+    assert plan["joint_names"] and len(plan["points"]) > 10
+    bad = CliRunner().invoke(app, [*args[:args.index("--arm-grip-depth")], "--arm-grip-depth", "nan"])
+    assert bad.exit_code != 0 and "grip depth nan" in bad.output and "Traceback" not in bad.output
 
 
 def test_a_bad_environment_geom_is_a_one_line_error() -> None:

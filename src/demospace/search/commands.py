@@ -33,8 +33,10 @@ def find_latent(
                                                 "lower than another at the start (the fork's across-the-prongs "
                                                 "axis, body x, within --level-tolerance of horizontal).")] = False,
     level_tolerance: Annotated[float, typer.Option(help="Degrees of slack of --level-prongs.")] = 5.0,
-    tilt_away: Annotated[bool, typer.Option("--tilt-away/--no-tilt-away", help="2.5.3: the fork (--axis) leans "
-                                            "away from the point it comes down on.")] = False,
+    tilt_away: Annotated[bool, typer.Option("--tilt-away/--no-tilt-away", help="2.5.3: the fork's handle "
+                                            "(--lean-axis) leans away from the point it comes down on.")] = False,
+    lean_axis: Annotated[str, typer.Option(help="Body axis from the prong tips towards the hand, for --tilt-away "
+                                                "(fork_yarn as the yarn scene reads it: 0,0,-1).")] = "0,0,-1",
     constraint_weight: Annotated[float, typer.Option(help="Weight of the constraints' squared violations "
                                                           "(degrees^2) against the targets.")] = 10.0,
     box: Annotated[str | None, typer.Option(help="Latent box LO,HI or lo1,hi1,lo2,hi2,... (default: a validated "
@@ -76,6 +78,7 @@ def find_latent(
         src, trained = load_source(model, library)
         ch = trained.channels
         tilt_axis = parse_floats(axis, "--axis", 3)
+        handle_axis = parse_floats(lean_axis, "--lean-axis", 3)
         terms: list[tuple[float, objectives.Objective]] = []
         if start_tilt is not None:
             if not 0 <= start_tilt <= 90:
@@ -98,7 +101,7 @@ def find_latent(
             if level_prongs:
                 terms.append((constraint_weight, objectives.level_prongs(ch, level_tolerance)))
             if tilt_away:
-                terms.append((constraint_weight, objectives.tilt_away(ch, tilt_axis)))
+                terms.append((constraint_weight, objectives.tilt_away(ch, handle_axis)))
         except objectives.ObjectiveError as exc:
             raise DemospaceError(f"constraints: {exc}") from None
         latent_box = LatentBox.parse(box, trained.latent_dim) if box else (
@@ -118,7 +121,7 @@ def find_latent(
             facts["end_position"] = res.trajectory[-1, pi].tolist()
         if any(wanted.values()):
             report = objectives.constraint_report(res.trajectory, ch, approach_heading, heading_tolerance,
-                                                  level_tolerance, tilt_axis)
+                                                  level_tolerance, handle_axis)
             facts["constraints"] = {k: v for k, v in report.items() if wanted[k]}
         facts["targets"] = target_report({"start_tilt_deg": start_tilt, "start_position": _floats(start_pos),
                                           "end_position": _floats(end_pos)}, facts)

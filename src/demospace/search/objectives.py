@@ -29,12 +29,14 @@ Objective = Callable[[torch.Tensor], torch.Tensor]
 #: the fork frame's body axis across the prongs in the fork_yarn data (body x: perpendicular to
 #: both the handle and the face normal), which is horizontal when no prong is lower than another
 FORK_ACROSS = (1.0, 0.0, 0.0)
+#: the handle's direction (from the prong tips towards the hand) in the fork_yarn frame as the yarn
+#: scene reads it (`tasks/yarn/scene.py`: +Z runs along the prongs to the tip): the axis whose lean
+#: `tilt_away` judges. (`FORK_AXIS`, body y, is the older reading; there it is the face normal.)
+FORK_HANDLE = (0.0, 0.0, -1.0)
 #: degrees of slack inside which a constraint counts as met (approach heading; prong roll)
 HEADING_TOLERANCE = 15.0
 LEVEL_TOLERANCE = 5.0
 
-#: the body axis along the fork in the fork_yarn data: at the start of the 240
-#: demonstrations it is 19 ± 8 degrees off vertical (body x: 89 ± 6, body z: 108 ± 8)
 class ObjectiveError(DemospaceError, ValueError):
     """An objective cannot be built for these channels, or returned something unusable."""
 
@@ -168,6 +170,7 @@ def approach_heading(target_deg: float, channels: Sequence[str], tolerance_deg: 
     if not math.isfinite(target_deg) or not (0 <= tolerance_deg < 180):
         raise ObjectiveError(f"approach heading: target must be finite degrees and the tolerance in [0, 180); "
                              f"got {target_deg}, {tolerance_deg}.")
+    position_channels(channels)  # refused now, not inside the search
 
     def objective(x: torch.Tensor) -> torch.Tensor:
         diff = torch.remainder(approach_heading_degrees(x, channels) - target_deg + 180.0, 360.0) - 180.0
@@ -202,7 +205,7 @@ def level_prongs(channels: Sequence[str], tolerance_deg: float = LEVEL_TOLERANCE
     return objective
 
 
-def lean_degrees(x: torch.Tensor, channels: Sequence[str], axis: Sequence[float] = FORK_AXIS) -> torch.Tensor:
+def lean_degrees(x: torch.Tensor, channels: Sequence[str], axis: Sequence[float] = FORK_HANDLE) -> torch.Tensor:
     """(B,) degrees between the start pose's fork axis, seen from above, and the approach: above
     90 when the fork leans away from the food it comes down on."""
     qi = quaternion_channels(channels)
@@ -213,11 +216,15 @@ def lean_degrees(x: torch.Tensor, channels: Sequence[str], axis: Sequence[float]
     return _angle(h, approach_vector(x, channels))
 
 
-def tilt_away(channels: Sequence[str], axis: Sequence[float] = FORK_AXIS, margin_deg: float = 0.0) -> Objective:
+def tilt_away(channels: Sequence[str], axis: Sequence[float] = FORK_HANDLE, margin_deg: float = 0.0) -> Objective:
     """0 when the fork leans away from the food (`lean_degrees` >= 90 + margin_deg), else the
     squared shortfall in degrees^2."""
     if not (0 <= margin_deg < 90):
         raise ObjectiveError(f"tilt away: the margin must be in [0, 90) degrees; got {margin_deg}.")
+    quaternion_channels(channels)
+    position_channels(channels)
+    if len(axis) != 3 or not any(float(v) for v in axis) or not all(math.isfinite(float(v)) for v in axis):
+        raise ObjectiveError(f"tilt away: the axis must be a finite non-zero 3-vector; got {list(axis)}.")
 
     def objective(x: torch.Tensor) -> torch.Tensor:
         return _hinge2(90.0 + margin_deg - lean_degrees(x, channels, axis))
@@ -225,23 +232,27 @@ def tilt_away(channels: Sequence[str], axis: Sequence[float] = FORK_AXIS, margin
     return objective
 
 
-def constraint_report(trajectory: Any, channels: Sequence[str],
-                      heading: float | None = None, heading_tolerance: float = HEADING_TOLERANCE,
-                      level_tolerance: float = LEVEL_TOLERANCE, axis: Sequence[float] = FORK_AXIS,
+def constraint_report(trajectory: Any, channels: Sequence[str], heading: float | None = None,
+                      heading_tolerance: float = HEADING_TOLERANCE, level_tolerance: float = LEVEL_TOLERANCE,
+                      axis: Sequence[float] = FORK_HANDLE,
                       across: Sequence[float] = FORK_ACROSS) -> dict[str, dict[str, float | bool]]:
-    """What one trajectory (T, D) does against the 2.5.3 constraints, in degrees: approach heading
-    (met when `heading` is given and within the tolerance), prong roll, lean from the approach."""
+    """What one trajectory (T, D) (array or tensor) does against the 2.5.3 constraints, in degrees:
+    approach heading (met when `heading` is given and within the tolerance), prong roll, lean of
+    `axis` from the approach; only those its channels allow (positions; a quaternion)."""
     x = torch.as_tensor(trajectory, dtype=torch.float64)[None]
-    qi = quaternion_channels(channels)
-    hd = float(approach_heading_degrees(x, channels)[0])
-    roll = float(prong_roll_degrees(x[:, 0, qi], across)[0])
-    lean = float(lean_degrees(x, channels, axis)[0])
-    out: dict[str, dict[str, float | bool]] = {
-        "approach_heading_deg": {"value": hd},
-        "prong_roll_deg": {"value": roll, "tolerance": level_tolerance, "met": roll <= level_tolerance + 1e-6},
-        "lean_from_approach_deg": {"value": lean, "minimum": 90.0, "met": lean >= 90.0 - 1e-6}}
-    if heading is not None:
-        off = abs((hd - heading + 180.0) % 360.0 - 180.0)
-        out["approach_heading_deg"].update({"target": heading, "tolerance": heading_tolerance,
-                                            "met": off <= heading_tolerance + 1e-6})
+    has_pos, has_quat = position_channels_present(channels), quaternion_channels_present(channels)
+    out: dict[str, dict[str, float | bool]] = {}
+    if has_pos:
+        hd = float(approach_heading_degrees(x, channels)[0])
+        out["approach_heading_deg"] = {"value": hd}
+        if heading is not None:
+            off = abs((hd - heading + 180.0) % 360.0 - 180.0)
+            out["approach_heading_deg"].update({"target": heading, "tolerance": heading_tolerance,
+                                                "met": off <= heading_tolerance + 1e-6})
+    if has_quat:
+        roll = float(prong_roll_degrees(x[:, 0, quaternion_channels(channels)], across)[0])
+        out["prong_roll_deg"] = {"value": roll, "tolerance": level_tolerance, "met": roll <= level_tolerance + 1e-6}
+    if has_pos and has_quat:
+        lean = float(lean_degrees(x, channels, axis)[0])
+        out["lean_from_approach_deg"] = {"value": lean, "minimum": 90.0, "met": lean >= 90.0 - 1e-6}
     return out

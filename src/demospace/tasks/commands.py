@@ -84,15 +84,20 @@ def run_yarn(model: Path, string: list[float], out: Path, method: str, trials: i
         raise TaskError(f"--arm-trials must be a positive number of trials; got {arm_trials}.")
     task = YarnTask()
     pose = task.situation(string)
+    if arm_trials is not None and arm_grip_depth is not None:
+        from demospace.tasks.yarn.arm import fork_tool
+
+        fork_tool(task.spec, arm_grip_depth)  # refuses a bad --arm-grip-depth before any work
     settings = SearchSettings(iterations=iterations, population=population, trials=search_trials, seed=seed).check()
     img = read_image(image) if image is not None else None
     tmodel = load_task_model(model, demos, library, key)
     t0 = time.perf_counter()
     obs, img = task.observe(pose, seed, img)
-    demo_features, labels = task.demo_features(tmodel.demos)
     out.mkdir(parents=True, exist_ok=True)
-    bar = progress_bar(budget(methods, trials, settings), desc="yarn rollouts", unit="rollout")
     with RolloutPool(task, workers, backend) as pool:  # type: ignore[arg-type]
+        # labels the cache lacks (other demonstrations than the shipped ones) are simulated on the pool
+        demo_features, labels = task.demo_features(tmodel.demos, pool.run)
+        bar = progress_bar(budget(methods, trials, settings), desc="yarn rollouts", unit="rollout")
         choices = solve(pool, task, tmodel, pose, obs.features(), methods, trials, settings, seed, demo_features,
                         bar.update)
         bar.close()

@@ -113,7 +113,11 @@ def fork_tool(spec: SceneSpec | None = None, grip_depth: float = GRIP_DEPTH,
     scene's "handle" geom (its longest axis, pointing away from the prong tips), the payload and
     the collision capsule (length = flange to fingertips) from `gripper`."""
     mujoco = require_module("mujoco")
-    m = build_model(spec or SceneSpec())
+    sp = spec or SceneSpec()
+    if not (math.isfinite(grip_depth) and grip_depth < sp.fork.handle_length):
+        raise TaskError(f"grip depth {grip_depth}: give a finite number of metres below the handle's length "
+                        f"({sp.fork.handle_length} m); negative: the fork sits in a holder that far out.")
+    m = build_model(sp)
     try:
         g = m.geom("handle").id
     except KeyError:
