@@ -250,9 +250,11 @@ def test_spread_poses_lie_on_the_plate_and_differ() -> None:
 
 
 def test_trial_seeds_are_below_the_search_seeds() -> None:
-    assert max(trial_seeds(20, 9)) < 1_000_000
+    assert max(trial_seeds(1000, 999)) < 1_000_000 <= min(LABEL_SEEDS)
     with pytest.raises(TaskError):
         trial_seeds(0, 0)
+    with pytest.raises(TaskError, match="from 0 to 999"):
+        trial_seeds(20, 2000)  # would reach the label seeds
 
 
 # --- CLI ------------------------------------------------------------------------------------

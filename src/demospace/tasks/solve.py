@@ -95,8 +95,11 @@ def nearest(features: Any, demo_features: np.ndarray) -> int:
 
 def trial_seeds(trials: int, base: int) -> list[int]:
     """Seeds of the scoring trials (below 1e6; the search draws its own above)."""
-    if not (isinstance(trials, int) and trials >= 1):
-        raise TaskError(f"trials must be a positive integer; got {trials!r}.")
+    if not (isinstance(trials, int) and 1 <= trials <= 1000):
+        raise TaskError(f"trials must be an integer from 1 to 1000; got {trials!r}.")
+    if not 0 <= int(base) < 1000:
+        raise TaskError(f"the trials' seed must be from 0 to 999 (trial seeds stay below the search's and the "
+                        f"labels'); got {base}.")
     return [int(base) * 1000 + k for k in range(trials)]
 
 
