@@ -19,6 +19,18 @@ from demospace.data import Trajectories
 # one intra-op thread per test process: robust when other work shares the cores (docs/ARCHITECTURE.md)
 torch.set_num_threads(1)
 
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests marked `gpu` need CUDA: without it they are skipped (and reported as skipped)."""
+    if torch.cuda.is_available():
+        return
+    skip = pytest.mark.skip(reason="needs a CUDA GPU (torch.cuda.is_available() is False)")
+    for item in items:
+        if "gpu" in item.keywords:
+            item.add_marker(skip)
+
+
 REPO = Path(__file__).resolve().parents[1]
 FORK = REPO.parent / "shared" / "data" / "fork_yarn" / "train.npz"
 

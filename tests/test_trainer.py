@@ -230,3 +230,74 @@ def test_timing_noise_defaults_to_the_familys_own(family: str, given: float | No
     again = parse_run_config({"data": {"source": "x.npz"}, "model": {"family": family},
                               "train": {"steps": 1, "timing_noise": run.train.timing_noise}})
     assert again.train.timing_noise == expected
+
+
+# --- learning-rate schedule, early stopping, recipes ---------------------------------------------
+
+def test_onecycle_warms_up_then_decays_to_its_floor() -> None:
+    from demospace.training.schedules import lr_factor
+
+    f = [lr_factor(s, 100, "onecycle", warmup=10, floor=0.01) for s in range(100)]
+    assert f[0] == pytest.approx(0.1) and f[9] == 1.0 and f[10] == 1.0
+    assert all(a >= b for a, b in zip(f[10:], f[11:], strict=False))  # monotone decay after the warm-up
+    assert f[-1] == pytest.approx(0.01)
+    assert lr_factor(57, 100, "constant", warmup=10) == 1.0
+
+
+def test_the_schedule_sets_the_optimisers_rate_and_logs_it(tmp_path, wavy_npz) -> None:
+    folder = train(_config(wavy_npz, tmp_path / "m", lr_schedule="onecycle", warmup_steps=5, min_lr_ratio=0.1))
+    rows = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
+    assert rows[0]["lr"] == pytest.approx(2e-4) and rows[4]["lr"] == pytest.approx(1e-3)
+    assert rows[-1]["lr"] == pytest.approx(1e-4)
+
+
+def test_early_stopping_ends_a_run_whose_validation_stops_improving(tmp_path, wavy_npz) -> None:
+    # Adam moves each weight by ~lr = 1e-12, below float32's resolution: the validation score cannot improve
+    cfg = _config(wavy_npz, tmp_path / "m", steps=60, eval_every=5, early_stopping=2, lr_schedule="onecycle",
+                  warmup_steps=0, min_lr_ratio=0.0, lr=1e-12)
+    folder = train(cfg)
+    training = json.loads((folder / "metrics.json").read_text())["training"]
+    assert training["status"] == "stopped: early stopping" and training["steps"] < 60
+    evals = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
+    scores = [r["val_armse"] for r in evals if "val_armse" in r]
+    assert len(scores) == 3 and len(set(scores)) == 1  # the first sets the best, two more without improvement
+    # resuming a run that early stopping ended changes nothing and says why
+    res = subprocess.run([sys.executable, "-c", RUNNER, json.dumps(cfg), "0", "1"], capture_output=True, text=True)
+    assert res.returncode == 0 and "stopped early" in res.stderr
+    assert json.loads((folder / "metrics.json").read_text())["training"]["steps"] == training["steps"]
+
+
+def test_early_stopping_needs_validation_scores() -> None:
+    from demospace.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"train.early_stopping: needs validation scores: set train.eval_every"):
+        parse_run_config({"data": {"source": "x.npz"}, "model": {"family": "beta_vae"},
+                          "train": {"early_stopping": 3}})
+
+
+def test_recipe_fast_replaces_the_schedule_and_dissertation_keeps_it() -> None:
+    from demospace.training.recipes import RECIPES
+
+    base = {"data": {"source": "x.npz"}, "model": {"family": "timewarp_vae"},
+            "train": {"epochs": 5000, "lr": 1e-4, "eval_every": 300}}
+    kept = parse_run_config(base).train
+    assert (kept.recipe, kept.lr, kept.lr_schedule, kept.steps, kept.early_stopping) == (
+        "dissertation", 1e-4, "constant", None, 0)
+    fast = parse_run_config({**base, "train": {**base["train"], "recipe": "fast"}}).train
+    for key, value in RECIPES["fast"].items():
+        assert getattr(fast, key) == value
+    assert fast.timing_noise == 0.1 and fast.batch_size == 64  # the model and its data pipeline are unchanged
+
+
+@pytest.mark.slow
+def test_sigkill_and_resume_with_a_schedule_and_early_stopping_is_exact(tmp_path, wavy_npz) -> None:
+    extra = {"lr_schedule": "onecycle", "warmup_steps": 6, "min_lr_ratio": 0.05, "eval_every": 5,
+             "early_stopping": 50}
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    assert _run(_config(wavy_npz, full, **extra)) == 0
+    assert _run(_config(wavy_npz, killed, **extra), kill_at=25) == -9
+    assert _run(_config(wavy_npz, killed, **extra), resume=True) == 0
+    a, b = load_file(full / "weights.safetensors"), load_file(killed / "weights.safetensors")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    state = json.loads((killed / "checkpoint" / "state.json").read_text())
+    assert state["best_val"] == json.loads((full / "checkpoint" / "state.json").read_text())["best_val"]

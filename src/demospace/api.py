@@ -30,9 +30,10 @@ def train(config: RunConfig | Mapping[str, Any] | str | Path, resume: bool = Fal
 
 
 def evaluate(model: TrainedModel | str | Path, data: Trajectories | str | Path,
-             step_pattern: str = "symmetric1", **load_options: Any) -> dict[str, Any]:
-    """A-RMSE (normalised units) and rate of `model` on `data` (physical units)."""
-    trained = model if isinstance(model, TrainedModel) else load_model(model)
+             step_pattern: str = "symmetric1", device: str = "cpu", **load_options: Any) -> dict[str, Any]:
+    """A-RMSE (normalised units) and rate of `model` on `data` (physical units); a model folder
+    is loaded onto `device`."""
+    trained = model if isinstance(model, TrainedModel) else load_model(model, device)
     traj = data if isinstance(data, Trajectories) else load(
         data, n_steps=trained.n_steps, **load_options)
     return evaluate_trained(trained, {"data": traj}, step_pattern)

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 import typer
 
-from demospace.cli_support import MODEL_HELP, LibraryOpt, echo_json, parse_latent, user_errors, warn
+from demospace.cli_support import MODEL_HELP, DeviceOpt, LibraryOpt, echo_json, parse_latent, user_errors, warn
 from demospace.errors import DemospaceError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -136,6 +136,8 @@ def train(
     minutes: Annotated[float | None, typer.Option(help="Override train.max_minutes: stop and checkpoint after "
                                                        "this much wall time (--resume continues).")] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="Override any key: --set model.beta=0.1")] = None,
+    device: Annotated[str | None, typer.Option("--device", help="Override train.device: auto (CUDA when available, "
+                                                                "else CPU), cpu, cuda, cuda:N or mps.")] = None,
     print_config: Annotated[bool, typer.Option("--print-config", help="Print the resolved config (the file, then "
                                                                       "the flags and --set, then every default) "
                                                                       "as YAML and exit without training.")]
@@ -147,7 +149,7 @@ def train(
 
     overrides = list(set_ or [])
     for key, val in (("train.steps", steps), ("train.epochs", epochs), ("train.seed", seed),
-                     ("train.max_minutes", minutes)):
+                     ("train.max_minutes", minutes), ("train.device", device)):
         if val is not None:
             overrides.append(f"{key}={val}")
     with user_errors():
@@ -234,6 +236,7 @@ def evaluate(
     out: Annotated[Path | None, typer.Option(help="Also write the scores to this .json file.")] = None,
     library: LibraryOpt = None,
     legacy_json: LegacyJsonPath = None,
+    device: DeviceOpt = "auto",
 ) -> None:
     """A-RMSE and rate of MODEL on DATA (train/validation splits when DATA is the training set); A-RMSE also
     in millimetres when the normaliser knows the position scale."""
@@ -242,7 +245,7 @@ def evaluate(
     from demospace.scoring import evaluate_trained
 
     with user_errors():
-        src, trained = load_source(model, library)
+        src, trained = load_source(model, library, device=device)
         chosen = evaluation_data(trained, data, key, format, units)
         if chosen.note:
             typer.secho(f"note: {chosen.note}", err=True, fg=typer.colors.YELLOW)
@@ -272,6 +275,7 @@ def sample(
         help="Seconds the motion is assumed to take, for the time column (default: the validated entry's "
              "duration, else 1 s); the CSV's time column names it, e.g. time_s(duration=4s).")] = None,
     library: LibraryOpt = None,
+    device: DeviceOpt = "auto",
 ) -> None:
     """Decode latents into trajectories in physical units (CSV or NPZ, time in seconds), or, for an image
     model, into images."""
@@ -289,10 +293,10 @@ def sample(
         steps = deprecated_alias("--steps", "--timesteps", steps, timesteps)
         src = open_source(model, library)  # a model folder, a library entry folder or an entry name
         if is_image_folder(src.model_folder):
-            _sample_images(src.model_folder, z, random, seed, out or Path("sample.png"))
+            _sample_images(src.model_folder, z, random, seed, out or Path("sample.png"), device)
             return
         out = out or Path("sample.csv")
-        trained = load_model(src.model_folder)
+        trained = load_model(src.model_folder, device)
         dim = trained.latent_dim
         # --random draws inside a validated box, where every latent may be used
         zs = sample_latents(dim, _latents(z, dim), random, seed, src.box if src.validated else None)
@@ -311,7 +315,7 @@ def sample(
                    f"{seconds:g} s)")
 
 
-def _sample_images(folder: Path, z: list[str] | None, random: int, seed: int, out: Path) -> None:
+def _sample_images(folder: Path, z: list[str] | None, random: int, seed: int, out: Path, device: str) -> None:
     """`demospace sample` for an image model: latents (given, then N(0, I) draws) -> a PNG grid or NPZ."""
     import numpy as np
 
@@ -320,7 +324,7 @@ def _sample_images(folder: Path, z: list[str] | None, random: int, seed: int, ou
 
     dim = int(json.loads((Path(folder) / "config.json").read_text())["model"]["latent_dim"])
     zarr = sample_latents(dim, _latents(z, dim), random, seed).astype(np.float32)
-    images = decode_images(folder, zarr)
+    images = decode_images(folder, zarr, device)
     write_images(images, zarr, out)
     c, h, w = images.shape[1:]
     typer.echo(f"wrote {len(zarr)} images ({c}x{h}x{w}) to {out}")

@@ -17,6 +17,9 @@ from demospace.errors import DemospaceError
 #: the --library option of every command that takes a model (a folder, an entry folder or an entry name)
 LibraryOpt = Annotated[Path | None, typer.Option("--library", help="Library folder for entry names (default "
                                                  "$DEMOSPACE_LIBRARY or ~/.demospace/library).")]
+#: the --device option of the commands that run a model (resolved by `demospace.device.resolve_device`)
+DeviceOpt = Annotated[str, typer.Option("--device", help="Where the model runs: auto (CUDA when available, else "
+                                        "CPU), cpu, cuda, cuda:N or mps.")]
 #: help of a model argument resolved by `demospace.library.source.open_source`
 MODEL_HELP = "Model folder, library entry folder, or library entry name (see --library)."
 

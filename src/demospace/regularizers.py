@@ -7,6 +7,8 @@ from typing import Any, cast
 
 import torch
 
+from demospace.device import wide_float
+
 
 def kl_divergence(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     """Per-sample KL(N(mu, exp(logvar)) || N(0, I)) in nats (eq. 1.3 without beta), shape (B,)."""
@@ -36,19 +38,18 @@ CURVATURE_EPS = 1e-10
 
 
 def shell_directions(n: int, dim: int, radius: float | torch.Tensor,
-                     generator: torch.Generator | None = None, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+                     generator: torch.Generator | None = None, dtype: torch.dtype = torch.float32,
+                     device: torch.device | str = "cpu") -> torch.Tensor:
     """`n` random vectors uniform on the sphere of `radius` in R^dim, shape (n, dim).
 
-    A (rare) all-zero normal draw would have no direction; it is replaced by a unit vector.
+    A (rare) all-zero normal draw would have no direction; it is replaced by a unit vector
+    (without a data-dependent branch, so no device synchronisation).
     """
-    h = torch.randn(n, dim, generator=generator, dtype=dtype)
-    norm = h.norm(dim=1, keepdim=True)
-    bad = norm.squeeze(1) == 0
-    if bad.any():
-        h[bad] = 0.0
-        h[bad, 0] = 1.0
-        norm = h.norm(dim=1, keepdim=True)
-    return h / norm * radius
+    h = torch.randn(n, dim, generator=generator, dtype=dtype, device=device)
+    first = torch.zeros(1, dim, dtype=dtype, device=device)
+    first[0, 0] = 1.0
+    h = torch.where(h.norm(dim=1, keepdim=True) > 0, h, first)
+    return h / h.norm(dim=1, keepdim=True) * radius
 
 
 def latent_spread(z: torch.Tensor) -> torch.Tensor:
@@ -63,13 +64,15 @@ def gaussian_latent_points(z: torch.Tensor, n: int, generator: torch.Generator |
     """`n` points from the Gaussian fitted (mean, full covariance) to latent points z (N, k),
     detached: the reference code's way of choosing where to measure curvature (it spreads
     the estimate over the region the embeddings occupy, not only onto them)."""
-    z = z.detach().double()
+    z = z.detach().to(wide_float(z.device))
     k = z.shape[1]
     mean = z.mean(dim=0)
-    cov = torch.cov(z.T).reshape(k, k) if z.shape[0] > 1 else torch.zeros(k, k, dtype=z.dtype)
-    cov = cov + 1e-8 * torch.eye(k, dtype=z.dtype)
+    centred = z - mean
+    # the sample covariance (torch.cov's, written out: torch.cov has no meta-device kernel)
+    cov = centred.T @ centred / (z.shape[0] - 1) if z.shape[0] > 1 else z.new_zeros(k, k)
+    cov = cov + 1e-8 * torch.eye(k, dtype=z.dtype, device=z.device)
     chol = torch.linalg.cholesky(cov)
-    eps = torch.randn(n, k, generator=generator, dtype=z.dtype)
+    eps = torch.randn(n, k, generator=generator, dtype=z.dtype, device=z.device)
     return (mean + eps @ chol.T).float()
 
 
@@ -101,7 +104,7 @@ def curvature_penalty(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.
     """
     if detach_z:
         z = z.detach()
-    h = shell_directions(z.shape[0], z.shape[1], radius, generator, z.dtype)
+    h = shell_directions(z.shape[0], z.shape[1], radius, generator, z.dtype, z.device)
     n = z.shape[0]
     g_minus, g_0, g_plus = (decoder(p).reshape(n, -1) for p in (z - h, z, z + h))
     fwd, bwd = g_plus - g_0, g_0 - g_minus
@@ -135,7 +138,7 @@ def curvature_loss(decoder: Callable[[torch.Tensor, torch.Tensor | None], torch.
         raise ValueError(f"points must be one of {CURVATURE_POINTS}, got {points!r}")
     if points == "gaussian":
         pts = gaussian_latent_points(z, n_points, generator)
-        times = None if t is None else torch.rand(n_points, generator=generator, dtype=z.dtype)
+        times = None if t is None else torch.rand(n_points, generator=generator, dtype=z.dtype, device=z.device)
     else:
         pts, times = z, (None if t is None else t.detach())
     r = radius * latent_spread(z) if relative else radius
@@ -154,20 +157,21 @@ JACOBIAN_NORMS = ("l1", "l2")
 JACOBIAN_FD_EPS = 1e-3
 
 
-def unit_directions(batch: int, dim: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+def unit_directions(batch: int, dim: int, dtype: torch.dtype = torch.float32,
+                    device: torch.device | str = "cpu") -> torch.Tensor:
     """All `dim` latent unit vectors for every sample, shape (batch, dim, dim)."""
-    return torch.eye(dim, dtype=dtype).expand(batch, dim, dim)
+    return torch.eye(dim, dtype=dtype, device=device).expand(batch, dim, dim)
 
 
 def sampled_directions(batch: int, dim: int, k: int, generator: torch.Generator | None = None,
-                       dtype: torch.dtype = torch.float32) -> torch.Tensor:
+                       dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu") -> torch.Tensor:
     """k distinct random latent unit vectors per sample (uniform without replacement), (batch, k, dim).
 
     The columns J e_i along them, summed and scaled by dim / k, are an unbiased estimate of the
     sum over all columns (the sampled estimator suggested in section 5.2)."""
     if not 1 <= k <= dim:
         raise ValueError(f"k must be in 1..{dim}, got {k}")
-    idx = torch.rand(batch, dim, generator=generator).argsort(dim=1)[:, :k]
+    idx = torch.rand(batch, dim, generator=generator, device=device).argsort(dim=1)[:, :k]
     return torch.nn.functional.one_hot(idx, dim).to(dtype)
 
 
@@ -255,10 +259,10 @@ def _jacobian(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, 
     b, dim = z.shape
     if method == "sampled":
         k = columns or 1
-        directions = sampled_directions(b, dim, k, generator, z.dtype)
+        directions = sampled_directions(b, dim, k, generator, z.dtype, z.device)
         scale = dim / k
     else:
-        directions, scale = unit_directions(b, dim, z.dtype), 1.0
+        directions, scale = unit_directions(b, dim, z.dtype, z.device), 1.0
     at = z.detach() if detach else z
     out: torch.Tensor | None = None
     if method == "jvp":

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from demospace.data import Trajectories
+from demospace.device import module_device
 from demospace.metrics import aligned_rmse, rate
 from demospace.models.base import LatentModel
 
@@ -23,7 +24,9 @@ def score_model(model: LatentModel, x: torch.Tensor, step_pattern: str = "symmet
     mean; for TimewarpVAE the canonical trajectory, aligned by the A-RMSE's DTW as
     in the reference code) and the rate, all in normalised units, for normalised
     trajectories x. Models with a learned warper also get `armse_warped` /
-    `rmse_warped`, the reconstruction under their own predicted timing."""
+    `rmse_warped`, the reconstruction under their own predicted timing. The model runs on
+    its own device, the scores on the CPU."""
+    device = module_device(model)
     was_training = model.training
     model.eval()
     warped = model.reconstruct_warped if model.has_warper else None
@@ -32,13 +35,15 @@ def score_model(model: LatentModel, x: torch.Tensor, step_pattern: str = "symmet
     recons: list[torch.Tensor] = []
     recons_w: list[torch.Tensor] = []
     for i in range(0, len(x), batch_size):
-        mu, logvar = model.encode(x[i:i + batch_size])
-        mus.append(mu)
-        logvars.append(logvar)
-        recons.append(model.decode(mu))
+        part = x[i:i + batch_size].to(device)
+        mu, logvar = model.encode(part)
+        mus.append(mu.cpu())
+        logvars.append(None if logvar is None else logvar.cpu())
+        recons.append(model.decode(mu).cpu())
         if warped is not None:
-            recons_w.append(warped(x[i:i + batch_size]))
+            recons_w.append(warped(part).cpu())
     model.train(was_training)
+    x = x.cpu()
     recon = torch.cat(recons).numpy()
     xn = x.numpy()
     out: dict[str, Any] = {

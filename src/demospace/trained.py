@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from demospace.data import Normalizer, Trajectories
+from demospace.device import module_device, resolve_device
 from demospace.errors import CapabilityError, DataError
 from demospace.latent_box import LatentBox, default_box
 from demospace.models.base import LatentModel, grid_at_times
@@ -55,7 +56,10 @@ class PhysicalDecoder(nn.Module):
 
 
 class TrainedModel:
-    """A model, its normaliser and its config, loaded from a model folder."""
+    """A model, its normaliser and its config, loaded from a model folder.
+
+    The model runs on its own device (`device`); everything this class takes and returns
+    (numpy arrays, `normalize`'s tensors) is on the CPU."""
 
     def __init__(self, model: LatentModel, normalizer: Normalizer, config: dict[str, Any],
                  folder: Path | None = None) -> None:
@@ -63,16 +67,23 @@ class TrainedModel:
         self.model.eval()
 
     @classmethod
-    def load(cls, folder: str | Path) -> TrainedModel:
-        """Load config.json, normalizer.json and weights.safetensors from `folder`.
+    def load(cls, folder: str | Path, device: str | torch.device = "cpu") -> TrainedModel:
+        """Load config.json, normalizer.json and weights.safetensors from `folder`, onto `device`
+        (cpu by default; auto, cuda, cuda:N, mps: `demospace.device.resolve_device`).
 
         Refuses (`CheckpointError`) weights holding NaN or inf, naming the file and the tensor,
         and a normaliser whose statistics are not finite. A relative data.source in config.json
         is read back against the folder (`demospace.training.model_folder.resolve_data_source`)."""
         folder = Path(folder)
+        where = resolve_device(device)
         model, cfg = read_model(folder, kind="trajectory")
         normalizer = Normalizer.load(folder / ckpt.NORMALIZER)
-        return cls(model, normalizer, cfg, folder)
+        return cls(model.to(where), normalizer, cfg, folder)
+
+    @property
+    def device(self) -> torch.device:
+        """Where the model's weights live."""
+        return module_device(self.model)
 
     # --- facts ---------------------------------------------------------------------
     @property
@@ -132,28 +143,30 @@ class TrainedModel:
     @torch.no_grad()
     def encode(self, data: Trajectories | np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Latent means and log-variances (None for PCA) of physical-unit trajectories."""
-        mu, logvar = self.model.encode(self.normalize(data))
-        return mu.numpy(), None if logvar is None else logvar.numpy()
+        mu, logvar = self.model.encode(self.normalize(data).to(self.device))
+        return mu.cpu().numpy(), None if logvar is None else logvar.cpu().numpy()
 
     @torch.no_grad()
     def decode(self, z: Any, times: Any | None = None) -> np.ndarray:
         """Trajectories (B, T, D) in physical units for latents z, at normalised
         times in [0, 1] (default: the training grid)."""
-        t = None if times is None else torch.as_tensor(np.asarray(times, dtype=np.float32))
-        return self.denormalize(self.model.decode(self._z(z), t))
+        return self.denormalize(self.decode_normalized(z, times))
 
     @torch.no_grad()
     def decode_normalized(self, z: Any, times: Any | None = None) -> torch.Tensor:
-        t = None if times is None else torch.as_tensor(np.asarray(times, dtype=np.float32))
-        return self.model.decode(self._z(z), t)
+        """Trajectories (B, T, D) in the model's normalised units, as a CPU tensor."""
+        device = self.device
+        t = None if times is None else torch.as_tensor(np.asarray(times, dtype=np.float32), device=device)
+        return self.model.decode(self._z(z).to(device), t).cpu()
 
     def reconstruct(self, data: Trajectories | np.ndarray) -> np.ndarray:
         """Decode the encoder mean, in physical units."""
         return self.decode(self.encode(data)[0])
 
     def physical_decoder(self) -> PhysicalDecoder:
-        """A differentiable torch module z [, t] -> physical-unit trajectories (shares the weights)."""
-        return PhysicalDecoder(self.model, self.normalizer)
+        """A differentiable torch module z [, t] -> physical-unit trajectories (shares the weights;
+        on the model's device)."""
+        return PhysicalDecoder(self.model, self.normalizer).to(self.device)
 
     def default_box(self, sigma: float = 3.0) -> tuple[LatentBox, str]:
         """Mean +- sigma std of the training embeddings (else of the prior), and where it came from."""
@@ -167,6 +180,6 @@ class TrainedModel:
                 "train": self.config.get("train"), "created": self.config.get("created")}
 
 
-def load_model(folder: str | Path) -> TrainedModel:
-    """Load a model folder written by `demospace train` (see `TrainedModel`)."""
-    return TrainedModel.load(folder)
+def load_model(folder: str | Path, device: str | torch.device = "cpu") -> TrainedModel:
+    """Load a model folder written by `demospace train` onto `device` (see `TrainedModel`)."""
+    return TrainedModel.load(folder, device)

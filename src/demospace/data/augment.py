@@ -12,13 +12,17 @@ from __future__ import annotations
 
 import torch
 
+from demospace.device import wide_float
+
 
 def random_knots(batch: int, n_knots: int = 10, eta: float = 0.1,
-                 generator: torch.Generator | None = None) -> torch.Tensor:
-    """(batch, n_knots) increasing knot positions from 0 to 1."""
-    steps = torch.rand(batch, n_knots - 1, generator=generator, dtype=torch.float64) ** 2 * eta
-    noise = torch.cat([torch.zeros(batch, 1, dtype=torch.float64), steps.cumsum(dim=1)], dim=1)
-    return (torch.linspace(0, 1, n_knots, dtype=torch.float64) + noise) / (1 + noise[:, -1:])
+                 generator: torch.Generator | None = None, device: torch.device | str = "cpu") -> torch.Tensor:
+    """(batch, n_knots) increasing knot positions from 0 to 1, on `device` (drawn from its
+    generator; `generator`, if given, must live on the same device)."""
+    dtype = wide_float(torch.device(device))
+    steps = torch.rand(batch, n_knots - 1, generator=generator, dtype=dtype, device=device) ** 2 * eta
+    noise = torch.cat([torch.zeros(batch, 1, dtype=dtype, device=device), steps.cumsum(dim=1)], dim=1)
+    return (torch.linspace(0, 1, n_knots, dtype=dtype, device=device) + noise) / (1 + noise[:, -1:])
 
 
 def interp(x: torch.Tensor, xp: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
@@ -37,11 +41,11 @@ def interp(x: torch.Tensor, xp: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
 
 
 def random_warp(batch: int, n_steps: int, eta: float = 0.1, n_knots: int = 10,
-                generator: torch.Generator | None = None) -> torch.Tensor:
+                generator: torch.Generator | None = None, device: torch.device | str = "cpu") -> torch.Tensor:
     """(batch, n_steps) warped sample times in [0, 1], monotone, 0 -> 0 and 1 -> 1."""
-    knots_in = random_knots(batch, n_knots, eta, generator)
-    knots_out = random_knots(batch, n_knots, eta, generator)
-    grid = torch.linspace(0, 1, n_steps, dtype=torch.float64).expand(batch, n_steps)
+    knots_in = random_knots(batch, n_knots, eta, generator, device)
+    knots_out = random_knots(batch, n_knots, eta, generator, device)
+    grid = torch.linspace(0, 1, n_steps, dtype=knots_in.dtype, device=device).expand(batch, n_steps)
     return interp(grid, knots_in, knots_out)
 
 
@@ -54,6 +58,6 @@ def timing_noise(x: torch.Tensor, eta: float = 0.1, n_knots: int = 10,
     if eta == 0:
         return x
     b, t, _ = x.shape
-    warped = random_warp(b, t, eta, n_knots, generator)
-    grid = torch.linspace(0, 1, t, dtype=torch.float64).expand(b, t)
-    return interp(warped, grid, x.double()).to(x.dtype)
+    warped = random_warp(b, t, eta, n_knots, generator, x.device)
+    grid = torch.linspace(0, 1, t, dtype=warped.dtype, device=x.device).expand(b, t)
+    return interp(warped, grid, x.to(warped.dtype)).to(x.dtype)

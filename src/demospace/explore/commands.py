@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from demospace.cli_support import MODEL_HELP, LibraryOpt, user_errors, warn
+from demospace.cli_support import MODEL_HELP, DeviceOpt, LibraryOpt, user_errors, warn
 
 
 def register(app: typer.Typer) -> None:
@@ -28,6 +28,7 @@ def register(app: typer.Typer) -> None:
         duration: Annotated[float | None, typer.Option(help="Execution time (s) for speeds and exported times "
                                                        "(default: the validation's).")] = None,
         open_browser: Annotated[bool, typer.Option("--open", help="Open the page in a web browser.")] = False,
+        device: DeviceOpt = "auto",
     ) -> None:
         """Browse the latent space with sliders or a gamepad; export validated motions."""
         from demospace.explore.server import serve
@@ -47,4 +48,4 @@ def register(app: typer.Typer) -> None:
 
         with user_errors():
             serve(source, host=host, port=port, allow_remote=allow_remote, library=library,
-                  export_dir=export_dir, duration=duration, on_ready=ready)
+                  export_dir=export_dir, duration=duration, on_ready=ready, device=device)

@@ -40,11 +40,12 @@ class Explorer:
     """A model (folder or library entry) opened for interactive decoding."""
 
     def __init__(self, source: str | Path | ModelSource, library: str | Path | Library | None = None,
-                 export_dir: str | Path = "exports", duration: float | None = None, demos: bool = True) -> None:
+                 export_dir: str | Path = "exports", duration: float | None = None, demos: bool = True,
+                 device: str = "cpu") -> None:
         from demospace.trained import load_model
 
         self.source = open_source(source, library)
-        self.trained = load_model(self.source.model_folder)
+        self.trained = load_model(self.source.model_folder, device)
         self.box = self.source.box
         self.limits = self.source.limits
         self.roles = list(getattr(self.trained.normalizer, "roles_", []) or ["other"] * len(self.trained.channels))

@@ -291,9 +291,9 @@ def start_in_thread(server: ExplorerServer) -> threading.Thread:
 
 def serve(source: str | Path, host: str = "127.0.0.1", port: int = 8765, allow_remote: bool = False,
           library: str | Path | None = None, export_dir: str | Path = "exports",
-          duration: float | None = None, on_ready: Any = None) -> None:
+          duration: float | None = None, on_ready: Any = None, device: str = "cpu") -> None:
     """Open `source` (model folder or library entry) and serve the explorer until Ctrl-C."""
-    explorer = Explorer(source, library, export_dir=export_dir, duration=duration)
+    explorer = Explorer(source, library, export_dir=export_dir, duration=duration, device=device)
     server = make_server(explorer, host, port, allow_remote)
     if threading.current_thread() is threading.main_thread():
         # a process started in the background by a non-interactive shell inherits SIGINT as

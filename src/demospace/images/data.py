@@ -26,6 +26,14 @@ class ImageArray:
         return self.data.shape[0]
 
     @property
+    def device(self) -> torch.device:
+        return self.data.device
+
+    def to(self, device: torch.device | str) -> ImageArray:
+        """The same images stored on `device` (still as bytes: batches are converted there)."""
+        return ImageArray(self.data.to(device), self.divisor)
+
+    @property
     def shape(self) -> tuple[int, int, int, int]:
         return tuple(self.data.shape)  # type: ignore[return-value]
 

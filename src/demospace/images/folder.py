@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from demospace.device import module_device
 from demospace.errors import DataError
 from demospace.training import checkpoint as ckpt
 
@@ -42,17 +43,18 @@ def image_info(folder: str | Path) -> dict[str, Any]:
 
 
 @torch.no_grad()
-def decode_images(folder: str | Path, z: np.ndarray) -> np.ndarray:
-    """Mean images (N, C, H, W) in [0, 1] that the model in `folder` decodes from latents z (N, latent_dim)."""
+def decode_images(folder: str | Path, z: np.ndarray, device: str = "cpu") -> np.ndarray:
+    """Mean images (N, C, H, W) in [0, 1] that the model in `folder` decodes (on `device`) from latents
+    z (N, latent_dim)."""
     from demospace.images.training import load_image_model
 
-    model = load_image_model(folder)
+    model = load_image_model(folder, device)
     z = np.asarray(z, dtype=np.float32)
     if z.ndim != 2 or z.shape[1] != model.config.latent_dim:
         raise DataError(f"latents must be (N, {model.config.latent_dim}); got shape {z.shape}.")
     if not np.isfinite(z).all():
         raise DataError("latent contains NaN or inf.")
-    return model.decode(torch.from_numpy(z)).numpy()
+    return model.decode(torch.from_numpy(z).to(module_device(model))).cpu().numpy()
 
 
 def image_grid(images: np.ndarray, columns: int = 8, pad: int = 2) -> np.ndarray:

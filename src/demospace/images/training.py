@@ -10,6 +10,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import torch
+
+from demospace.device import resolve_device
 from demospace.models.image_vae import ImageVAE
 from demospace.training.model_folder import read_model
 from demospace.training.run import train_run
@@ -31,8 +34,10 @@ def train_image_vae(model: Mapping[str, Any], train: Mapping[str, Any], data: Ma
     return train_run(parse_run_config(raw, where="train_image_vae"), resume=resume, out=out)
 
 
-def load_image_model(folder: str | Path) -> ImageVAE:
-    """The trained image model of a model folder, in eval mode."""
+def load_image_model(folder: str | Path, device: str | torch.device = "cpu") -> ImageVAE:
+    """The trained image model of a model folder, in eval mode, on `device` (cpu by default;
+    auto, cuda, cuda:N, mps: `demospace.device.resolve_device`)."""
+    where = resolve_device(device)
     model, _ = read_model(folder, kind="image")
     assert isinstance(model, ImageVAE)
-    return model
+    return model.to(where)

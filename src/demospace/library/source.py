@@ -108,12 +108,13 @@ def _enclosing_entry(folder: Path) -> LibraryEntry | None:
 
 
 def load_source(source: str | Path | ModelSource, library: str | Path | Library | None = None,
-                sigma: float = 3.0) -> tuple[ModelSource, TrainedModel]:
-    """`open_source`, then load its model (`TrainedModel.load`: refuses non-finite weights)."""
+                sigma: float = 3.0, device: str = "cpu") -> tuple[ModelSource, TrainedModel]:
+    """`open_source`, then load its model onto `device` (`TrainedModel.load`: refuses non-finite
+    weights)."""
     from demospace.trained import load_model
 
     src = open_source(source, library, sigma)
-    return src, load_model(src.model_folder)
+    return src, load_model(src.model_folder, device)
 
 
 def check_latent(source: str | Path | ModelSource, z: Any, library: str | Path | Library | None = None,

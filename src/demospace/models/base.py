@@ -127,9 +127,12 @@ class LatentModel(nn.Module, ABC):
         raise NotImplementedError(f"{self.family} has no auxiliary optimiser.")
 
 
-def grid(n_steps: int) -> torch.Tensor:
-    """The training grid of `n_steps` equally spaced normalised times."""
-    return torch.linspace(0.0, 1.0, n_steps)
+def grid(n_steps: int, like: torch.Tensor | None = None) -> torch.Tensor:
+    """The training grid of `n_steps` equally spaced normalised times (float32 on the CPU, or
+    with the dtype and device of `like`)."""
+    if like is None:
+        return torch.linspace(0.0, 1.0, n_steps)
+    return torch.linspace(0.0, 1.0, n_steps, dtype=like.dtype, device=like.device)
 
 
 def at_times(y: torch.Tensor, t: torch.Tensor | None) -> torch.Tensor:
@@ -138,9 +141,9 @@ def at_times(y: torch.Tensor, t: torch.Tensor | None) -> torch.Tensor:
     if t is None:
         return y
     b, n, _ = y.shape
-    t = torch.as_tensor(t, dtype=y.dtype)
+    t = torch.as_tensor(t, dtype=y.dtype, device=y.device)
     t = t.expand(b, -1) if t.dim() == 1 else t
-    src = grid(n).to(y.dtype).expand(b, n)
+    src = grid(n, y).expand(b, n)
     return interp(t.clamp(0, 1), src, y)
 
 

@@ -85,9 +85,9 @@ class CurvTrajectoryVAE(LatentModel):
         trajectory index `traj`, and poses x_a, x_b at times t_a, t_b of that trajectory."""
         b, n_t, _ = x.shape
         n = self.config.pairs_per_step if n is None else n
-        traj = torch.randint(0, b, (n,), generator=generator)
-        ia = torch.randint(0, n_t, (n,), generator=generator)
-        ib = torch.randint(0, n_t, (n,), generator=generator) if self.config.predictive else ia
+        traj = torch.randint(0, b, (n,), generator=generator, device=x.device)
+        ia = torch.randint(0, n_t, (n,), generator=generator, device=x.device)
+        ib = torch.randint(0, n_t, (n,), generator=generator, device=x.device) if self.config.predictive else ia
         scale = 1.0 / (n_t - 1)
         return {"traj": traj, "x_a": x[traj, ia], "t_a": ia.to(x.dtype) * scale,
                 "x_b": x[traj, ib], "t_b": ib.to(x.dtype) * scale}
@@ -97,7 +97,7 @@ class CurvTrajectoryVAE(LatentModel):
         """Latent of each trajectory (B, T, D): mean over its timesteps of the encoder's
         means, and the log of the mean of its variances."""
         b, n_t, d = x.shape
-        t = grid(n_t).to(x.dtype).repeat(b)
+        t = grid(n_t, x).repeat(b)
         flat = x.reshape(-1, d)
         parts = [self.encode_poses(flat[i:i + CHUNK], t[i:i + CHUNK]) for i in range(0, len(flat), CHUNK)]
         mu, logvar = torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
@@ -107,7 +107,7 @@ class CurvTrajectoryVAE(LatentModel):
 
     def decode(self, z: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
         """Trajectories g(z, t) (B, len(t), D), sweeping t (default: the n_steps grid)."""
-        t = grid(self.config.n_steps) if t is None else torch.as_tensor(t, dtype=z.dtype)
+        t = grid(self.config.n_steps, z) if t is None else torch.as_tensor(t, dtype=z.dtype, device=z.device)
         b = z.shape[0]
         t = t.expand(b, -1) if t.dim() == 1 else t
         m = t.shape[1]

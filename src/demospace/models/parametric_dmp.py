@@ -128,7 +128,7 @@ class ParametricDMP(LatentModel):
 
     def dmp_parameters(self, x: torch.Tensor) -> np.ndarray:
         """[start, goal, weights] of a DMP imitating each trajectory, (N, D (2 + n_weights))."""
-        arr = x.detach().double().numpy()
+        arr = x.detach().cpu().double().numpy()
         t = np.linspace(0.0, 1.0, arr.shape[1])
         dmp = self._new_dmp()
         out = []
@@ -162,7 +162,7 @@ class ParametricDMP(LatentModel):
         (equal to `dmp_rollout`), else `dmp_rollout` itself."""
         if not torch.any(self.rollout_matrix):
             return self.dmp_rollout(params)
-        a, b = self.rollout_matrix.numpy(), self.rollout_offset.numpy()
+        a, b = self.rollout_matrix.cpu().numpy(), self.rollout_offset.cpu().numpy()
         y = np.asarray(params, dtype=np.float64) @ a.T + b
         return y.reshape(y.shape[0], self.config.n_steps, self.config.n_channels)
 
@@ -187,17 +187,17 @@ class ParametricDMP(LatentModel):
         self.rollout_offset.copy_(torch.from_numpy(b))
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, None]:
-        q = torch.from_numpy(self.dmp_parameters(x)) @ self.whiten.T
+        q = torch.from_numpy(self.dmp_parameters(x)).to(self.whiten.device) @ self.whiten.T
         return ((q - self.mean) @ self.components.T).to(torch.float32), None
 
     def latent_to_params(self, z: torch.Tensor) -> np.ndarray:
         """DMP parameters (N, P) of latents z: inverse PCA, then p = R⁻¹ q."""
         q = z.detach().double() @ self.components + self.mean
-        return torch.linalg.solve_triangular(self.whiten, q.T, upper=True).T.numpy()
+        return torch.linalg.solve_triangular(self.whiten, q.T, upper=True).T.cpu().numpy()
 
     def decode(self, z: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
         y = self.rollout(self.latent_to_params(z))
-        return at_times(torch.from_numpy(y).to(torch.float32), t)
+        return at_times(torch.from_numpy(y).to(device=z.device, dtype=torch.float32), t)
 
     def loss(self, batch: Mapping[str, torch.Tensor],
              weights: Mapping[str, float] | None = None) -> dict[str, torch.Tensor]:

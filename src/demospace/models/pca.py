@@ -40,7 +40,7 @@ class PCAModel(LatentModel):
         self.register_buffer("components", torch.zeros(config.latent_dim, flat))
 
     def fit(self, x: torch.Tensor) -> None:
-        flat = x.reshape(x.shape[0], -1).double().numpy()
+        flat = x.detach().reshape(x.shape[0], -1).cpu().double().numpy()
         k = self.config.latent_dim
         if k > min(flat.shape):
             raise ConfigError(f"model.latent_dim={k} exceeds what PCA can fit on {flat.shape[0]} "

@@ -102,7 +102,7 @@ class RateInvariantVAE(LatentModel):
     def apply_warp(self, y: torch.Tensor, gamma: torch.Tensor) -> torch.Tensor:
         """Canonical trajectories y (B, T, D) read at times gamma (B, T) by linear interpolation."""
         b, n, _ = y.shape
-        return interp(gamma, grid(n).to(y.dtype).expand(b, n), y)
+        return interp(gamma, grid(n, y).expand(b, n), y)
 
     @property
     def has_warper(self) -> bool:

@@ -105,7 +105,7 @@ class TimewarpVAE(LatentModel):
 
     def decode(self, z: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
         """Canonical trajectories: f(s, z) at canonical times s (default: the grid), no warper."""
-        s = grid(self.config.n_steps) if t is None else torch.as_tensor(t, dtype=torch.float32)
+        s = grid(self.config.n_steps, z) if t is None else torch.as_tensor(t, dtype=z.dtype, device=z.device)
         return self.decoder(s.clamp(0, 1), z)
 
     def loss(self, batch: Mapping[str, torch.Tensor],
@@ -120,10 +120,10 @@ class TimewarpVAE(LatentModel):
             return self._with_jacobian(self._with_curvature(
                 {"loss": recon + self.weight("beta", weights) * kl, "recon": recon, "kl": kl}, z, weights), z, weights)
         if self.config.recon_timesteps is None or self.config.recon_timesteps >= n_t:
-            t = grid(n_t).expand(b, n_t)
+            t = grid(n_t, x).expand(b, n_t)
             target = x
         else:
-            idx = torch.randint(0, n_t, (b, self.config.recon_timesteps))
+            idx = torch.randint(0, n_t, (b, self.config.recon_timesteps), device=x.device)
             t = idx.to(x.dtype) / (n_t - 1)
             target = x.gather(1, idx.unsqueeze(-1).expand(-1, -1, d))
         terms: dict[str, torch.Tensor] = {}
@@ -160,7 +160,8 @@ class TimewarpVAE(LatentModel):
         gamma = self.weight("gamma", weights)
         if c.gamma <= 0 and gamma <= 0:
             return terms
-        curv = curvature_term(c, lambda zz, ss: self.decoder(ss.reshape(-1, 1), zz), z, torch.rand(z.shape[0]))
+        curv = curvature_term(c, lambda zz, ss: self.decoder(ss.reshape(-1, 1), zz), z,
+                              torch.rand(z.shape[0], dtype=z.dtype, device=z.device))
         return {**terms, "loss": terms["loss"] + gamma * curv, "curv": curv}
 
     # --- timing -----------------------------------------------------------------------
@@ -172,7 +173,7 @@ class TimewarpVAE(LatentModel):
 
     def decode_warped(self, z: torch.Tensor, theta: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
         """Trajectories f(phi(t), z) under the warps with slopes theta (B, K)."""
-        t = grid(self.config.n_steps) if t is None else torch.as_tensor(t, dtype=torch.float32)
+        t = grid(self.config.n_steps, z) if t is None else torch.as_tensor(t, dtype=z.dtype, device=z.device)
         return self.decoder(warp(t, theta), z)
 
     def reconstruct_warped(self, x: torch.Tensor) -> torch.Tensor:
@@ -191,7 +192,7 @@ class TimewarpVAE(LatentModel):
         """Canonical trajectories along the line between the spatial latents of two
         demonstrations (alpha 0.5 is the mean, Fig. 3.2); (len(alphas), T, D)."""
         za, zb = self.encode(x_a[None])[0], self.encode(x_b[None])[0]
-        alphas = torch.as_tensor(alphas, dtype=za.dtype).reshape(-1, 1)
+        alphas = torch.as_tensor(alphas, dtype=za.dtype, device=za.device).reshape(-1, 1)
         return self.decode((1 - alphas) * za + alphas * zb)
 
 
@@ -203,11 +204,13 @@ def dtw_reconstruction(x: torch.Tensor, x_hat: torch.Tensor, sigma2: float) -> t
     from demospace.metrics import dtw_batch
 
     b, n_t, _ = x.shape
-    paths = dtw_batch(x.detach().double().numpy(), x_hat.detach().double().numpy())
+    # the numba DTW runs on the CPU: the paths' weights come back as one (B, T, T') tensor
+    paths = dtw_batch(x.detach().cpu().double().numpy(), x_hat.detach().cpu().double().numpy())
     weights = torch.zeros(b, n_t, x_hat.shape[1], dtype=x.dtype)
     for k in range(b):
         ia, ib = (torch.from_numpy(p) for p in paths.path(k))
         counts = torch.bincount(ia, minlength=n_t).to(x.dtype)
         weights[k].index_put_((ia, ib), 1.0 / counts[ia], accumulate=True)
+    weights = weights.to(x.device)
     sq = (x.unsqueeze(2) - x_hat.unsqueeze(1)).pow(2).sum(-1)  # (B, T, T')
     return (weights * sq).sum() / (b * n_t) / sigma2

@@ -28,8 +28,8 @@ def warp(t: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
 
 def warp_basis(t: torch.Tensor, k: int) -> torch.Tensor:
     """The basis psi_j(t) of eq. 3.4 as a (M, K) matrix (reference form of `warp`)."""
-    j = torch.arange(k, dtype=t.dtype)
-    return torch.minimum((t[:, None] - j / k).clamp_min(0.0), torch.tensor(1.0 / k, dtype=t.dtype))
+    j = torch.arange(k, dtype=t.dtype, device=t.device)
+    return torch.minimum((t[:, None] - j / k).clamp_min(0.0), t.new_tensor(1.0 / k))
 
 
 def invert_warp(s: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from demospace.cli_support import MODEL_HELP, LibraryOpt, parse_floats, user_errors, warn
+from demospace.cli_support import MODEL_HELP, DeviceOpt, LibraryOpt, parse_floats, user_errors, warn
 from demospace.errors import DemospaceError
 
 if TYPE_CHECKING:
@@ -57,6 +57,7 @@ def find_latent(
                                                          "lines.")] = False,
     library: LibraryOpt = None,
     legacy_json: Annotated[Path | None, typer.Argument(hidden=True, metavar="", show_default=False)] = None,
+    device: DeviceOpt = "auto",
 ) -> None:
     """Find a latent inside a box whose trajectory meets start-tilt / start / end targets.
 
@@ -75,7 +76,7 @@ def find_latent(
         n_iter = deprecated_alias("--steps", "--iterations", steps, iterations)
         if not (np.isfinite(duration) and duration > 0):
             raise DemospaceError(f"--duration {duration}: give a positive number of seconds.")
-        src, trained = load_source(model, library)
+        src, trained = load_source(model, library, device=device)
         ch = trained.channels
         tilt_axis = parse_floats(axis, "--axis", 3)
         handle_axis = parse_floats(lean_axis, "--lean-axis", 3)

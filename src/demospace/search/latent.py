@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from demospace.device import module_device
 from demospace.errors import DemospaceError
 from demospace.latent_box import LatentBox
 from demospace.trained import TrainedModel
@@ -113,13 +114,14 @@ def search_latent(model: TrainedModel | Decoder, objective: Callable[[torch.Tens
         raise SearchError(f"latent box has {box.dim} dimensions; the model has {k} latents.")
     if restarts < 1 or steps < 0 or not lr > 0:
         raise SearchError(f"need restarts >= 1, steps >= 0 and lr > 0; got {restarts}, {steps}, {lr}.")
-    t = None if times is None else torch.as_tensor(np.asarray(times, dtype=np.float32))
-    lo = torch.as_tensor(box.lo, dtype=torch.float32)
-    width = torch.as_tensor(box.hi - box.lo, dtype=torch.float32)
+    device = module_device(decoder) if isinstance(decoder, torch.nn.Module) else torch.device("cpu")
+    t = None if times is None else torch.as_tensor(np.asarray(times, dtype=np.float32), device=device)
+    lo = torch.as_tensor(box.lo, dtype=torch.float32, device=device)
+    width = torch.as_tensor(box.hi - box.lo, dtype=torch.float32, device=device)
     gen = torch.Generator().manual_seed(int(seed))
-    u0 = torch.rand(restarts, box.dim, generator=gen, dtype=torch.float32)
+    u0 = torch.rand(restarts, box.dim, generator=gen, dtype=torch.float32)  # on the CPU: the same starts anywhere
     u0[0] = 0.5  # the box centre is always one start
-    u = u0.clone().requires_grad_(True)
+    u = u0.to(device).requires_grad_(True)
     opt = torch.optim.Adam([u], lr=lr)
     net = getattr(decoder, "model", None)
     was_training = bool(getattr(net, "training", False))
@@ -147,6 +149,7 @@ def search_latent(model: TrainedModel | Decoder, objective: Callable[[torch.Tens
         if net is not None:
             net.train(was_training)
     best = int(torch.argmin(v))
+    z, x, v = z.cpu(), x.cpu(), v.cpu()
     return SearchResult(z=z[best].double().numpy(), value=float(v[best]), trajectory=x[best].double().numpy(),
                         box=box, restart_z=z.double().numpy(), restart_values=v.double().numpy(),
                         history=history)

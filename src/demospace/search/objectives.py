@@ -66,8 +66,8 @@ def tilt_degrees(q: torch.Tensor, axis: Sequence[float] = FORK_AXIS, vertical: S
     `line` (default): the angle between the two lines, in [0, 90] ("off vertical", whichever
     way the axis points); else the angle between the vectors, in [0, 180]. Smooth (atan2).
     """
-    a = torch.as_tensor(axis, dtype=q.dtype)
-    up = torch.as_tensor(vertical, dtype=q.dtype)
+    a = torch.as_tensor(axis, dtype=q.dtype, device=q.device)
+    up = torch.as_tensor(vertical, dtype=q.dtype, device=q.device)
     if a.shape != (3,) or up.shape != (3,) or a.norm() == 0 or up.norm() == 0:
         raise ObjectiveError("axis and vertical must be non-zero 3-vectors.")
     w = quat_rotate_torch(q, a / a.norm())
@@ -95,7 +95,7 @@ def _position_target(target: Sequence[float], channels: Sequence[str], step: int
         raise ObjectiveError(f"{what}: give 3 coordinates (x, y, z in metres), got {list(target)}.")
 
     def objective(x: torch.Tensor) -> torch.Tensor:
-        return (x[:, step, pi] - goal.to(x.dtype)).pow(2).sum(-1)
+        return (x[:, step, pi] - goal.to(device=x.device, dtype=x.dtype)).pow(2).sum(-1)
 
     return objective
 
@@ -183,8 +183,8 @@ def prong_roll_degrees(q: torch.Tensor, across: Sequence[float] = FORK_ACROSS,
                        vertical: Sequence[float] = (0.0, 0.0, 1.0)) -> torch.Tensor:
     """Degrees the across-the-prongs axis rotated by q (..., 4) leaves the horizontal plane, in
     [0, 90]: 0 when every prong is at the same height."""
-    a = torch.as_tensor(across, dtype=q.dtype)
-    up = torch.as_tensor(vertical, dtype=q.dtype)
+    a = torch.as_tensor(across, dtype=q.dtype, device=q.device)
+    up = torch.as_tensor(vertical, dtype=q.dtype, device=q.device)
     if a.shape != (3,) or up.shape != (3,) or a.norm() == 0 or up.norm() == 0:
         raise ObjectiveError("across and vertical must be non-zero 3-vectors.")
     w = quat_rotate_torch(q, a / a.norm())
@@ -209,7 +209,7 @@ def lean_degrees(x: torch.Tensor, channels: Sequence[str], axis: Sequence[float]
     """(B,) degrees between the start pose's fork axis, seen from above, and the approach: above
     90 when the fork leans away from the food it comes down on."""
     qi = quaternion_channels(channels)
-    a = torch.as_tensor(axis, dtype=x.dtype)
+    a = torch.as_tensor(axis, dtype=x.dtype, device=x.device)
     if a.shape != (3,) or a.norm() == 0:
         raise ObjectiveError("axis must be a non-zero 3-vector.")
     h = quat_rotate_torch(x[:, 0, qi], a / a.norm())[:, :2]

@@ -59,9 +59,29 @@ class Backend:
         self.close()
 
 
+def visible_gpus() -> list[str]:
+    """The CUDA devices this process may use, as CUDA_VISIBLE_DEVICES entries (indices or UUIDs):
+    that variable's list when it is set, else every device torch counts (none without CUDA)."""
+    listed = os.environ.get("CUDA_VISIBLE_DEVICES")
+    if listed is not None:
+        return [d.strip() for d in listed.split(",") if d.strip() and d.strip() != "-1"]
+    import torch
+
+    return [str(i) for i in range(torch.cuda.device_count())] if torch.cuda.is_available() else []
+
+
+def workers_per_gpu(gpus: float) -> int:
+    """Trials that share one GPU when each asks for `gpus` of it (0.25 -> 4; 1 or more -> 1)."""
+    return max(1, int(1.0 / gpus + 1e-9)) if 0 < gpus < 1 else 1
+
+
 class LocalBackend(Backend):
     """`workers` processes on this machine (spawned, so each trial has a clean torch);
     `workers=0` runs trials one after another in this process (handy for debugging).
+
+    With `gpus` > 0 (a trial's share of a GPU) each worker sees one GPU through
+    CUDA_VISIBLE_DEVICES (worker i the i-th visible GPU, round robin), and `workers` defaults to
+    `workers_per_gpu(gpus)` per visible GPU; asking for GPUs where none is visible is an error.
 
     At most `workers` trials are handed out at a time, so on Ctrl-C no queued trial starts:
     the running ones checkpoint (the trainer stops on SIGINT) and the sweep ends."""
@@ -70,15 +90,23 @@ class LocalBackend(Backend):
     #: seconds to wait for interrupted workers to checkpoint before stopping them
     GRACE = GRACE
 
-    def __init__(self, workers: int | None = None) -> None:
+    def __init__(self, workers: int | None = None, gpus: float = 0.0, gpu_ids: Sequence[str] | None = None) -> None:
         if workers is not None and workers < 0:
             raise ConfigError(f"workers: must be >= 0 (0 = in this process), got {workers}.")
-        self.workers = (os.cpu_count() or 1) if workers is None else workers
+        self.gpu_ids = (list(visible_gpus()) if gpu_ids is None else list(gpu_ids)) if gpus > 0 else []
+        if gpus > 0 and not self.gpu_ids:
+            raise ConfigError(f"resources.gpus: {gpus} per trial asked for, but no CUDA GPU is visible here "
+                              "(CUDA_VISIBLE_DEVICES / torch.cuda); set resources.gpus: 0 to train on the CPU.")
+        if workers is None:
+            workers = len(self.gpu_ids) * workers_per_gpu(gpus) if self.gpu_ids else (os.cpu_count() or 1)
+        self.workers = workers
         self.slots = max(1, self.workers)
 
     def _pool(self, n: int) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_init_worker, initargs=(os.getpid(),))
+        ctx = multiprocessing.get_context("spawn")
+        counter = ctx.Value("i", 0)  # each new worker takes the next index: its GPU, round robin
+        return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker,
+                                   initargs=(os.getpid(), self.gpu_ids, counter))
 
     def run(self, tasks: Sequence[Task]) -> Iterator[tuple[Task, Outcome]]:
         if not tasks:
@@ -134,9 +162,15 @@ class LocalBackend(Backend):
             pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _init_worker(parent: int) -> None:
+def _init_worker(parent: int, gpu_ids: Sequence[str] = (), counter: Any = None) -> None:
     """Pool-worker initialiser: Ctrl-C is ignored while idle (execute_trial enables it per
-    trial), and a thread stops the worker when its sweep process `parent` goes away."""
+    trial), a thread stops the worker when its sweep process `parent` goes away, and with
+    `gpu_ids` the worker sees only its own GPU (before anything in it touches CUDA)."""
+    if gpu_ids and counter is not None:
+        with counter.get_lock():
+            index = counter.value
+            counter.value += 1
+        os.environ["CUDA_VISIBLE_DEVICES"] = gpu_ids[index % len(gpu_ids)]
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(parent,), name="demospace-parent-watch", daemon=True).start()
 
@@ -231,7 +265,7 @@ def make_backend(name: str, workers: int | None = None, address: str | None = No
         if address:
             raise ConfigError(f"--address {address}: only the ray backend connects to a cluster; "
                               "add --backend ray.")
-        return LocalBackend(workers)
+        return LocalBackend(workers, gpus)
     if name == "ray":
         return RayBackend(address, cpus, gpus, workers)
     raise ConfigError(f"backend {name!r}: use one of {', '.join(BACKENDS)}.")

@@ -53,7 +53,9 @@ class RandomSearch:
 
 @dataclass
 class Resources:
-    """What one trial reserves on a Ray cluster (the local backend uses `workers` instead).
+    """What one trial reserves: on a Ray cluster, `cpus` and `gpus` (fractional GPUs share one:
+    0.25 runs four trials per GPU); on the local backend, `gpus` > 0 runs 1 / gpus workers per
+    visible GPU, each seeing one GPU (CUDA_VISIBLE_DEVICES), and `workers` counts CPU workers.
 
     Torch in a trial uses `train.threads` threads (default 1): raise it with `cpus`."""
 

@@ -126,6 +126,8 @@ def save_checkpoint(folder: Path, model: torch.nn.Module, opt: torch.optim.Optim
         save_tensors(tmp / WEIGHTS, model.state_dict())
         extra: dict[str, Any] = {}
         tensors = {"rng.torch": torch.get_rng_state()}
+        if torch.cuda.is_available() and torch.cuda.is_initialized():  # the sampling noise of a CUDA run
+            tensors["rng.cuda"] = torch.cuda.get_rng_state()
         if opt is not None:
             opt_t, extra = optimizer_to_tensors(opt)
             tensors.update(opt_t)
@@ -160,6 +162,8 @@ def load_checkpoint(ckpt: Path, model: torch.nn.Module, opt: torch.optim.Optimiz
         optimizer_from_tensors(aux_opt, aux_t, state["aux_optimizer"])
     if "rng.torch" in tensors:
         torch.set_rng_state(tensors["rng.torch"])
+    if "rng.cuda" in tensors and torch.cuda.is_available():  # a CUDA run resumed on CUDA continues its noise
+        torch.cuda.set_rng_state(tensors["rng.cuda"])
     return state
 
 

@@ -38,9 +38,10 @@ _LOADERS = {"trajectory": "demospace.load_model (the trajectory commands: info, 
             "image": "demospace.images.load_image_model (demospace info / sample / jacobian)"}
 
 
-#: train keys that may change on --resume: the budget (it may grow) and what only shapes the output
+#: train keys that may change on --resume: the budget (it may grow), what only shapes the output, and
+#: where it runs (device, compile: the same computation; bit-exact resume is promised on one device only)
 RESUMABLE_TRAIN_KEYS = ("steps", "epochs", "max_minutes", "progress", "tensorboard", "threads",
-                        "log_every", "checkpoint_every")
+                        "log_every", "checkpoint_every", "device", "compile")
 
 
 def claim_folder(folder: Path, resume: bool, fresh: bool = False) -> Path:

@@ -27,7 +27,7 @@ from demospace.training.adapter import adapter_class
 from demospace.training.model_folder import check_resume_config, claim_folder, write_model_config
 from demospace.training.run_config import RunConfig
 from demospace.training.sinks import final_metrics, flat_hparams, open_sinks
-from demospace.training.trainer import Trainer, resume_checkpoint
+from demospace.training.trainer import EARLY_STOP, Trainer, resume_checkpoint
 
 #: metrics.json training statuses of a run that ended
 DONE = ("finished", "fitted")
@@ -98,6 +98,9 @@ def _already_done(folder: Path, found: Path | None, total: int) -> str | None:
     if found is not None:
         state = _read(found / "state.json")
         steps = int(state.get("step") or 0)
+        if state.get("status") == EARLY_STOP and status == EARLY_STOP:
+            return (f"{folder}: training stopped early at step {steps} (the validation score stopped improving); "
+                    "nothing to resume, the model is unchanged. Pass --new-run to train again.")
         finished = status in DONE and state.get("status") == "finished" and steps >= total
         return _FINISHED.format(folder=folder, steps=steps) if finished else None
     if not (folder / ckpt.WEIGHTS).exists():

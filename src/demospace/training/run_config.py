@@ -17,6 +17,7 @@ from typing import Any, Literal
 from demospace.config import from_mapping, parse_override, read_yaml, require, set_dotted, to_dict
 from demospace.errors import ConfigError
 from demospace.models import model_class
+from demospace.training.recipes import recipe_keys
 from demospace.training.trainer import TrainConfig
 
 
@@ -108,6 +109,9 @@ def parse_run_config(raw: Mapping[str, Any], where: str = "config") -> RunConfig
     train = from_mapping(TrainConfig, sections["train"], "train")
     if "timing_noise" not in sections["train"]:  # the family's own default, not the trainer's 0
         train = replace(train, timing_noise=cls.default_timing_noise)
+    preset = recipe_keys(train.recipe)
+    if preset:  # the recipe's schedule replaces the configured one (demospace.training.recipes)
+        train = replace(train, **preset)
     check_seed(data.split_seed, "data.split_seed")
     check_seed(train.seed, "train.seed")
     out = raw.get("out", "runs/model")

@@ -10,6 +10,12 @@ checkpoint (never a half-done step).
 
 Progress goes to a tqdm bar on a terminal and, in a log (stderr not a terminal), to one line
 per `LineProgress.EVERY` percent (`progress_bar`).
+
+Devices: the model and the whole training set move to `train.device` once (the fork set is a
+few MB; image sets stored as bytes are a few GB at most), so a step copies nothing between
+host and device; batch indices are drawn on the CPU from the seeded generators, so the
+batches are the same on every device. `train.precision: bf16` runs the loss under autocast,
+`train.compile: true` compiles the model's loss with torch.compile; both are off by default.
 """
 
 from __future__ import annotations
@@ -29,12 +35,13 @@ import torch
 
 from demospace.config import require
 from demospace.data.augment import timing_noise
+from demospace.device import check_device_name, resolve_device, wide_float
 from demospace.errors import CheckpointError, TrainingError
 from demospace.io_atomic import previous_folder
 from demospace.models.base import LatentModel
 from demospace.progress import progress_bar
 from demospace.training import checkpoint as ckpt
-from demospace.training.schedules import annealed_weights
+from demospace.training.schedules import annealed_weights, lr_factor
 from demospace.training.sinks import JsonlLog, Sink, open_sinks
 
 
@@ -67,6 +74,23 @@ class TrainConfig:
     #: "epoch": a fresh permutation per epoch; "independent": every batch is drawn uniformly
     #: (with replacement) from the whole set, seeded by (seed, step) (A.13's independent batches)
     sampling: Literal["epoch", "independent"] = "epoch"
+    #: auto (CUDA when available, else CPU), cpu, cuda, cuda:N, mps; resuming on another device is
+    #: allowed (bit-exact resume is promised on the same device only)
+    device: str = "auto"
+    #: fp32, or bf16 autocast for the forward pass and loss (weights and Adam stay fp32)
+    precision: Literal["fp32", "bf16"] = "fp32"
+    #: compile the model's loss with torch.compile (the first steps are slow while it compiles)
+    compile: bool = False
+    #: a named preset of the keys below (and lr, steps, eval_every) for keys a run config leaves out:
+    #: "dissertation" (A.10.1's schedule, the default, for reproductions) or "fast" (`recipes.RECIPES`)
+    recipe: Literal["dissertation", "fast"] = "dissertation"
+    #: "constant" (train.lr throughout) or "onecycle" (warm-up to train.lr, cosine decay to lr * min_lr_ratio)
+    lr_schedule: Literal["constant", "onecycle"] = "constant"
+    warmup_steps: int = 0
+    min_lr_ratio: float = 0.0
+    #: stop when the validation score (the first value `evaluate` returns, lower is better) has not
+    #: improved for this many evaluations (every eval_every steps); 0 = off
+    early_stopping: int = 0
 
     def check(self) -> None:
         require(self.epochs >= 1, "epochs", f"must be >= 1, got {self.epochs}.")
@@ -83,6 +107,16 @@ class TrainConfig:
         require(self.max_minutes is None or self.max_minutes > 0, "max_minutes", "must be > 0.")
         for k, v in self.anneal.items():
             require(v >= 0, f"anneal.{k}", f"must be a number of steps >= 0, got {v}.")
+        check_device_name(self.device, "device")
+        require(self.warmup_steps >= 0, "warmup_steps", f"must be >= 0, got {self.warmup_steps}.")
+        require(0 <= self.min_lr_ratio <= 1, "min_lr_ratio", f"must be in [0, 1], got {self.min_lr_ratio}.")
+        require(self.early_stopping >= 0, "early_stopping", f"must be >= 0 evaluations, got {self.early_stopping}.")
+        require(self.early_stopping == 0 or self.eval_every > 0, "early_stopping",
+                "needs validation scores: set train.eval_every (and data.val_fraction > 0).")
+
+
+#: the training status of a run that early stopping ended (`TrainConfig.early_stopping`)
+EARLY_STOP = "stopped: early stopping"
 
 
 def steps_per_epoch(n: int, batch_size: int) -> int:
@@ -152,11 +186,19 @@ class StopSignals:
 
 class Batches(Protocol):
     """What the trainer draws batches from: a tensor, or any object with len() and tensor indexing
-    (e.g. `demospace.images.data.ImageArray`, which stores images as bytes)."""
+    (e.g. `demospace.images.data.ImageArray`, which stores images as bytes). One that also has
+    ``to(device)`` is moved to the training device once; others are indexed where they are and
+    each batch is moved."""
 
     def __len__(self) -> int: ...
 
     def __getitem__(self, index: torch.Tensor) -> torch.Tensor: ...
+
+
+def on_device(x: torch.Tensor | Batches, device: torch.device) -> torch.Tensor | Batches:
+    """`x` moved to `device` when it can move (a tensor, or batches with ``to``), else `x`."""
+    mover = getattr(x, "to", None)
+    return mover(device) if callable(mover) else x
 
 
 class Trainer:
@@ -174,7 +216,9 @@ class Trainer:
             if name not in model.annealable:
                 raise TrainingError(f"train.anneal.{name}: {model.family} has no annealable weight "
                                     f"{name!r}; annealable: {list(model.annealable) or 'none'}.")
-        self.model, self.x, self.cfg, self.folder = model, train_x, config, Path(folder)
+        self.device = resolve_device(config.device, "train.device")
+        self.model, self.cfg, self.folder = model.to(self.device), config, Path(folder)
+        self.x = on_device(train_x, self.device)
         self.evaluate, self.on_checkpoint = evaluate, on_checkpoint
         #: where the metric records go beside log.jsonl (default: TensorBoard and the configured trackers)
         self.sink = sink
@@ -191,11 +235,16 @@ class Trainer:
         self.opt = torch.optim.Adam(self.main_params, lr=config.lr)
         self.targets = {k: float(getattr(model.config, k)) for k in config.anneal}
         self.elapsed = 0.0
+        #: early stopping: the best validation score so far and evaluations since it (checkpointed)
+        self.best: float | None = None
+        self.since_best = 0
+        self.loss_fn = torch.compile(model.loss) if config.compile else model.loss
 
     def _save(self, step: int, last_terms: dict[str, float], status: str) -> None:
         ckpt.save_checkpoint(self.folder, self.model, self.opt,
                              {"step": step, "total_steps": self.total, "status": status,
-                              "elapsed": self.elapsed, "last_terms": last_terms}, aux_opt=self.aux_opt)
+                              "elapsed": self.elapsed, "last_terms": last_terms,
+                              "best_val": self.best, "evals_since_best": self.since_best}, aux_opt=self.aux_opt)
         if self.on_checkpoint is not None:
             self.on_checkpoint()
 
@@ -213,6 +262,9 @@ class Trainer:
         if found is not None:
             state = ckpt.load_checkpoint(found, self.model, self.opt, self.aux_opt)
             start, resumed_time = int(state["step"]), float(state.get("elapsed", 0.0))
+            best = state.get("best_val")
+            self.best = None if best is None else float(best)
+            self.since_best = int(state.get("evals_since_best") or 0)
         else:
             torch.manual_seed(cfg.seed)
         log = JsonlLog(self.folder / ckpt.LOG, resume_step=start if found else None)
@@ -235,14 +287,20 @@ class Trainer:
                     last = self._step(step)
                     step += 1
                     record = {"step": step, "time": round(time.perf_counter() - t0 + resumed_time, 3), **last}
+                    stop_early = False
                     if self.evaluate is not None and cfg.eval_every and step % cfg.eval_every == 0:
-                        record.update(self._evaluate(self.evaluate))
+                        scores = self._evaluate(self.evaluate)
+                        record.update(scores)
+                        stop_early = self._no_better(scores)
                     if step % cfg.log_every == 0 or step == self.total:
                         log.write(record)
                         tb.write(record)
                     bar.update(1)
                     if step % 10 == 0 or step == self.total:
                         bar.set_postfix_str(_postfix(last), refresh=False)
+                    if stop_early:
+                        status = EARLY_STOP
+                        break
                     if step % cfg.checkpoint_every == 0 and step < self.total:
                         log.flush()
                         self.elapsed = time.perf_counter() - t0 + resumed_time
@@ -262,6 +320,18 @@ class Trainer:
                                 f"saved in {self.folder}. Resume with --resume.")
         return summary
 
+    def _no_better(self, scores: Mapping[str, float]) -> bool:
+        """Track the validation score (the first one `evaluate` returns, lower is better); True when
+        early stopping is on and it has not improved for `early_stopping` evaluations."""
+        if not scores:
+            return False
+        value = float(next(iter(scores.values())))
+        if self.best is None or value < self.best:
+            self.best, self.since_best = value, 0
+        else:
+            self.since_best += 1
+        return self.cfg.early_stopping > 0 and self.since_best >= self.cfg.early_stopping
+
     def _evaluate(self, evaluate: Callable[[LatentModel], dict[str, float]]) -> dict[str, float]:
         self.model.eval()
         with torch.no_grad():
@@ -278,15 +348,27 @@ class Trainer:
                 raise TrainingError(f"loss term {k!r} is {v} at step {step + 1}; {kept}. Try a "
                                     "lower learning rate (train.lr) or train.grad_clip.")
 
-    def _step(self, step: int) -> dict[str, float]:
+    def _batch(self, step: int) -> torch.Tensor:
+        """The training batch of `step` on the training device (indices drawn on the CPU)."""
         cfg = self.cfg
         pick = independent_batch_indices if cfg.sampling == "independent" else batch_indices
-        x = self.x[pick(step, len(self.x), cfg.batch_size, cfg.seed)]
+        idx = pick(step, len(self.x), cfg.batch_size, cfg.seed)
+        data_device = self.x.device if isinstance(self.x, torch.Tensor) else getattr(self.x, "device", None)
+        x = self.x[idx.to(data_device) if data_device is not None else idx]
+        return x.to(self.device, non_blocking=True)
+
+    def _step(self, step: int) -> dict[str, float]:
+        cfg = self.cfg
+        x = self._batch(step)
         if cfg.timing_noise > 0:
             x = timing_noise(x, cfg.timing_noise)
         weights = annealed_weights(step, self.targets, cfg.anneal)
-        terms = self.model.loss({"x": x}, weights)
-        values = {k: float(v.detach()) for k, v in terms.items()}
+        lr = cfg.lr * lr_factor(step, self.total, cfg.lr_schedule, cfg.warmup_steps, cfg.min_lr_ratio)
+        for group in self.opt.param_groups:
+            group["lr"] = lr
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16"):
+            terms = self.loss_fn({"x": x}, weights)
+        values = scalars(terms)
         self._check_finite(values, step)
         self.opt.zero_grad(set_to_none=True)
         terms["loss"].backward()
@@ -301,14 +383,23 @@ class Trainer:
         if self.aux_opt is not None:
             values.update(self._aux_step(self.aux_opt, x, step))
         values.update({f"w_{k}": v for k, v in weights.items()})
+        if cfg.lr_schedule != "constant":
+            values["lr"] = lr
         return values
 
     def _aux_step(self, aux_opt: torch.optim.Optimizer, x: torch.Tensor, step: int) -> dict[str, float]:
         """One step of the auxiliary optimiser `aux_opt` on the same batch, after the main step."""
         aux_opt.zero_grad(set_to_none=True)
-        terms = self.model.auxiliary_loss({"x": x})
-        values = {f"aux_{k}": float(v.detach()) for k, v in terms.items()}
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.precision == "bf16"):
+            terms = self.model.auxiliary_loss({"x": x})
+        values = {f"aux_{k}": v for k, v in scalars(terms).items()}
         self._check_finite(values, step)
         terms["loss"].backward()
         aux_opt.step()
         return values
+
+
+def scalars(terms: Mapping[str, torch.Tensor]) -> dict[str, float]:
+    """Loss terms as Python floats, copied from the device in one transfer (one sync per step)."""
+    values = torch.stack([v.detach().reshape(()).to(wide_float(v.device)) for v in terms.values()]).tolist()
+    return dict(zip(terms, values, strict=True))

@@ -1,0 +1,160 @@
+"""Time to accuracy of the fork TimewarpVAE: the dissertation's schedule against `train.recipe: fast`.
+
+Both recipes train the same model (configs/fork_timewarpvae.yaml: latent 3, beta 0.01, lambda 0.05,
+timing noise 0.1, g_grid 512) on the same 180 / 60 split of ../shared/data/fork_yarn/train.npz, one
+torch thread per run, and log the validation A-RMSE every `eval_every` steps against wall time.
+Selection uses only those validation scores. For each seed the target is the best validation
+A-RMSE the dissertation's schedule reaches in its budget; the fast recipe passes when it reaches
+that value in a quarter of the wall time (or less) that the dissertation's schedule needed.
+
+    .venv/bin/python benchmarks/time_to_accuracy.py --seeds 0 1 2 --workers 2 [--baseline-steps 20000]
+
+Runs are model folders under runs/time_to_accuracy/<recipe>_s<seed>; a finished one is reused
+(delete it to rerun), an interrupted one resumes. Writes docs/figures/time_to_accuracy.png and the
+section of docs/BENCHMARKS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from _doc import machine, write_section  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "configs" / "fork_timewarpvae.yaml"
+FIGURE = ROOT / "docs" / "figures" / "time_to_accuracy.png"
+
+
+def train(recipe: str, seed: int, out: Path, baseline_steps: int, device: str) -> Path:
+    """Train (or resume, or reuse) one run through the CLI, as a user would."""
+    folder = out / f"{recipe}_s{seed}"
+    metrics = folder / "metrics.json"
+    if metrics.exists():
+        return folder
+    cmd = [sys.executable, "-m", "demospace", "train", str(CONFIG), "--out", str(folder), "--seed", str(seed),
+           "--device", device, "--set", f"train.recipe={recipe}", "--set", "train.progress=false",
+           "--set", "train.tensorboard=false", "--set", "train.threads=1"]
+    if recipe == "dissertation":
+        cmd += ["--steps", str(baseline_steps)]
+    if (folder / "config.json").exists():
+        cmd.append("--resume")
+    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+    return folder
+
+
+def curve(folder: Path) -> list[tuple[int, float, float]]:
+    """(step, wall seconds, validation A-RMSE) of every evaluation in the run's log."""
+    rows = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines() if line.strip()]
+    return [(r["step"], r["time"], r["val_armse"]) for r in rows if "val_armse" in r]
+
+
+def first_reaching(points: list[tuple[int, float, float]], target: float) -> tuple[int, float] | None:
+    """(step, seconds) of the first evaluation at or below `target`, None if never."""
+    for step, seconds, value in points:
+        if value <= target:
+            return step, seconds
+    return None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--baseline-steps", type=int, default=20000)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "time_to_accuracy")
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    jobs = [(r, s) for s in args.seeds for r in ("dissertation", "fast")]
+    with ThreadPoolExecutor(args.workers) as pool:
+        folders = dict(zip(jobs, pool.map(lambda j: train(j[0], j[1], args.out, args.baseline_steps, args.device),
+                                          jobs), strict=True))
+    rows, curves = [], {}
+    for seed in args.seeds:
+        base, fast = curve(folders["dissertation", seed]), curve(folders["fast", seed])
+        curves[seed] = (base, fast)
+        best = min(base, key=lambda p: p[2])
+        reach = first_reaching(fast, best[2])
+        fast_best = min(fast, key=lambda p: p[2])
+        status = json.loads((folders["fast", seed] / "metrics.json").read_text())["training"]["status"]
+        rows.append({"seed": seed, "target": best[2], "base_step": best[0], "base_s": best[1],
+                     "fast_best": fast_best[2], "fast_best_step": fast_best[0], "fast_best_s": fast_best[1],
+                     "reach": reach, "fast_status": status, "fast_steps": fast[-1][0] if fast else 0})
+    _plot(curves)
+    lines = [
+        "## Time to accuracy on a laptop CPU: `train.recipe: fast` vs the dissertation's schedule",
+        "",
+        "The fork TimewarpVAE of `configs/fork_timewarpvae.yaml` (latent 3, β 0.01, λ 0.05, timing noise 0.1, "
+        "g_grid 512), 180 / 60 split (split seed 0), batch 64, one torch thread per run, "
+        f"{args.workers} runs at a time on the 2 cores. Dissertation schedule: Adam at a constant 1e-4 for "
+        f"{args.baseline_steps:,} steps, validation every 300. `fast`: "
+        "peak 1e-3 after a 300-step linear warm-up, cosine decay to 1e-5 at 4,000 steps, validation every 250, "
+        "early stopping after 6 evaluations without improvement. Target per seed: the best validation A-RMSE "
+        "of the dissertation's schedule; it is met when `fast` reaches it in ≤ 1/4 of that schedule's wall time "
+        "to its best.",
+        "",
+        "| seed | dissertation: best val A-RMSE | at step | wall time | fast: reaches it at step | wall time | "
+        "time ratio | fast: best val A-RMSE (step) | met |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | :---: |",
+    ]
+    for r in rows:
+        if r["reach"] is None:
+            reach_step, reach_s, ratio, met = "never", "-", "-", "no"
+        else:
+            reach_step, reach_s = f"{r['reach'][0]:,}", f"{r['reach'][1] / 60:.1f} min"
+            ratio = f"{r['base_s'] / max(r['reach'][1], 1e-9):.1f}x"
+            met = "yes" if r["reach"][1] <= r["base_s"] / 4 else "no"
+        lines.append(f"| {r['seed']} | {r['target']:.4f} | {r['base_step']:,} | {r['base_s'] / 60:.1f} min | "
+                     f"{reach_step} | {reach_s} | {ratio} | {r['fast_best']:.4f} ({r['fast_best_step']:,}) | {met} |")
+    met_all = all(r["reach"] is not None and r["reach"][1] <= r["base_s"] / 4 for r in rows)
+    med_base = statistics.median(r["target"] for r in rows)
+    med_fast = statistics.median(r["fast_best"] for r in rows)
+    lines += [
+        "",
+        f"- Median best validation A-RMSE: dissertation {med_base:.4f}, fast {med_fast:.4f}. Target "
+        f"{'met on every seed' if met_all else 'NOT met on every seed'}.",
+        "- Fast runs ended: " + ", ".join(f"seed {r['seed']}: {r['fast_status']} at step {r['fast_steps']:,}"
+                                           for r in rows) + ".",
+        "- Wall times include the validation passes (DTW on 60 demonstrations); runs shared the two cores, "
+        "so the times are comparable within this table only.",
+        f"- Curves: `docs/figures/time_to_accuracy.png`. Machine: {machine()}. Total wall time of this run "
+        f"{(time.perf_counter() - t0) / 60:.1f} min (reused runs count 0).",
+        f"- Command: `.venv/bin/python benchmarks/time_to_accuracy.py --seeds {' '.join(map(str, args.seeds))} "
+        f"--workers {args.workers} --baseline-steps {args.baseline_steps}`; date: {time.strftime('%Y-%m-%d')}.",
+    ]
+    write_section("time_to_accuracy", "\n".join(lines))
+    print("\n".join(lines))
+
+
+def _plot(curves: dict[int, tuple[list, list]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for seed, (base, fast) in curves.items():
+        for points, colour, name in ((base, "tab:blue", "dissertation"), (fast, "tab:orange", "fast")):
+            ax.plot([p[1] / 60 for p in points], [p[2] for p in points], color=colour, alpha=0.8,
+                    label=f"{name}" if seed == min(curves) else None)
+    ax.set_xlabel("wall time (min, 1 thread)")
+    ax.set_ylabel("validation A-RMSE")
+    ax.set_ylim(0.2, 0.6)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("Fork TimewarpVAE: time to accuracy (one line per seed)")
+    FIGURE.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(FIGURE, dpi=120)
+
+
+if __name__ == "__main__":
+    main()

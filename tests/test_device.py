@@ -1,0 +1,306 @@
+"""Device-generic code without a GPU (the accelerator issue's tests that run on this CPU machine).
+
+Every family's training step, regularizers (all Jacobian estimators, curvature, warp penalty, the
+disentanglement objectives and FactorVAE's discriminator), the timing-noise augmentation, the
+gridded g and decoding run on PyTorch's ``meta`` device: a tensor created on the CPU by mistake
+meets a meta tensor and raises a device mismatch. Paths with no meta kernel are named where they
+are skipped and tested on the CPU instead. Tests that need CUDA carry the ``gpu`` marker and are
+skipped (and counted as skipped) without it.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import wavy
+from safetensors.torch import load_file
+
+from demospace.api import train
+from demospace.data.augment import timing_noise
+from demospace.device import module_device, resolve_device
+from demospace.errors import ConfigError
+from demospace.images.data import ImageArray
+from demospace.models import build_model, families, model_class
+from demospace.sweep.backends import LocalBackend, visible_gpus, workers_per_gpu
+from demospace.trained import load_model
+from demospace.training.run_config import parse_run_config
+
+META = torch.device("meta")
+NO_CUDA = not torch.cuda.is_available()
+
+#: (family, extra model options): every trainable family, and every switch that creates tensors
+VARIANTS: list[tuple[str, dict]] = [
+    ("beta_vae", {}), ("beta_vae", {"jacobian_gamma": 0.1, "jacobian": "fd"}),
+    ("beta_vae", {"jacobian_gamma": 0.1, "jacobian": "jvp"}),
+    ("beta_vae", {"jacobian_gamma": 0.1, "jacobian": "sampled"}),
+    ("timewarp_vae", {}), ("timewarp_vae", {"warper": "identity"}), ("timewarp_vae", {"t_hidden": []}),
+    ("timewarp_vae", {"gamma": 0.1}), ("timewarp_vae", {"g_grid": 64}), ("timewarp_vae", {"recon_timesteps": 20}),
+    ("timewarp_vae", {"jacobian_gamma": 0.1, "jacobian": "fd"}),
+    ("timewarp_vae", {"jacobian_gamma": 0.1, "jacobian": "jvp"}),
+    ("timewarp_vae", {"jacobian_gamma": 0.1, "jacobian": "sampled", "jacobian_detach": False}),
+    ("rate_invariant_vae", {}),
+    ("pose_vae", {}), ("pose_vae", {"gamma": 0.1}),
+    ("pose_vae", {"gamma": 0.1, "curv_points": "gaussian", "curv_relative": True}),
+    ("curv_vae", {}), ("curv_vae", {"gamma": 0.1, "curv_points": "gaussian", "curv_relative": True}),
+    ("image_vae", {}), ("image_vae", {"objective": "annealed"}), ("image_vae", {"objective": "factor"}),
+    ("image_vae", {"objective": "dip_i"}), ("image_vae", {"objective": "dip_ii"}),
+    ("image_vae", {"objective": "tcvae"}),
+    ("image_vae", {"jacobian_gamma": 0.1, "jacobian": "fd"}), ("image_vae", {"jacobian_gamma": 0.1, "jacobian": "jvp"}),
+    ("image_vae", {"jacobian_gamma": 0.1, "jacobian": "sampled", "jacobian_detach": False}),
+]
+# Not on meta: timewarp_vae warper "dtw" (its loss runs the numba DTW on the CPU copy of the batch;
+# meta tensors hold no data): test_dtw_loss_moves_the_batch_to_the_cpu_and_back covers it.
+
+
+def _model_and_batch(family: str, extra: dict) -> tuple[torch.nn.Module, torch.Tensor]:
+    torch.manual_seed(0)
+    if model_class(family).data_kind == "image":
+        return build_model(family, {"latent_dim": 4, **extra}), torch.rand(3, 1, 64, 64)
+    d = 7 if family in ("pose_vae", "curv_vae") else 3
+    params = {"latent_dim": 2, "n_steps": 64, "n_channels": d, **extra}
+    if family == "beta_vae":
+        params["dec_fc"] = 256  # the upsampling decoder's size for 64 steps
+    return build_model(family, params), torch.randn(3, 64, d)
+
+
+def test_every_trainable_family_is_covered() -> None:
+    covered = {f for f, _ in VARIANTS}
+    assert covered == {f for f in families() if model_class(f).trainable}
+
+
+@pytest.mark.parametrize(("family", "extra"), VARIANTS, ids=[f"{f}-{'-'.join(map(str, e.values())) or 'default'}"
+                                                             for f, e in VARIANTS])
+def test_training_step_and_decoding_create_every_tensor_on_the_inputs_device(family: str, extra: dict) -> None:
+    model, x = _model_and_batch(family, extra)
+    model.to(META)
+    x = x.to(META)
+    if model.data_kind == "trajectory":
+        x = timing_noise(x, 0.1)
+        assert x.device == META
+    terms = model.loss({"x": x})
+    assert all(v.device == META for v in terms.values())
+    terms["loss"].backward()
+    assert all(p.grad is None or p.grad.device == META for p in model.parameters())
+    if model.auxiliary_optimizer() is not None:  # FactorVAE's discriminator
+        model.auxiliary_loss({"x": x})["loss"].backward()
+    mu, _ = model.encode(x)
+    assert model.decode(mu).device == META
+    if model.data_kind == "trajectory":
+        assert model.decode(mu, torch.linspace(0, 1, 7)).device == META  # CPU times follow z
+        if model.has_timing:
+            assert model.decode_warped(mu, model.timing(x)).device == META
+
+
+@pytest.mark.parametrize("family", ["pca", "parametric_dmp"])
+def test_closed_form_models_decode_on_the_device_of_their_weights(family: str) -> None:
+    x = torch.from_numpy(wavy(12, steps=50).values.astype(np.float32))
+    model = build_model(family, {"latent_dim": 2, "n_steps": 50, "n_channels": 2})
+    model.fit(x)
+    mu, _ = model.encode(x)
+    if family == "pca":  # a torch decoder: runs on meta like the VAEs
+        model.to(META)
+        assert model.decode(mu.to(META)).device == META
+    else:  # numpy rollouts: the result comes back on the latents' device (CPU here)
+        assert model.decode(mu).device == mu.device
+
+
+def test_dtw_loss_moves_the_batch_to_the_cpu_and_back() -> None:
+    model, x = _model_and_batch("timewarp_vae", {"warper": "dtw"})
+    terms = model.loss({"x": x})
+    terms["loss"].backward()
+    assert terms["recon"].device == x.device and torch.isfinite(terms["loss"])
+
+
+def test_physical_decoder_runs_on_the_models_device(tmp_path: Path) -> None:
+    folder = _train_small(tmp_path / "m", "timewarp_vae")
+    trained = load_model(folder)
+    trained.model.to(META)
+    dec = trained.physical_decoder()
+    assert dec.scale.device == META and dec(torch.zeros(2, 2, device=META)).device == META
+    assert dec(torch.zeros(2, 2, device=META), torch.linspace(0, 1, 9)).shape == (2, 9, 2)
+
+
+# --- device selection -----------------------------------------------------------------------------
+
+def test_resolve_device_names_and_errors() -> None:
+    assert resolve_device("cpu") == torch.device("cpu")
+    assert resolve_device("auto") == torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    assert resolve_device(" CPU ") == torch.device("cpu")
+    with pytest.raises(ConfigError, match=r"train.device: unknown device 'gpu'; use auto"):
+        resolve_device("gpu", "train.device")
+
+
+@pytest.mark.skipif(not NO_CUDA, reason="this machine has CUDA")
+@pytest.mark.parametrize("name", ["cuda", "cuda:1"])
+def test_a_missing_cuda_device_is_a_one_line_error(name: str) -> None:
+    with pytest.raises(ConfigError, match=f"train.device: '{name}' asked for, but torch sees no CUDA GPU") as info:
+        resolve_device(name, "train.device")
+    assert "\n" not in str(info.value)
+
+
+def test_a_misspelt_device_is_refused_when_the_config_is_read() -> None:
+    with pytest.raises(ConfigError, match=r"train.device: unknown device 'cuda0'"):
+        parse_run_config({"data": {"source": "x.npz"}, "model": {"family": "pca"}, "train": {"device": "cuda0"}})
+
+
+def _config(data: Path, out: Path, family: str = "beta_vae", **train_opts: object) -> dict:
+    if not data.exists():
+        np.savez(data, train=wavy(12, steps=64).values)
+    model = {"family": family, "latent_dim": 2}
+    if family == "beta_vae":
+        model["dec_fc"] = 256
+    return {"data": {"source": str(data), "n_steps": 64, "val_fraction": 0.25}, "model": model,
+            "train": {"steps": 6, "batch_size": 4, "progress": False, "tensorboard": False, "checkpoint_every": 3,
+                      **train_opts},
+            "out": str(out)}
+
+
+def _train_small(out: Path, family: str = "beta_vae", **train_opts: object) -> Path:
+    return train(_config(out.parent / "wavy.npz", out, family, **train_opts))
+
+
+def _weights(folder: Path) -> dict[str, torch.Tensor]:
+    return load_file(str(folder / "weights.safetensors"))
+
+
+def test_device_cpu_is_bit_identical_to_the_default(tmp_path: Path) -> None:
+    default = _weights(_train_small(tmp_path / "default", timing_noise=0.1))
+    cpu = _weights(_train_small(tmp_path / "cpu", device="cpu", timing_noise=0.1))
+    assert default.keys() == cpu.keys()
+    assert all(torch.equal(default[k], cpu[k]) for k in default)
+    saved = json.loads((tmp_path / "cpu" / "config.json").read_text())["train"]
+    assert saved["device"] == "cpu" and saved["precision"] == "fp32" and saved["compile"] is False
+
+
+def test_cli_train_with_a_missing_device_prints_one_line(tmp_path: Path) -> None:
+    cfg = tmp_path / "run.json"
+    cfg.write_text(json.dumps(_config(tmp_path / "wavy.npz", tmp_path / "m")))
+    device = "cuda" if NO_CUDA else "cuda:99"
+    res = subprocess.run([sys.executable, "-m", "demospace", "train", str(cfg), "--device", device],
+                         capture_output=True, text=True)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: train.device:") and "Traceback" not in res.stderr
+    assert not (tmp_path / "m" / "weights.safetensors").exists()
+
+
+def test_cli_sample_refuses_an_unknown_device(tmp_path: Path) -> None:
+    folder = _train_small(tmp_path / "m")
+    res = subprocess.run([sys.executable, "-m", "demospace", "sample", str(folder), "--z", "0,0", "--device", "tpu",
+                          "--out", str(tmp_path / "s.csv")], capture_output=True, text=True)
+    assert res.returncode == 2 and "error: device: unknown device 'tpu'" in res.stderr
+    assert not (tmp_path / "s.csv").exists()
+
+
+def test_folders_load_onto_a_requested_device_and_keep_weights_on_the_cpu(tmp_path: Path) -> None:
+    folder = _train_small(tmp_path / "m", "timewarp_vae")
+    on_meta = load_model(folder, device="meta")
+    assert on_meta.device == META and all(p.device == META for p in on_meta.model.parameters())
+    on_cpu = load_model(folder, device="cpu")
+    assert on_cpu.device == torch.device("cpu")
+    z = np.zeros((1, 2), dtype=np.float32)
+    assert on_cpu.decode(z).shape == (1, 64, 2)  # numpy in, numpy out
+    tensors = _weights(folder)
+    assert all(t.device == torch.device("cpu") for t in tensors.values())
+
+
+def test_a_run_resumes_with_another_device_setting(tmp_path: Path) -> None:
+    """train.device may change on --resume (a GPU run continues on a CPU); the loss terms carry on."""
+    cfg = _config(tmp_path / "wavy.npz", tmp_path / "m", device="cpu", max_minutes=None)
+    cfg["train"]["steps"] = 3
+    train(cfg)
+    cfg["train"].update(steps=6, device="auto")
+    folder = train(cfg, resume=True)
+    log = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in log] == [1, 2, 3, 4, 5, 6]
+    assert json.loads((folder / "metrics.json").read_text())["training"]["steps"] == 6
+
+
+def test_bf16_autocast_trains_with_float32_weights(tmp_path: Path) -> None:
+    folder = _train_small(tmp_path / "m", "timewarp_vae", precision="bf16")
+    log = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
+    assert len(log) == 6 and all(np.isfinite(r["loss"]) for r in log)
+    assert all(t.dtype == torch.float32 for t in _weights(folder).values())
+
+
+def test_image_arrays_move_as_bytes() -> None:
+    arr = ImageArray(np.full((5, 1, 4, 4), 50, dtype=np.uint8), divisor=100.0).to(META)
+    assert arr.device == META and arr.data.dtype == torch.uint8
+    assert arr[torch.tensor([0, 2], device=META)].device == META
+
+
+def test_module_device_of_a_module_without_weights_is_the_cpu() -> None:
+    assert module_device(torch.nn.Identity()) == torch.device("cpu")
+    assert module_device(torch.nn.Linear(2, 2).to(META)) == META
+
+
+# --- sweeps on GPUs -------------------------------------------------------------------------------
+
+def test_workers_per_gpu_from_a_trials_share() -> None:
+    assert [workers_per_gpu(g) for g in (0.25, 0.5, 1 / 3, 1.0, 2.0)] == [4, 2, 3, 1, 1]
+
+
+def test_visible_gpus_follow_cuda_visible_devices(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "2, 5")
+    assert visible_gpus() == ["2", "5"]
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "-1")
+    assert visible_gpus() == []
+
+
+def test_local_backend_without_a_visible_gpu_refuses_gpu_trials(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "")
+    with pytest.raises(ConfigError, match=r"resources.gpus: 0.5 per trial asked for, but no CUDA GPU is visible"):
+        LocalBackend(gpus=0.5)
+
+
+def test_local_backend_gives_each_worker_one_gpu_round_robin() -> None:
+    """Real spawned pool workers, each reporting the CUDA_VISIBLE_DEVICES it was given."""
+    backend = LocalBackend(gpus=0.5, gpu_ids=["3", "7"])
+    assert backend.workers == 4 and backend.slots == 4
+    pool = backend._pool(4)
+    try:
+        barrier = multiprocessing.get_context("spawn").Manager().Barrier(4)
+        seen = sorted(f.result(timeout=120) for f in [pool.submit(_my_gpu, barrier) for _ in range(4)])
+    finally:
+        pool.shutdown(wait=True)
+    assert seen == ["3", "3", "7", "7"]
+
+
+def _my_gpu(barrier: object) -> str:
+    barrier.wait(timeout=60)  # type: ignore[attr-defined]  # all four workers are alive at once
+    return os.environ["CUDA_VISIBLE_DEVICES"]
+
+
+# --- on a real GPU (skipped without one) -----------------------------------------------------------
+
+@pytest.mark.gpu
+@pytest.mark.parametrize("family", ["beta_vae", "timewarp_vae", "image_vae"])
+def test_training_on_cuda_loads_on_the_cpu(tmp_path: Path, family: str) -> None:
+    if family == "image_vae":
+        cfg = {"data": {"source": "images:three_dots", "options": {"n_images": 64}, "val_fraction": 0.25},
+               "model": {"family": "image_vae", "latent_dim": 4}, "out": str(tmp_path / "m"),
+               "train": {"steps": 5, "batch_size": 8, "progress": False, "tensorboard": False, "device": "cuda"}}
+        folder = train(cfg)
+    else:
+        folder = _train_small(tmp_path / "m", family, device="cuda")
+    assert all(t.device == torch.device("cpu") for t in _weights(folder).values())
+    if family != "image_vae":
+        assert load_model(folder, device="cpu").decode(np.zeros((1, 2))).shape == (1, 64, 2)
+
+
+@pytest.mark.gpu
+def test_a_cuda_run_resumes_on_the_cpu(tmp_path: Path) -> None:
+    cfg = _config(tmp_path / "wavy.npz", tmp_path / "m", device="cuda")
+    cfg["train"]["steps"] = 3
+    train(cfg)
+    cfg["train"].update(steps=6, device="cpu")
+    folder = train(cfg, resume=True)
+    assert json.loads((folder / "metrics.json").read_text())["training"]["steps"] == 6
