@@ -29,6 +29,10 @@ from pathlib import Path
 from _doc import write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+#: train.device of every run (--device)
+DEVICE = "cpu"
+#: a budget in optimiser steps instead of the wall-time cap (--steps; 0 = the cap)
+STEPS = 0
 FORK = ROOT.parent / "shared" / "data" / "fork_yarn" / "train.npz"
 
 #: name -> model config (all share latent 3 and the training settings below)
@@ -53,7 +57,8 @@ def run_config(variant: str, beta: float, seed: int, minutes: float, val_fractio
             "model": {**VARIANTS[variant], "latent_dim": 3, "beta": beta},
             "train": {"epochs": epochs, "batch_size": 64, "lr": 1e-4, "seed": seed, "timing_noise": 0.1,
                       "max_minutes": minutes, "eval_every": eval_every if val_fraction else 0,
-                      "checkpoint_every": 500, "progress": False, "tensorboard": False, "threads": 1}}
+                      "checkpoint_every": 500, "progress": False, "tensorboard": False, "threads": 1,
+                      "device": DEVICE, **({"steps": STEPS, "max_minutes": None} if STEPS else {})}}
 
 
 def train_one(out: Path, cfg: dict) -> dict:
@@ -119,7 +124,12 @@ def main() -> None:
     ap.add_argument("--section", default="fork_table",
                     help="docs/BENCHMARKS.md section (and PNG name) to write, e.g. fork_table_long for a longer budget")
     ap.add_argument("--no-write", action="store_true", help="do not touch docs/BENCHMARKS.md")
+    ap.add_argument("--steps", type=int, default=0, help="budget in optimiser steps per run instead of the "
+                    "wall-time cap (e.g. the dissertation's 20,000 epochs on a GPU)")
+    ap.add_argument("--device", default="cpu", help="train.device of every run: cpu, cuda, cuda:N, auto")
     args = ap.parse_args()
+    global DEVICE, STEPS
+    DEVICE, STEPS = args.device, args.steps
     if not FORK.exists():
         sys.exit(f"{FORK} not found")
     base = args.train_all or args.out

@@ -24,6 +24,10 @@ from pathlib import Path
 from _doc import write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+#: train.device of every run (--device)
+DEVICE = "cpu"
+#: a budget in optimiser steps instead of the wall-time cap (--steps; 0 = the cap)
+STEPS = 0
 PNG = ROOT / "docs" / "lasa_latent_dims.png"
 
 MODELS = {
@@ -38,7 +42,8 @@ def config(model: str, dim: int, minutes: float, seed: int) -> dict:
     trainable = MODELS[model]["family"] in ("timewarp_vae", "beta_vae")
     train = {"epochs": 100_000, "batch_size": 64, "lr": 1e-3, "seed": seed, "max_minutes": minutes,
              "timing_noise": 0.1 if trainable else 0.0, "progress": False, "tensorboard": False,
-             "checkpoint_every": 2000, "threads": 1, "anneal": {"beta": 500}}
+             "checkpoint_every": 2000, "threads": 1, "anneal": {"beta": 500}, "device": DEVICE,
+             **({"steps": STEPS, "max_minutes": None} if STEPS else {})}
     return {"data": {"source": "lasa:all", "val_fraction": 0.25, "split_seed": 0},
             "model": {**MODELS[model], "latent_dim": dim, **({"beta": 0.01} if trainable else {})},
             "train": train if trainable else {"progress": False}}
@@ -88,7 +93,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "lasa_latent_dims")
+    ap.add_argument("--steps", type=int, default=0, help="budget in optimiser steps per run instead of the "
+                    "wall-time cap (e.g. the dissertation's 20,000 epochs on a GPU)")
+    ap.add_argument("--device", default="cpu", help="train.device of every run: cpu, cuda, cuda:N, auto")
     args = ap.parse_args()
+    global DEVICE, STEPS
+    DEVICE, STEPS = args.device, args.steps
     jobs = {(m, d): (args.out / f"{m.replace(' ', '_')}_d{d}", config(m, d, args.minutes, args.seed))
             for m in args.models for d in args.dims}
     t0 = time.perf_counter()

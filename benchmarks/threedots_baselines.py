@@ -46,6 +46,8 @@ from _doc import machine, write_section  # noqa: E402
 from demospace.models.disentangle import PAPER_SETTINGS
 
 ROOT = Path(__file__).resolve().parents[1]
+#: train.device of every run (--device)
+DEVICE = "cpu"
 
 from threedots_local import DEFAULT_N_IMAGES as JL1_N_IMAGES  # noqa: E402  (both benchmarks train alike)
 from threedots_local import DEFAULT_STEPS as JL1_STEPS  # noqa: E402
@@ -96,7 +98,7 @@ def run_config(method: str, steps: int, n_images: int) -> dict[str, Any]:
             "model": {"family": "image_vae", "latent_dim": 10, "dataset_size": n_images, **model},
             "train": {"steps": steps, "batch_size": 64, "lr": 1e-4, "sampling": "independent",
                       "anneal": {name: ramp for name in annealed}, "checkpoint_every": 1000,
-                      "threads": 1, "progress": False, "tensorboard": False}}
+                      "threads": 1, "progress": False, "tensorboard": False, "device": DEVICE}}
 
 
 def sweep_spec(method: str, args: argparse.Namespace, workers: int | None = None) -> dict[str, Any]:
@@ -271,7 +273,10 @@ def main() -> None:
     ap.add_argument("--plan", action="store_true", help="validate the configs and print the plan; train nothing")
     ap.add_argument("--no-write", action="store_true", help="do not touch docs/BENCHMARKS.md")
     ap.add_argument("--quiet", action="store_true", help="no sweep progress bars")
+    ap.add_argument("--device", default="cpu", help="train.device of every run: cpu, cuda, cuda:N, auto")
     args = ap.parse_args()
+    global DEVICE
+    DEVICE = args.device
     if len(args.seeds) < 2:
         sys.exit("give at least 2 seeds (the t-tests need a spread); the benchmark is meant for >= 5")
     methods = list(dict.fromkeys(args.methods))

@@ -25,6 +25,8 @@ from pathlib import Path
 from _doc import machine, write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+#: train.device of every run (--device)
+DEVICE = "cpu"
 FIG = ROOT / "docs" / "figures"
 RHOS = (0.1, 0.2, 0.3, 0.6, 1.0)
 #: the reduced budget this benchmark was run at (docs/BENCHMARKS.md); threedots_baselines.py trains alike
@@ -58,7 +60,7 @@ def run_config(options: dict, seed: int, steps: int, n_images: int, out: Path) -
             "train": {"steps": steps, "batch_size": 64, "lr": 1e-4, "seed": seed, "sampling": "independent",
                       "anneal": {"beta": steps // 3, **({"jacobian_gamma": steps // 3} if options.get("jacobian_gamma") else {})},
                       "checkpoint_every": 500, "log_every": 10, "progress": False, "tensorboard": False,
-                      "threads": 1},
+                      "threads": 1, "device": DEVICE},
             "out": str(out)}
 
 
@@ -177,7 +179,10 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "threedots_local")
     ap.add_argument("--no-write", action="store_true", help="do not touch docs/BENCHMARKS.md")
     ap.add_argument("--eval-model", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--device", default="cpu", help="train.device of every run: cpu, cuda, cuda:N, auto")
     args = ap.parse_args()
+    global DEVICE
+    DEVICE = args.device
     if args.eval_model is not None:
         eval_model_main(args.eval_model, args)
         return

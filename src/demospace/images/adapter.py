@@ -14,6 +14,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F  # noqa: N812
 
+from demospace.device import module_device
 from demospace.errors import ConfigError
 from demospace.images.data import ImageArray
 from demospace.images.sources import load_image_set
@@ -32,10 +33,11 @@ N_VAL_CALLBACK = 512
 def score_images(model: ImageVAE, images: ImageArray, n: int = N_SCORE, batch: int = 256) -> dict[str, float]:
     """Per-image Bernoulli NLL of the encoder-mean reconstruction, its MSE, and the KL (nats)."""
     model.eval()
+    device = module_device(model)
     n = min(n, len(images))
     recon = mse = kl = 0.0
     for lo in range(0, n, batch):
-        x = images[torch.arange(lo, min(n, lo + batch))]
+        x = images[torch.arange(lo, min(n, lo + batch))].to(device)
         mu, logvar = model.encode(x)
         logits = model.decode_logits(mu)
         recon += float(F.binary_cross_entropy_with_logits(logits, x, reduction="sum"))

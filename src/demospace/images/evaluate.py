@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from demospace.device import module_device
 from demospace.errors import DataError
 from demospace.metrics.disentanglement import local_metrics
 from demospace.models.image_vae import ImageVAE
@@ -19,10 +20,11 @@ def representation(model: ImageVAE, generate: Callable[[np.ndarray], np.ndarray]
     def represent(factors: np.ndarray) -> np.ndarray:
         out = []
         model.eval()
+        device = module_device(model)
         with torch.no_grad():
             for lo in range(0, len(factors), batch):
-                x = torch.from_numpy(generate(factors[lo:lo + batch]))
-                out.append(model.encode(x)[0].numpy())
+                x = torch.from_numpy(generate(factors[lo:lo + batch])).to(device)
+                out.append(model.encode(x)[0].cpu().numpy())
         return np.concatenate(out).astype(np.float64)
 
     return represent

@@ -10,6 +10,11 @@ Table A.3 (16 x 16 patches, every kernel 3 x 3, stride 2 except the last decoder
 ReLU between all layers (A.12). The decoder returns *logits*; the mean image is their
 sigmoid, and the Bernoulli loss uses the logits directly (numerically stable).
 Images are (B, C, H, W), channels first, values in [0, 1].
+
+Speed: both networks keep their conv weights and activations channels-last in memory
+(`MEMORY_FORMAT`; the shapes are unchanged). On the CPU that takes oneDNN's fast path for the
+transposed convolutions, 1.5x faster per training step here (docs/BENCHMARKS.md, "Image-VAE step");
+on a GPU it is the layout tensor cores want. Saved weights are ordinary contiguous tensors.
 """
 
 from __future__ import annotations
@@ -20,6 +25,9 @@ import torch
 from torch import nn
 
 from demospace.errors import ConfigError
+
+#: the memory layout of the conv stacks' weights and activations (`set_memory_format` changes it)
+MEMORY_FORMAT = torch.channels_last
 
 
 @dataclass(frozen=True)
@@ -69,9 +77,11 @@ class ImageEncoder(nn.Module):
         self.trunk = nn.Sequential(*layers)
         self.mu = nn.Linear(arch.fc, latent_dim)
         self.logvar = nn.Linear(arch.fc, latent_dim)
+        self.memory_format = MEMORY_FORMAT
+        self.to(memory_format=self.memory_format)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.trunk(x)
+        h = self.trunk(_in_format(x, self.memory_format))
         return self.mu(h), self.logvar(h)
 
 
@@ -97,7 +107,30 @@ class ImageDecoder(nn.Module):
                 layers.append(nn.ReLU())
             c_in = c
         self.deconv = nn.Sequential(*layers)
+        self.memory_format = MEMORY_FORMAT
+        self.to(memory_format=self.memory_format)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         h = self.fc(z).reshape(z.shape[0], *self.start)
-        return self.deconv(h)
+        return self.deconv(_in_format(h, self.memory_format))
+
+
+def _in_format(x: torch.Tensor, memory_format: torch.memory_format) -> torch.Tensor:
+    """`x` laid out in `memory_format`; unchanged inside torch.func.vmap (the jvp Jacobian
+    estimator), which cannot choose a channels-last layout."""
+    if x.is_contiguous(memory_format=memory_format):
+        return x
+    try:
+        return x.contiguous(memory_format=memory_format)
+    except RuntimeError:
+        return x
+
+
+def set_memory_format(module: nn.Module, memory_format: torch.memory_format) -> nn.Module:
+    """Switch every image encoder / decoder inside `module` to `memory_format` (weights and the
+    activations they produce), e.g. ``torch.contiguous_format`` for the plain NCHW layout."""
+    for part in module.modules():
+        if isinstance(part, ImageEncoder | ImageDecoder):
+            part.memory_format = memory_format
+            part.to(memory_format=memory_format)
+    return module
