@@ -304,3 +304,29 @@ def test_a_cuda_run_resumes_on_the_cpu(tmp_path: Path) -> None:
     cfg["train"].update(steps=6, device="cpu")
     folder = train(cfg, resume=True)
     assert json.loads((folder / "metrics.json").read_text())["training"]["steps"] == 6
+
+
+# --- the image convs' channels-last layout ------------------------------------------------------------
+
+def test_channels_last_image_vae_matches_the_nchw_layout_and_saves_plain_weights(tmp_path: Path) -> None:
+    from demospace.nn.image import set_memory_format
+    from demospace.training import checkpoint as ckpt
+
+    torch.manual_seed(0)
+    model = build_model("image_vae", {"latent_dim": 4, "jacobian_gamma": 0.1})
+    conv = model.encoder.trunk[2].weight  # (32, 32, 4, 4): the layouts differ
+    assert conv.is_contiguous(memory_format=torch.channels_last) and not conv.is_contiguous()
+    x = (torch.rand(5, 1, 64, 64) > 0.8).float()
+    torch.manual_seed(1)
+    fast = model.loss({"x": x})
+    nchw = set_memory_format(build_model("image_vae", {"latent_dim": 4, "jacobian_gamma": 0.1}),
+                             torch.contiguous_format)
+    nchw.load_state_dict(model.state_dict())
+    assert nchw.encoder.trunk[2].weight.is_contiguous()
+    torch.manual_seed(1)
+    plain = nchw.loss({"x": x})
+    for key in ("recon", "kl", "jacobian"):
+        assert torch.allclose(fast[key], plain[key], rtol=1e-4), key
+    ckpt.save_tensors(tmp_path / "w.safetensors", model.state_dict())
+    saved = load_file(str(tmp_path / "w.safetensors"))
+    assert all(t.is_contiguous() for t in saved.values())

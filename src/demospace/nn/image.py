@@ -78,7 +78,7 @@ class ImageEncoder(nn.Module):
         self.mu = nn.Linear(arch.fc, latent_dim)
         self.logvar = nn.Linear(arch.fc, latent_dim)
         self.memory_format = MEMORY_FORMAT
-        self.to(memory_format=self.memory_format)
+        _relayout(self, self.memory_format)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.trunk(_in_format(x, self.memory_format))
@@ -108,11 +108,20 @@ class ImageDecoder(nn.Module):
             c_in = c
         self.deconv = nn.Sequential(*layers)
         self.memory_format = MEMORY_FORMAT
-        self.to(memory_format=self.memory_format)
+        _relayout(self, self.memory_format)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         h = self.fc(z).reshape(z.shape[0], *self.start)
         return self.deconv(_in_format(h, self.memory_format))
+
+
+def _relayout(module: nn.Module, memory_format: torch.memory_format) -> None:
+    """Lay the module's 4-D (conv) weights out in `memory_format`, in place (what
+    ``Module.to(memory_format=...)`` does)."""
+    with torch.no_grad():
+        for param in module.parameters():
+            if param.dim() == 4:
+                param.data = param.data.contiguous(memory_format=memory_format)
 
 
 def _in_format(x: torch.Tensor, memory_format: torch.memory_format) -> torch.Tensor:
@@ -132,5 +141,5 @@ def set_memory_format(module: nn.Module, memory_format: torch.memory_format) -> 
     for part in module.modules():
         if isinstance(part, ImageEncoder | ImageDecoder):
             part.memory_format = memory_format
-            part.to(memory_format=memory_format)
+            _relayout(part, memory_format)
     return module
