@@ -70,13 +70,20 @@ def main() -> None:
     ap.add_argument("--baseline-steps", type=int, default=20000)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "time_to_accuracy")
+    ap.add_argument("--report", action="store_true", help="train nothing: report the runs as they stand, "
+                    "unfinished ones marked (seeds without both runs' logs are left out)")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     jobs = [(r, s) for s in args.seeds for r in ("dissertation", "fast")]
-    with ThreadPoolExecutor(args.workers) as pool:
-        folders = dict(zip(jobs, pool.map(lambda j: train(j[0], j[1], args.out, args.baseline_steps, args.device),
-                                          jobs), strict=True))
+    if args.report:
+        folders = {j: args.out / f"{j[0]}_s{j[1]}" for j in jobs}
+        args.seeds = [s for s in args.seeds if all((folders[r, s] / "log.jsonl").exists() and curve(folders[r, s])
+                                                   for r in ("dissertation", "fast"))]
+    else:
+        with ThreadPoolExecutor(args.workers) as pool:
+            folders = dict(zip(jobs, pool.map(lambda j: train(j[0], j[1], args.out, args.baseline_steps,
+                                                              args.device), jobs), strict=True))
     rows, curves = [], {}
     for seed in args.seeds:
         base, fast = curve(folders["dissertation", seed]), curve(folders["fast", seed])
@@ -84,11 +91,16 @@ def main() -> None:
         best = min(base, key=lambda p: p[2])
         reach = first_reaching(fast, best[2])
         fast_best = min(fast, key=lambda p: p[2])
-        status = json.loads((folders["fast", seed] / "metrics.json").read_text())["training"]["status"]
+        status = _status(folders["fast", seed])
+        base_status = _status(folders["dissertation", seed])
         rows.append({"seed": seed, "target": best[2], "base_step": best[0], "base_s": best[1],
                      "fast_best": fast_best[2], "fast_best_step": fast_best[0], "fast_best_s": fast_best[1],
-                     "reach": reach, "fast_status": status, "fast_steps": fast[-1][0] if fast else 0})
+                     "reach": reach, "fast_status": status, "fast_steps": fast[-1][0] if fast else 0,
+                     "base_status": base_status, "base_steps": base[-1][0]})
     _plot(curves)
+    from demospace.training.recipes import RECIPES
+
+    fast_cfg = RECIPES["fast"]
     lines = [
         "## Time to accuracy on a laptop CPU: `train.recipe: fast` vs the dissertation's schedule",
         "",
@@ -96,24 +108,30 @@ def main() -> None:
         "g_grid 512), 180 / 60 split (split seed 0), batch 64, one torch thread per run, "
         f"{args.workers} runs at a time on the 2 cores. Dissertation schedule: Adam at a constant 1e-4 for "
         f"{args.baseline_steps:,} steps, validation every 300. `fast`: "
-        "peak 1e-3 after a 300-step linear warm-up, cosine decay to 1e-5 at 4,000 steps, validation every 250, "
-        "early stopping after 6 evaluations without improvement. Target per seed: the best validation A-RMSE "
+        f"peak {fast_cfg['lr']:g} after a {fast_cfg['warmup_steps']}-step linear warm-up, cosine decay to "
+        f"{fast_cfg['lr'] * fast_cfg['min_lr_ratio']:g} at {fast_cfg['steps']:,} steps, validation every "
+        f"{fast_cfg['eval_every']}, early stopping after {fast_cfg['early_stopping']} evaluations without "
+        "improvement (`demospace.training.recipes.RECIPES`). Target per seed: the best validation A-RMSE "
         "of the dissertation's schedule; it is met when `fast` reaches it in ≤ 1/4 of that schedule's wall time "
         "to its best.",
         "",
         "| seed | dissertation: best val A-RMSE | at step | wall time | fast: reaches it at step | wall time | "
-        "time ratio | fast: best val A-RMSE (step) | met |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | :---: |",
+        "time ratio | step ratio | fast: best val A-RMSE (step) | met |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | :---: |",
     ]
     for r in rows:
+        label = str(r["seed"])
+        if r["base_status"] != "finished":
+            label += f" (dissertation run {r['base_status']} at step {r['base_steps']:,})"
         if r["reach"] is None:
-            reach_step, reach_s, ratio, met = "never", "-", "-", "no"
+            reach_step, reach_s, ratio, sratio, met = "never", "-", "-", "-", "no"
         else:
             reach_step, reach_s = f"{r['reach'][0]:,}", f"{r['reach'][1] / 60:.1f} min"
             ratio = f"{r['base_s'] / max(r['reach'][1], 1e-9):.1f}x"
+            sratio = f"{r['base_step'] / max(r['reach'][0], 1):.1f}x"
             met = "yes" if r["reach"][1] <= r["base_s"] / 4 else "no"
-        lines.append(f"| {r['seed']} | {r['target']:.4f} | {r['base_step']:,} | {r['base_s'] / 60:.1f} min | "
-                     f"{reach_step} | {reach_s} | {ratio} | {r['fast_best']:.4f} ({r['fast_best_step']:,}) | {met} |")
+        lines.append(f"| {label} | {r['target']:.4f} | {r['base_step']:,} | {r['base_s'] / 60:.1f} min | "
+                     f"{reach_step} | {reach_s} | {ratio} | {sratio} | {r['fast_best']:.4f} ({r['fast_best_step']:,}) | {met} |")
     met_all = all(r["reach"] is not None and r["reach"][1] <= r["base_s"] / 4 for r in rows)
     med_base = statistics.median(r["target"] for r in rows)
     med_fast = statistics.median(r["fast_best"] for r in rows)
@@ -128,10 +146,18 @@ def main() -> None:
         f"- Curves: `docs/figures/time_to_accuracy.png`. Machine: {machine()}. Total wall time of this run "
         f"{(time.perf_counter() - t0) / 60:.1f} min (reused runs count 0).",
         f"- Command: `.venv/bin/python benchmarks/time_to_accuracy.py --seeds {' '.join(map(str, args.seeds))} "
-        f"--workers {args.workers} --baseline-steps {args.baseline_steps}`; date: {time.strftime('%Y-%m-%d')}.",
+        f"--workers {args.workers} --baseline-steps {args.baseline_steps}{' --report' if args.report else ''}`; date: {time.strftime('%Y-%m-%d')}.",
     ]
     write_section("time_to_accuracy", "\n".join(lines))
     print("\n".join(lines))
+
+
+def _status(folder: Path) -> str:
+    """How the run ended ("finished", "stopped: early stopping"), or "still running"."""
+    metrics = folder / "metrics.json"
+    if not metrics.exists():
+        return "still running"
+    return str(json.loads(metrics.read_text())["training"]["status"])
 
 
 def _plot(curves: dict[int, tuple[list, list]]) -> None:
