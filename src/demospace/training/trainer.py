@@ -353,9 +353,8 @@ class Trainer:
         cfg = self.cfg
         pick = independent_batch_indices if cfg.sampling == "independent" else batch_indices
         idx = pick(step, len(self.x), cfg.batch_size, cfg.seed)
-        data_device = self.x.device if isinstance(self.x, torch.Tensor) else getattr(self.x, "device", None)
-        x = self.x[idx.to(data_device) if data_device is not None else idx]
-        return x.to(self.device, non_blocking=True)
+        where = getattr(self.x, "device", None)  # batches without a device are indexed on the CPU
+        return self.x[idx if where is None else idx.to(where)].to(self.device, non_blocking=True)
 
     def _step(self, step: int) -> dict[str, float]:
         cfg = self.cfg
