@@ -301,3 +301,18 @@ def test_sigkill_and_resume_with_a_schedule_and_early_stopping_is_exact(tmp_path
     assert all(torch.equal(a[k], b[k]) for k in a)
     state = json.loads((killed / "checkpoint" / "state.json").read_text())
     assert state["best_val"] == json.loads((full / "checkpoint" / "state.json").read_text())["best_val"]
+
+
+def test_resume_of_a_run_trained_without_timing_noise_names_the_key_to_set(tmp_path, wavy_npz) -> None:
+    """A TimewarpVAE folder trained when train.timing_noise defaulted to 0 cannot be resumed from a
+    config that leaves the key out (it now means 0.1): the error says which value to set."""
+    from demospace.errors import ConfigError
+
+    cfg = _config(wavy_npz, tmp_path / "m", steps=4, checkpoint_every=2)
+    cfg["model"] = {"family": "timewarp_vae", "latent_dim": 2, "g_grid": 64}
+    cfg["train"]["timing_noise"] = 0.0
+    train(cfg)
+    del cfg["train"]["timing_noise"]
+    cfg["train"]["steps"] = 6
+    with pytest.raises(ConfigError, match=r"train.timing_noise differ.*set train.timing_noise: 0.0 to continue"):
+        train(cfg, resume=True)

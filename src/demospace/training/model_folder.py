@@ -92,10 +92,16 @@ def check_resume_config(previous: Mapping[str, Any], folder: Path, run: RunConfi
     """Refuse to resume `folder` with a config other than the one it was trained with."""
     diff = resume_differences(previous, folder, run, model)
     if diff:
+        hint = ""
+        if "train.timing_noise" in diff:
+            old = dict(previous.get("train") or {}).get("timing_noise")
+            hint = (f" The folder was trained with train.timing_noise: {old}; a config that leaves the key out "
+                    f"now gets the family's default ({run.train.timing_noise}), so set train.timing_noise: {old} "
+                    "to continue that run.")
         raise ConfigError(f"{folder}: --resume with a changed config ({', '.join(diff)} differ from "
                           f"{folder / ckpt.CONFIG}); resuming would mix two runs. Only the budget "
                           "(train.steps, train.epochs, train.max_minutes) may grow. Use the folder's config, "
-                          "another --out, or --new-run to train again from scratch.")
+                          f"another --out, or --new-run to train again from scratch.{hint}")
 
 
 def write_model_config(folder: Path, run: RunConfig, model: LatentModel, data_facts: Mapping[str, Any],
