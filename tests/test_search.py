@@ -19,6 +19,8 @@ from demospace.search.commands import register
 from demospace.trained import load_model
 
 CHANNELS = ["x", "y", "z", "rw", "rx", "ry", "rz"]
+#: the long axis of the toy forks below (ToyDecoder, LeaningFork): body y, not the fork_yarn reading's body -z
+BODY_Y = (0.0, 1.0, 0.0)
 
 
 class ToyDecoder:
@@ -60,16 +62,16 @@ def test_search_finds_a_known_start_position() -> None:
 
 @pytest.mark.parametrize("tilt", [30.0, 45.0, 60.0])
 def test_search_finds_a_start_tilt(tilt: float) -> None:
-    res = search_latent(ToyDecoder(), objectives.start_tilt(tilt, CHANNELS), LatentBox([-3, -1], [3, 1]),
+    res = search_latent(ToyDecoder(), objectives.start_tilt(tilt, CHANNELS, BODY_Y), LatentBox([-3, -1], [3, 1]),
                         restarts=8, steps=300, seed=1)
     assert res.z[0] == pytest.approx((90 - tilt - 20) / 15, abs=1e-3)
     q = torch.as_tensor(res.trajectory[None, 0, 3:])
-    assert float(objectives.tilt_degrees(q)) == pytest.approx(tilt, abs=0.02)
+    assert float(objectives.tilt_degrees(q, BODY_Y)) == pytest.approx(tilt, abs=0.02)
 
 
 def test_optimum_outside_the_box_stops_at_its_boundary_and_runs_are_seeded() -> None:
     dec = ToyDecoder()
-    goal = objectives.start_tilt(5.0, CHANNELS)  # needs z0 = 4.33, the box allows 2
+    goal = objectives.start_tilt(5.0, CHANNELS, BODY_Y)  # needs z0 = 4.33, the box allows 2
     box = LatentBox([-2, -2], [2, 2])
     a = search_latent(dec, goal, box, restarts=5, steps=200, seed=3)
     b = search_latent(dec, goal, box, restarts=5, steps=200, seed=3)
@@ -90,7 +92,7 @@ def test_bad_boxes_and_objectives_are_clear_errors() -> None:
     with pytest.raises(SearchError, match="one value per trajectory"):
         search_latent(ToyDecoder(), lambda x: x.sum(), LatentBox([-1, -1], [1, 1]), restarts=3, steps=1)
     with pytest.raises(SearchError, match="3 dimensions"):
-        search_latent(ToyDecoder(), objectives.start_tilt(45, CHANNELS), LatentBox([-1] * 3, [1] * 3))
+        search_latent(ToyDecoder(), objectives.start_tilt(45, CHANNELS, BODY_Y), LatentBox([-1] * 3, [1] * 3))
     with pytest.raises(objectives.ObjectiveError, match="quaternion"):
         objectives.start_tilt(45, ["x", "y"])
 
@@ -235,7 +237,6 @@ class LeaningFork:
 
 
 LEAN_BOX = LatentBox([-5, -3, -2], [5, 3, 2])
-BODY_Y = (0.0, 1.0, 0.0)  # LeaningFork's handle
 
 
 def test_constraint_measures_match_the_closed_form() -> None:
@@ -245,7 +246,7 @@ def test_constraint_measures_match_the_closed_form() -> None:
     roll = torch.rad2deg(torch.asin((torch.sin(torch.deg2rad(20 * z[:, 1] + 0.5 * phi)) * torch.sin(
         torch.deg2rad(phi))).abs()))
     qi = objectives.quaternion_channels(CHANNELS)
-    np.testing.assert_allclose(objectives.tilt_degrees(x[:, 0, qi]), phi.abs(), atol=1e-3)
+    np.testing.assert_allclose(objectives.tilt_degrees(x[:, 0, qi], BODY_Y), phi.abs(), atol=1e-3)
     np.testing.assert_allclose(objectives.prong_roll_degrees(x[:, 0, qi]), roll, atol=1e-3)
     np.testing.assert_allclose(objectives.approach_heading_degrees(x, CHANNELS), 90 + 40 * z[:, 2] + phi, atol=1e-3)
     # the handle's top leans towards -y rotated with the heading: away from the food when phi > 0
@@ -264,16 +265,16 @@ def test_constrained_search_keeps_the_approach_level_prongs_and_leans_away(tilt:
     """2.5.3: the same approach direction, no prong lower than another, tilted away from the food,
     at 30, 45 and 60 degrees off vertical; the start tilt alone meets none of that reliably."""
     dec = LeaningFork()
-    goal = objectives.combine((1.0, objectives.start_tilt(tilt, CHANNELS)),
+    goal = objectives.combine((1.0, objectives.start_tilt(tilt, CHANNELS, BODY_Y)),
                               (10.0, objectives.approach_heading(90.0, CHANNELS)),
                               (10.0, objectives.level_prongs(CHANNELS)), (10.0, objectives.tilt_away(CHANNELS, BODY_Y)))
     res = search_latent(dec, goal, LEAN_BOX, restarts=8, seed=0)
     x = torch.as_tensor(res.trajectory[None], dtype=torch.float32)
-    assert float(objectives.tilt_degrees(x[0, 0, 3:])) == pytest.approx(tilt, abs=0.5)
+    assert float(objectives.tilt_degrees(x[0, 0, 3:], BODY_Y)) == pytest.approx(tilt, abs=0.5)
     rep = objectives.constraint_report(res.trajectory, CHANNELS, heading=90.0, axis=BODY_Y)
     assert all(r["met"] for r in rep.values()), rep
     assert res.z[0] > 0  # phi > 0: leaning away, not the mirror-image tilt towards the food
-    plain = search_latent(dec, objectives.start_tilt(tilt, CHANNELS), LEAN_BOX, restarts=8, seed=0)
+    plain = search_latent(dec, objectives.start_tilt(tilt, CHANNELS, BODY_Y), LEAN_BOX, restarts=8, seed=0)
     missed = objectives.constraint_report(plain.trajectory, CHANNELS, heading=90.0, axis=BODY_Y)
     assert not all(r["met"] for r in missed.values())
 
@@ -317,3 +318,18 @@ def test_cli_reports_and_warns_about_the_constraints(pca_fork: Path, tmp_path: P
     bad = CliRunner().invoke(app, ["find-latent", str(pca_fork), "--start-tilt", "45", "--level-prongs",
                                    "--level-tolerance", "120"])
     assert bad.exit_code == 2 and "constraints: level prongs" in bad.output
+
+
+def test_the_default_tool_axis_is_the_forks_long_axis_in_the_real_demonstrations(fork_path: Path) -> None:
+    """fork_yarn, read as the yarn scene reads it: the demonstrations start with the fork's long axis
+    held low (median 72 degrees off vertical, 5-95 % 59-84), while body y, the face normal, points
+    nearly straight up or down (median 19 degrees)."""
+    from demospace.data import load
+
+    data = load(str(fork_path), key="train")
+    qi = objectives.quaternion_channels(list(data.channels))
+    q = torch.as_tensor(data.values[:, 0, qi])
+    tilt = objectives.tilt_degrees(q).numpy()
+    assert objectives.FORK_HANDLE == (0.0, 0.0, -1.0)
+    assert 55 < np.percentile(tilt, 5) and 65 < np.median(tilt) < 80
+    assert np.median(objectives.tilt_degrees(q, BODY_Y).numpy()) < 30

@@ -22,8 +22,11 @@ POSITION, QUATERNION, OTHER = "position", "quaternion", "other"
 ROLES = (POSITION, QUATERNION, OTHER)
 #: a tool pose: position (m) and unit quaternion, scalar first (plans, robot paths, exports)
 POSE_CHANNELS = ("x", "y", "z", "rw", "rx", "ry", "rz")
-#: the body axis of the tool that the fork demonstrations point along (the fork is body y)
-FORK_AXIS = (0.0, 1.0, 0.0)
+#: the fork's long axis in the fork_yarn tool frame, from the prong tips towards the hand: body -z, as the
+#: yarn scene reads the data (`tasks/yarn/scene.py`: +z runs along the prongs to the tip, +y is the face
+#: normal; a simulated fork posed this way scoops the yarn). Tilt off vertical, the lean of 2.5.3 and the
+#: pose glyphs use it. (Before 2026-12-18 this was body y, which is the face normal in that reading.)
+FORK_AXIS = (0.0, 0.0, -1.0)
 
 #: suffixes of four quaternion channels, scalar-first (wxyz) or scalar-last (xyzw, ROS / scipy order)
 _QUAT_SETS = [("rw", "rx", "ry", "rz"), ("qw", "qx", "qy", "qz"), ("rx", "ry", "rz", "rw"), ("qx", "qy", "qz", "qw")]

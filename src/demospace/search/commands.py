@@ -20,8 +20,9 @@ def find_latent(
     start_tilt: Annotated[float | None, typer.Option(help="Target start-pose tilt, degrees off vertical.")] = None,
     start_pos: Annotated[str | None, typer.Option(help="Target start position x,y,z (metres).")] = None,
     end_pos: Annotated[str | None, typer.Option(help="Target end position x,y,z (metres).")] = None,
-    axis: Annotated[str, typer.Option(help="Body axis whose tilt is measured (fork_yarn: the fork is body y).")]
-    = "0,1,0",
+    axis: Annotated[str, typer.Option(help="Body axis whose tilt is measured (fork_yarn: the fork's long axis, "
+                                           "body -z, from the prong tips towards the hand).")]
+    = "0,0,-1",
     pos_weight: Annotated[float, typer.Option(help="Weight of squared position errors (per m^2) against "
                                                    "squared tilt errors (per degree^2): 1e4 = 1 cm ~ 1 degree.")]
     = 1e4,

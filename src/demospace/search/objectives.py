@@ -29,10 +29,9 @@ Objective = Callable[[torch.Tensor], torch.Tensor]
 #: the fork frame's body axis across the prongs in the fork_yarn data (body x: perpendicular to
 #: both the handle and the face normal), which is horizontal when no prong is lower than another
 FORK_ACROSS = (1.0, 0.0, 0.0)
-#: the handle's direction (from the prong tips towards the hand) in the fork_yarn frame as the yarn
-#: scene reads it (`tasks/yarn/scene.py`: +Z runs along the prongs to the tip): the axis whose lean
-#: `tilt_away` judges. (`FORK_AXIS`, body y, is the older reading; there it is the face normal.)
-FORK_HANDLE = (0.0, 0.0, -1.0)
+#: the handle's direction (from the prong tips towards the hand): `FORK_AXIS`, the axis whose lean
+#: `tilt_away` judges and whose tilt `start_tilt` measures
+FORK_HANDLE = FORK_AXIS
 #: degrees of slack inside which a constraint counts as met (approach heading; prong roll)
 HEADING_TOLERANCE = 15.0
 LEVEL_TOLERANCE = 5.0

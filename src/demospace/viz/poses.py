@@ -2,8 +2,9 @@
 
 For each latent dimension, that latent moves across centre ± n_sigma·std (the others at
 their centre) and the decoded pose at the chosen times (default: the start) is drawn as a
-point with a glyph: a long stroke along the tool axis (the fork, body y in the fork_yarn
-data) and a short tick along a second body axis, so rotations about the tool axis show.
+point with a glyph: a long stroke along the tool axis (the fork's handle, body -z in the
+fork_yarn data, `FORK_AXIS`) and a short tick along a second body axis, so rotations about
+the tool axis show.
 The decoded paths can be drawn faintly behind. Physical units (metres).
 """
 
