@@ -50,6 +50,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-doc", action="store_true", help="Print only; leave docs/BENCHMARKS.md alone.")
+    ap.add_argument("--labels", choices=["simulated", "geometric"], default="simulated",
+                    help="1NN labels: simulated (the default, tasks/yarn/labels.py) or the geometric rule "
+                         "(demo_string_pose: the floor sweep's midpoint, across its heading), for comparison")
     args = ap.parse_args()
 
     from demospace.progress import progress_bar
@@ -71,6 +74,11 @@ def main() -> None:
     t0 = time.perf_counter()
     with RolloutPool(task, args.workers) as pool:
         demo_features, labels = task.demo_features(tmodel.demos, pool.run)
+        if args.labels == "geometric":
+            from demospace.tasks.yarn.labels import demo_labels, label_features
+
+            labels = demo_labels(tmodel.demos)
+            demo_features = label_features(labels)
         for k, pose in enumerate(poses):
             seed = args.seed * 100 + k
             obs, _ = task.observe(pose, seed)
@@ -106,8 +114,12 @@ def main() -> None:
 
     lines = [f"- Command: `.venv/bin/python benchmarks/yarn_task.py --model {Path(args.model).name} --poses {args.poses} "
              f"--trials {args.trials} --iterations {args.iterations} --population {args.population} "
-             f"--search-trials {args.search_trials} --workers {args.workers}`",
+             f"--search-trials {args.search_trials} --workers {args.workers}"
+             f"{' --labels geometric' if args.labels == 'geometric' else ''}`",
              f"- Machine: {machine()}; {args.workers} worker processes, 1 thread each.",
+             *(["- 1NN labels: the geometric rule (`labels.demo_string_pose`, the floor sweep's midpoint across its "
+                "heading), not the simulated labels the next line describes; a comparison run."]
+               if args.labels == "geometric" else []),
              f"- Model: `{args.model}` ({tmodel.trained.family}, latent box: {tmodel.box_note}); "
              f"{len(tmodel.demos)} demonstrations with simulated labels (`tasks/yarn/labels.py`: the candidate pose "
              f"each picks up most often); {label_lifts} of them lift the yarn at their label in at least one of "
@@ -135,11 +147,12 @@ def main() -> None:
         lines.append(f"| {p.dx:+.3f}, {p.dy:+.3f}; {p.theta:+.2f} | {o.center[0]:+.3f}, {o.center[1]:+.3f} | "
                      f"{tmodel.names[r['nn']]} | {r['random']:.0%} | {r['1nn']:.0%} | {r['1nn_decoded']:.0%} | "
                      f"{r['search']:.0%} |")
-    _figure(rows, args.trials)
-    lines += ["", f"![yarn task per pose](figures/{FIG.name})"]
-    shown = _scoop_strip(task, rows, tmodel, args.trials)
-    if shown:
-        lines += ["", shown, "", f"![a simulated scoop](figures/{STRIP.name})"]
+    if not args.no_doc:  # the figures belong to the docs too
+        _figure(rows, args.trials)
+        lines += ["", f"![yarn task per pose](figures/{FIG.name})"]
+        shown = _scoop_strip(task, rows, tmodel, args.trials)
+        if shown:
+            lines += ["", shown, "", f"![a simulated scoop](figures/{STRIP.name})"]
     text = "\n".join(lines)
     print(text)
     if not args.no_doc:
