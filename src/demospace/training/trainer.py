@@ -77,7 +77,8 @@ class TrainConfig:
     #: auto (CUDA when available, else CPU), cpu, cuda, cuda:N, mps; resuming on another device is
     #: allowed (bit-exact resume is promised on the same device only)
     device: str = "auto"
-    #: fp32, or bf16 autocast for the forward pass and loss (weights and Adam stay fp32)
+    #: fp32, or bf16 autocast for the forward pass and loss (weights and Adam stay fp32); for GPUs: on a
+    #: CPU without bf16 instructions (AVX2 only) it measured 8-10x slower (docs/BENCHMARKS.md)
     precision: Literal["fp32", "bf16"] = "fp32"
     #: compile the model's loss with torch.compile (the first steps are slow while it compiles)
     compile: bool = False
