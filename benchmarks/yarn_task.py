@@ -50,9 +50,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-doc", action="store_true", help="Print only; leave docs/BENCHMARKS.md alone.")
-    ap.add_argument("--labels", choices=["simulated", "geometric"], default="simulated",
-                    help="1NN labels: simulated (the default, tasks/yarn/labels.py) or the geometric rule "
-                         "(demo_string_pose: the floor sweep's midpoint, across its heading), for comparison")
+    ap.add_argument("--labels", choices=["geometric", "simulated"], default="geometric",
+                    help="1NN labels (YarnTask.labels): geometric (the default: the floor sweep's midpoint, across "
+                         "its heading) or simulated (the pose each demonstration picks up most often)")
     args = ap.parse_args()
 
     from demospace.progress import progress_bar
@@ -62,7 +62,7 @@ def main() -> None:
     from demospace.tasks.yarn.labels import LABEL_SEEDS, LabelCache
     from demospace.tasks.yarn.task import YarnTask, spread_poses
 
-    task = YarnTask()
+    task = YarnTask(labels=args.labels)
     tmodel = load_task_model(args.model)
     poses = spread_poses(args.poses)
     settings = SearchSettings(iterations=args.iterations, population=args.population, trials=args.search_trials,
@@ -74,11 +74,6 @@ def main() -> None:
     t0 = time.perf_counter()
     with RolloutPool(task, args.workers) as pool:
         demo_features, labels = task.demo_features(tmodel.demos, pool.run)
-        if args.labels == "geometric":
-            from demospace.tasks.yarn.labels import demo_labels, label_features
-
-            labels = demo_labels(tmodel.demos)
-            demo_features = label_features(labels)
         for k, pose in enumerate(poses):
             seed = args.seed * 100 + k
             obs, _ = task.observe(pose, seed)
@@ -115,14 +110,15 @@ def main() -> None:
     lines = [f"- Command: `.venv/bin/python benchmarks/yarn_task.py --model {Path(args.model).name} --poses {args.poses} "
              f"--trials {args.trials} --iterations {args.iterations} --population {args.population} "
              f"--search-trials {args.search_trials} --workers {args.workers}"
-             f"{' --labels geometric' if args.labels == 'geometric' else ''}`",
+             f"{' --labels simulated' if args.labels == 'simulated' else ''} --seed {args.seed}`",
              f"- Machine: {machine()}; {args.workers} worker processes, 1 thread each.",
-             *(["- 1NN labels: the geometric rule (`labels.demo_string_pose`, the floor sweep's midpoint across its "
-                "heading), not the simulated labels the next line describes; a comparison run."]
-               if args.labels == "geometric" else []),
              f"- Model: `{args.model}` ({tmodel.trained.family}, latent box: {tmodel.box_note}); "
-             f"{len(tmodel.demos)} demonstrations with simulated labels (`tasks/yarn/labels.py`: the candidate pose "
-             f"each picks up most often); {label_lifts} of them lift the yarn at their label in at least one of "
+             f"{len(tmodel.demos)} demonstrations, 1NN labels: "
+             + ("geometric (`labels.demo_string_pose`: the floor sweep's midpoint, across its heading). For "
+                "comparison, the simulated labels (the candidate pose each picks up most often)"
+                if args.labels == "geometric" else
+                "simulated (`tasks/yarn/labels.py`: the candidate pose each picks up most often)")
+             + f": {label_lifts} demonstrations lift the yarn at their simulated label in at least one of "
              f"{len(LABEL_SEEDS)} label trials ({label_rate:.0%} of all label trials).",
              f"- Success: {task.success_rule()}; each method scored on the same {args.trials} trials per pose "
              "(fresh random resting angles); the search's own trials use other seeds.",
@@ -139,7 +135,7 @@ def main() -> None:
         k, n = counts[m]
         lo, hi = wilson(k, n)
         lines.append(f"| {names[m]} | {k}/{n} = {k / n:.0%} | {lo:.0%} - {hi:.0%} | {ref[m]} |")
-    lines += ["", _reading(counts, tmodel, task)]
+    lines += ["", _reading(counts, labels)]
     lines += ["", "| pose (dx, dy m; theta rad) | observed centre (m) | 1NN demo | random | 1NN | decoded 1NN | search |",
               "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
@@ -159,12 +155,10 @@ def main() -> None:
         write_section("yarn_task", "## Yarn pick-up in simulation (3.7)\n\n" + text)
 
 
-def _reading(counts: dict[str, list[int]], tmodel: object, task: object) -> str:
+def _reading(counts: dict[str, list[int]], labels: list) -> str:
     """One paragraph: is 1NN above random and search above 1NN (one-sided Fisher exact tests on the
     pooled trials), the dissertation's target met, and where the demonstrations' labels lie."""
     from scipy.stats import fisher_exact
-
-    from demospace.tasks.yarn.labels import LabelCache
 
     def above(a: str, b: str) -> float:
         (ka, na), (kb, nb) = counts[a], counts[b]
@@ -172,20 +166,18 @@ def _reading(counts: dict[str, list[int]], tmodel: object, task: object) -> str:
 
     rate = {m: k / n for m, (k, n) in counts.items()}
     p_nn, p_search = above("1nn", "random"), above("search", "1nn")
-    found = [f for f in LabelCache().lookup(tmodel.demos, task.spec) if f is not None]  # type: ignore[attr-defined]
-    dy = np.array([f[0].dy for f in found])
-    r = np.array([math.hypot(f[0].dx, f[0].dy) for f in found])
+    dy = np.array([lab.dy for lab in labels])
+    r = np.array([math.hypot(lab.dx, lab.dy) for lab in labels])
     met = rate["1nn"] >= 0.53 and rate["search"] >= 0.71
     return (f"Reading: 1NN {rate['1nn']:.0%} vs random {rate['random']:.0%} (one-sided Fisher p = {p_nn:.2g}: "
             f"{'above' if p_nn < 0.05 else 'not clearly above'} random); search {rate['search']:.0%} vs 1NN "
             f"(p = {p_search:.2g}: {'above' if p_search < 0.05 else 'not clearly above'} 1NN). The dissertation's "
             f"53 % -> 71 % is {'met' if met else 'not reproduced'}: "
-            + ("" if met else "few simulated scoops succeed at all (the labels' own success rate above), and ")
-            + f"every demonstration sweeps towards the plate's +y wall, so the labels lie there (dy median "
-            f"{1e3 * np.median(dy):+.0f} mm, quartiles {1e3 * np.quantile(dy, 0.25):+.0f} / "
-            f"{1e3 * np.quantile(dy, 0.75):+.0f} mm; {np.mean(r > 0.04):.0%} more than 40 mm from the centre) "
-            "and a string on the near side of the plate is one that no demonstration, and so no 1NN choice, "
-            "scoops.")
+            + ("" if met else "few simulated scoops succeed at all (the simulated labels' own success rate above); ")
+            + f"the 1NN labels lie at dy median {1e3 * np.median(dy):+.0f} mm (quartiles "
+            f"{1e3 * np.quantile(dy, 0.25):+.0f} / {1e3 * np.quantile(dy, 0.75):+.0f} mm; {np.mean(r > 0.04):.0%} "
+            "more than 40 mm from the centre): every demonstration sweeps towards the plate's +y wall, so a string "
+            "on the near side of the plate is one that no demonstration, and so no 1NN choice, scoops.")
 
 
 def _scoop_strip(task: object, rows: list[dict], tmodel: object, trials: int) -> str:

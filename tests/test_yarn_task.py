@@ -203,6 +203,22 @@ def test_labels_are_simulated_once_and_then_cached(fork: np.ndarray, tmp_path: P
     assert cache.lookup(demo, SceneSpec(timestep=0.0005)) == [None]  # another scene: not reused
 
 
+def test_label_rules_geometric_by_default_simulated_from_the_cache(fork: np.ndarray) -> None:
+    """The default 1NN labels are the geometric rule's, computed without a rollout; the simulated
+    rule reads the shipped cache (no rollout either, for the fork data); any other rule is refused."""
+    def no_rollouts(jobs: list) -> list:
+        raise AssertionError(f"{len(jobs)} rollouts asked for")
+
+    demos = fork[::30]
+    feats, labels = YarnTask().demo_features(demos, no_rollouts)
+    assert labels == demo_labels(demos) and np.array_equal(feats, label_features(labels))
+    sim_feats, sim_labels = YarnTask(labels="simulated").demo_features(demos, no_rollouts)
+    shipped = LabelCache(shipped=SHIPPED).lookup(demos, SceneSpec())
+    assert sim_labels == [f[0] for f in shipped if f is not None] and sim_feats.shape == feats.shape
+    with pytest.raises(TaskError, match="labels must be one of geometric, simulated; got 'nearest'"):
+        YarnTask(labels="nearest").demo_features(demos, no_rollouts)
+
+
 def test_nearest_returns_the_demonstration_with_the_nearest_label() -> None:
     rng = np.random.default_rng(0)
     feats = rng.normal(size=(30, 4))
@@ -284,6 +300,13 @@ def test_cli_refuses_a_model_without_a_latent_box(fork_model: Path, tmp_path: Pa
     assert code == 2 and "no latent box" in out
 
 
+def test_cli_refuses_an_unknown_label_rule(fork_model: Path, tmp_path: Path) -> None:
+    code, out = _cli("task", "yarn", "--model", str(fork_model), "--string", "0,0,0", "--labels", "best",
+                     "--out", str(tmp_path / "o"))
+    assert code == 2 and "--labels must be one of geometric, simulated; got 'best'" in out
+    assert not (tmp_path / "o").exists()
+
+
 def test_cli_refuses_an_unreadable_image(fork_model: Path, tmp_path: Path) -> None:
     img = tmp_path / "overhead.png"
     img.write_text("garbage")
@@ -299,7 +322,7 @@ def test_cli_runs_every_method_and_writes_its_files(fork_model: Path, tmp_path: 
                       "--workers", "1")
     assert code == 0, text
     res = json.loads((out / "result.json").read_text())
-    assert set(res["methods"]) == {"random", "1nn", "search"}
+    assert set(res["methods"]) == {"random", "1nn", "search"} and res["labels"] == "geometric"
     assert res["rollouts"] == 3 * 2 + SearchSettings(iterations=1, population=3, trials=1).rollouts
     box = LatentBox(tuple(res["latent_box"]["lower"]), tuple(res["latent_box"]["upper"]))
     assert box.contains(np.array(res["methods"]["search"]["z"]))

@@ -43,6 +43,9 @@ def yarn_cmd(
                                                        "fingertips that far beyond the handle's end (0.04, on "
                                                        "the bare handle, meets the plate's rim).")]
     = -0.08,
+    labels: Annotated[str, typer.Option(help="1NN labels of the demonstrations: geometric (where each sweeps the "
+                                              "plate's floor) or simulated (the pose each picks up most often in "
+                                              "simulation).")] = "geometric",
     library: LibraryOpt = None,
 ) -> None:
     """Choose a fork motion that picks up the yarn: observe the plate from above, take the 1NN
@@ -50,7 +53,7 @@ def yarn_cmd(
     with user_errors(interrupted="interrupted: nothing written."):
         result = run_yarn(model, parse_floats(string, "--string", 3, example="0.01,0.02,0.5"), out, method, trials,
                           image, demos, key, iterations, population, search_trials, workers, backend, seed, gif,
-                          library, arm_trials if arm else None, arm_grip_depth)
+                          library, arm_trials if arm else None, arm_grip_depth, labels)
         rates = ", ".join(f"{m} {v['success_rate']:.0%}" for m, v in result["methods"].items())
         if "arm" in result:
             a = result["arm"]
@@ -62,7 +65,8 @@ def yarn_cmd(
 def run_yarn(model: Path, string: list[float], out: Path, method: str, trials: int, image: Path | None,
              demos: Path | None, key: str | None, iterations: int, population: int, search_trials: int,
              workers: int, backend: str, seed: int, gif: bool, library: Path | None,
-             arm_trials: int | None = None, arm_grip_depth: float | None = None) -> dict[str, Any]:
+             arm_trials: int | None = None, arm_grip_depth: float | None = None,
+             label_rule: str = "geometric") -> dict[str, Any]:
     """The `task yarn` command without its printing (see its help); arm_trials (not None): also
     run the chosen motion on the simulated arm that many times (`_run_on_arm`), the fork held
     `arm_grip_depth` in from its handle's end (None: `HOLDER_DEPTH`, the fork in a holder)."""
@@ -82,7 +86,11 @@ def run_yarn(model: Path, string: list[float], out: Path, method: str, trials: i
         raise TaskError(f"--method must be one of {', '.join(METHODS)} or all; got {method!r}.")
     if arm_trials is not None and arm_trials < 1:
         raise TaskError(f"--arm-trials must be a positive number of trials; got {arm_trials}.")
-    task = YarnTask()
+    from demospace.tasks.yarn.labels import LABEL_RULES
+
+    if label_rule not in LABEL_RULES:
+        raise TaskError(f"--labels must be one of {', '.join(LABEL_RULES)}; got {label_rule!r}.")
+    task = YarnTask(labels=label_rule)
     pose = task.situation(string)
     if arm_trials is not None and arm_grip_depth is not None:
         from demospace.tasks.yarn.arm import fork_tool
@@ -117,7 +125,7 @@ def run_yarn(model: Path, string: list[float], out: Path, method: str, trials: i
     result: dict[str, Any] = {
         "task": "yarn", "model": tmodel.model_id, "latent_box": tmodel.box.to_dict(), "box_note": tmodel.box_note,
         "string": task.describe(pose), "observation": obs.to_dict(), "success_rule": task.success_rule(),
-        "trials": trials, "seed": seed, "duration_s": task.duration,
+        "trials": trials, "seed": seed, "duration_s": task.duration, "labels": task.labels,
         "nearest_demonstration": None if nn is None else {
             "index": nn.demo, "name": tmodel.names[nn.demo or 0],
             "label": task.describe(labels[nn.demo or 0])},

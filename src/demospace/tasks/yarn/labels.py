@@ -19,9 +19,13 @@ then checked in simulation: the string pose the demonstration picks up most ofte
   not that re-simulating reproduces it). The key does not cover the task's duration or resting-angle
   spread, nor changes to the simulation code: rerun the script after changing those.
 
-The rule is checked, not assumed: 1NN with these labels must beat a random demonstration
-(benchmarks/yarn_task.py, docs/BENCHMARKS.md). `demo_string_pose` (the sweep's midpoint, across
-its overall heading) is the purely geometric rule, kept for comparison.
+Two rules, checked rather than assumed (1NN with the labels must beat a random demonstration;
+benchmarks/yarn_task.py, docs/BENCHMARKS.md): `demo_string_pose`, the geometric rule (the floor
+sweep's midpoint, across its overall heading), is what a `YarnTask` uses by default, because it
+passes that check (1NN 6.1 % vs random 1.9 % over 360 trials, one-sided Fisher p = 0.003) and the
+simulated labels above do not (2.2 %, p = 0.5). The simulated labels lie where each sweep ends,
+against the plate's +y wall (median dy +60 mm; the geometric ones +21 mm, 40 mm apart at the median),
+so a string near the centre is matched to a demonstration that scoops elsewhere.
 """
 
 from __future__ import annotations
@@ -50,6 +54,8 @@ LATERALS = (-0.005, 0.0, 0.005)  # m to the side of it
 LABEL_SEEDS = (2_000_000, 2_000_001)
 RULE = "sweep-end candidates v1"
 SHIPPED = Path(__file__).with_name("fork_labels.json")
+#: the rules a `YarnTask` labels demonstrations by (`YarnTask.labels`; geometric is the default)
+LABEL_RULES = ("geometric", "simulated")
 
 
 def _check(path: Any) -> np.ndarray:

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from demospace.tasks.errors import TaskError
-from demospace.tasks.yarn.labels import LabelCache, cached_labels, label_features
+from demospace.tasks.yarn.labels import LABEL_RULES, LabelCache, cached_labels, demo_labels, label_features
 from demospace.tasks.yarn.perception import StringObservation, observe_image, render_overhead
 from demospace.tasks.yarn.scene import SceneSpec
 from demospace.tasks.yarn.sim import SUCCESS_HEIGHT, RolloutResult, StringPose, YarnSim
@@ -28,6 +28,9 @@ class YarnTask:
     spec: SceneSpec = field(default_factory=SceneSpec)
     duration: float = 4.0  # seconds for the fork path (demonstrations and decoded motions alike)
     bend_sd: float = 0.35  # sd of the yarn's random resting angles (rad)
+    #: the 1NN labels: "geometric" (where each demonstration sweeps the floor; `labels.demo_string_pose`)
+    #: or "simulated" (the candidate pose each picks up most often in simulation); docs/BENCHMARKS.md
+    labels: str = "geometric"
     name: str = "yarn"
     _sim: YarnSim | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -64,10 +67,15 @@ class YarnTask:
 
     def demo_features(self, demos: Any, run: Callable[[list[Any]], list[Any]] | None = None,
                       cache: LabelCache | None = None) -> tuple[np.ndarray, list[StringPose]]:
-        """(N, 4) features of the demonstrations' string labels, and the labels: the simulated
-        labels of `labels.py`, from the cache where known, else rolled out with `run` (e.g. a
-        pool's `run`; default: in this process) and cached."""
-        labels, _ = cached_labels(demos, self.spec, run or self.run_serial, cache)
+        """(N, 4) features of the demonstrations' string labels, and the labels, by the rule
+        `self.labels`: geometric (computed from the paths), or simulated (from the cache where
+        known, else rolled out with `run`, e.g. a pool's `run`, default: in this process, and cached)."""
+        if self.labels not in LABEL_RULES:
+            raise TaskError(f"labels must be one of {', '.join(LABEL_RULES)}; got {self.labels!r}.")
+        if self.labels == "geometric":
+            labels = demo_labels(demos, self.spec.plate.center)
+        else:
+            labels, _ = cached_labels(demos, self.spec, run or self.run_serial, cache)
         return label_features(labels), labels
 
     def run_serial(self, jobs: list[Any]) -> list[Any]:
