@@ -13,7 +13,8 @@ Images are (B, C, H, W), channels first, values in [0, 1].
 
 Speed: both networks keep their conv weights and activations channels-last in memory
 (`MEMORY_FORMAT`; the shapes are unchanged). On the CPU that takes oneDNN's fast path for the
-transposed convolutions, 1.5x faster per training step here (docs/BENCHMARKS.md, "Image-VAE step");
+transposed convolutions: 0-30 % faster for a batch-64 training step here and 1.4-1.5x for the JL1
+penalty's large decoder batches (docs/BENCHMARKS.md, "Image-VAE step");
 on a GPU it is the layout tensor cores want. Saved weights are ordinary contiguous tensors.
 """
 
