@@ -34,19 +34,43 @@ PENALTIES = [
 ]
 
 
-def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compile_: bool = False) -> Callable:
-    torch.manual_seed(0)
-    model = set_memory_format(build_model("image_vae", {"latent_dim": 10, **options}), layout)
+def training_step(model: torch.nn.Module, x: torch.Tensor, compile_: bool = False,
+                  bf16: bool = False) -> Callable[[], None]:
+    """One trainer-like step of `model` on batch `x` (Adam 1e-4), optionally compiled or under bf16
+    autocast; shared with benchmarks/precision_speed.py."""
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
     loss = torch.compile(model.loss) if compile_ else model.loss
 
     def step() -> None:
-        out = loss({"x": x})
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            out = loss({"x": x})
         opt.zero_grad(set_to_none=True)
         out["loss"].backward()
         opt.step()
 
     return step
+
+
+def interleaved_ms(variants: dict[str, Callable[[], None]], rounds: int, steps: int) -> dict[str, float]:
+    """Median ms per step of each variant over `rounds` interleaved rounds of `steps` steps, after 2
+    warm-up steps each (shared with benchmarks/precision_speed.py)."""
+    for step in variants.values():
+        for _ in range(2):
+            step()
+    times: dict[str, list[float]] = {k: [] for k in variants}
+    for _ in range(rounds):
+        for name, step in variants.items():
+            t = time.perf_counter()
+            for _ in range(steps):
+                step()
+            times[name].append((time.perf_counter() - t) / steps * 1000)
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compile_: bool = False) -> Callable:
+    torch.manual_seed(0)
+    model = set_memory_format(build_model("image_vae", {"latent_dim": 10, **options}), layout)
+    return training_step(model, x, compile_)
 
 
 def main() -> None:
@@ -64,18 +88,8 @@ def main() -> None:
         variants[f"{name} | channels-last"] = make_step(opts, torch.channels_last, x)
     if args.compile:
         variants["beta-VAE (no penalty) | channels-last + torch.compile"] = make_step({}, torch.channels_last, x, True)
-    for step in variants.values():
-        for _ in range(2):
-            step()
-    times: dict[str, list[float]] = {k: [] for k in variants}
     t0 = time.perf_counter()
-    for _ in range(args.rounds):
-        for name, step in variants.items():
-            t = time.perf_counter()
-            for _ in range(args.steps):
-                step()
-            times[name].append((time.perf_counter() - t) / args.steps * 1000)
-    ms = {k: statistics.median(v) for k, v in times.items()}
+    ms = interleaved_ms(variants, args.rounds, args.steps)
     base_nchw, base_cl = ms["beta-VAE (no penalty) | NCHW"], ms["beta-VAE (no penalty) | channels-last"]
     lines = [
         "## Image-VAE step on the CPU: channels-last, and the JL1 penalty's cost",

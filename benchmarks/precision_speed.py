@@ -9,28 +9,17 @@ quoted in docs/BENCHMARKS.md's notes under "Image-VAE step").
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 from collections.abc import Callable
 
 import torch
+from image_step_speed import interleaved_ms, training_step  # noqa: E402
 
 from demospace.models import build_model
 
 
 def make(family: str, options: dict, x: torch.Tensor, bf16: bool) -> Callable[[], None]:
     torch.manual_seed(0)
-    model = build_model(family, options)
-    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
-
-    def step() -> None:
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            out = model.loss({"x": x})
-        opt.zero_grad(set_to_none=True)
-        out["loss"].backward()
-        opt.step()
-
-    return step
+    return training_step(build_model(family, options), x, bf16=bf16)
 
 
 def main() -> None:
@@ -47,18 +36,8 @@ def main() -> None:
                 for name, fam, opts, x in (("TimewarpVAE", "timewarp_vae", tw, traj),
                                            ("image VAE", "image_vae", {"latent_dim": 10}, images))
                 for p in ("fp32", "bf16")}
-    for step in variants.values():
-        for _ in range(2):
-            step()
-    times: dict[str, list[float]] = {k: [] for k in variants}
-    for _ in range(args.rounds):
-        for name, step in variants.items():
-            t = time.perf_counter()
-            for _ in range(args.steps):
-                step()
-            times[name].append((time.perf_counter() - t) / args.steps * 1000)
-    for name, v in times.items():
-        print(f"{name}: {statistics.median(v):.1f} ms")
+    for name, ms in interleaved_ms(variants, args.rounds, args.steps).items():
+        print(f"{name}: {ms:.1f} ms")
 
 
 if __name__ == "__main__":
