@@ -4,8 +4,10 @@ local modularity at rho = 0.1.
 Methods (A.13's settings, `demospace.models.disentangle.PAPER_SETTINGS`): beta-VAE (beta = 4),
 AnnealedVAE (c_max = 25, gamma = 1000), FactorVAE (gamma = 30), DIP-VAE-I (lambda_od = 5,
 lambda_d = 50), DIP-VAE-II (lambda_od = 5, lambda_d = 5), beta-TCVAE (beta = 4) and JL1-VAE
-(beta = 4, gamma = 0.1). All use the image VAE (10 latents), batch 64, Adam lr 1e-4, batches
-drawn independently at random from the cache (`train.sampling: independent`).
+(beta = 4, gamma = 0.1, the A.12 estimator: all columns by forward differences at z.detach()).
+All use the image VAE (10 latents; log-variance bias -3 at initialisation, as the JL1-VAE
+reference), batch 64, Adam lr 1e-4, batches drawn independently at random from the cache
+(`train.sampling: independent`).
 
 Budget: `--steps` batches per run, by default the JL1-VAE benchmark's (`threedots_local.py`'s
 DEFAULT_STEPS, 1,500) instead of the dissertation's 300,000. Schedules shrink with it: the dissertation's 100,000-step ramps (a third of training)
@@ -59,7 +61,7 @@ BINS = 5  # A.13: 5-bin histograms for the local metrics
 #: the dissertation's schedules: 100,000 of 300,000 batches
 ANNEAL_FRACTION = 100_000 / 300_000
 
-from threedots_local import JL1  # noqa: E402  (the JL1-VAE estimator that benchmark trains)
+from threedots_local import JL1, VARIANTS  # noqa: E402  (the JL1-VAE estimators that benchmark trains)
 
 #: JL1-VAE as the JL1-VAE benchmark trains it; beta and gamma anneal (A.13)
 JL1_MODEL: dict[str, Any] = {"objective": "beta", "beta": 4.0, **JL1}
@@ -75,10 +77,11 @@ METHODS: dict[str, tuple[dict[str, Any], tuple[str, ...]]] = {
     "beta-TCVAE": ({"objective": "tcvae", **PAPER_SETTINGS["tcvae"]}, ()),
     "JL1-VAE": (JL1_MODEL, JL1_ANNEALED),
 }
-#: not in the default set: JL1-VAE with the penalty at z.detach(), the reference implementation's gradient
-#: (the penalty trains the decoder only), same estimator otherwise
+#: not in the default set: the cheaper estimators of the same penalty (one sampled column, x10), at
+#: z.detach() like the reference or with the gradient into the encoder
 EXTRA_METHODS: dict[str, tuple[dict[str, Any], tuple[str, ...]]] = {
-    "JL1-VAE-detached": ({**JL1_MODEL, "jacobian_detach": True}, JL1_ANNEALED),
+    "JL1-VAE-sampled": ({**JL1_MODEL, **VARIANTS["sampled-detached"]}, JL1_ANNEALED),
+    "JL1-VAE-sampled-shared": ({**JL1_MODEL, **VARIANTS["sampled-shared"]}, JL1_ANNEALED),
 }
 ALL_METHODS = {**METHODS, **EXTRA_METHODS}
 REFERENCE = "JL1-VAE"
@@ -333,8 +336,7 @@ scaled to the budget: AnnealedVAE's capacity and JL1-VAE's β and γ rise linear
 (the dissertation's 100,000 of 300,000). Settings from A.13: β-VAE β = 4; AnnealedVAE c_max = 25, γ = 1000;
 FactorVAE γ = 30 (discriminator 6 × 1000 LeakyReLU, Adam lr 1e-4, betas 0.5/0.9); DIP-VAE-I λ_od = 5, λ_d = 50;
 DIP-VAE-II λ_od = 5, λ_d = 5; β-TCVAE β = 4 (minibatch-weighted sampling); JL1-VAE β = 4, γ = 0.1 with the
-JL1-VAE benchmark's estimator (one sampled Jacobian column per image, the penalty's gradient also reaching the
-encoder through z){'; JL1-VAE-detached: the same with the penalty at z.detach(), the reference implementation' + chr(39) + 's gradient (it trains the decoder only)' if 'JL1-VAE-detached' in methods else ''}.
+A.12 estimator (forward differences along all 10 latents, penalty at z.detach() as the reference code){'; JL1-VAE-sampled: one sampled column (x10) at z.detach()' if 'JL1-VAE-sampled' in methods else ''}{'; JL1-VAE-sampled-shared: one sampled column, the gradient also reaching the encoder through z' if 'JL1-VAE-sampled-shared' in methods else ''}. All on the image VAE with the reference's log-variance bias -3 at initialisation.
 {len(args.seeds)} seeds per method (model initialisation and batch order; one cache). Local MIG and local
 modularity at ρ = {args.rho:g}: {LOCAL_SAMPLES} local samples of {args.n_points:,} points each, {BINS}-bin
 histograms (mean ± sample SD across seeds).

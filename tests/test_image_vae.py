@@ -40,6 +40,24 @@ def test_architectures_follow_tables_a2_a3() -> None:
     assert dec16(enc16(torch.rand(2, 1, 16, 16))[0]).shape == (2, 1, 16, 16)
 
 
+
+def test_logvar_head_starts_at_the_references_posterior_width() -> None:
+    """The reference lowers the log-variance bias by 3 (sigma ~ 0.22 at the start); 0 keeps PyTorch's
+    default (sigma ~ 1); the shift draws no random numbers, so every weight is otherwise identical."""
+    x = torch.rand(64, 1, 64, 64)
+    sigmas, states = {}, {}
+    for bias in (-3.0, 0.0):
+        torch.manual_seed(0)
+        m = build_model("image_vae", {"logvar_bias": bias})
+        _, logvar = m.encoder(x)
+        sigmas[bias] = float(logvar.mul(0.5).exp().median())
+        states[bias] = m.state_dict()
+    assert sigmas[-3.0] == pytest.approx(0.22, abs=0.03) and sigmas[0.0] == pytest.approx(1.0, abs=0.1)
+    assert build_model("image_vae", {}).config.logvar_bias == -3.0
+    for key, value in states[0.0].items():
+        expected = value - 3.0 if key == "encoder.logvar.bias" else value
+        assert torch.allclose(states[-3.0][key], expected), key
+
 def test_config_errors_name_the_key() -> None:
     with pytest.raises(ConfigError, match="model.image_size"):
         build_model("image_vae", {"image_size": 32})

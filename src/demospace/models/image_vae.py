@@ -23,7 +23,7 @@ from demospace.config import require
 from demospace.models.base import LatentModel
 from demospace.models.disentangle import check_config
 from demospace.models.jacobian_options import JacobianOptions
-from demospace.nn.image import ImageDecoder, ImageEncoder
+from demospace.nn.image import LOGVAR_BIAS, ImageDecoder, ImageEncoder
 from demospace.regularizers import decode_with_jacobian, kl_divergence
 
 
@@ -55,6 +55,9 @@ class ImageVAEConfig(JacobianOptions):
     dataset_size: int = 500_000
     #: Adam learning rate of FactorVAE's discriminator
     discriminator_lr: float = 1e-4
+    #: added to the log-variance head's initial bias: -3 as the JL1-VAE reference code (posterior
+    #: sigma ~ 0.22 at the start), 0 for PyTorch's default (sigma ~ 1: the decoder starts from noise)
+    logvar_bias: float = LOGVAR_BIAS
 
     def check(self) -> None:
         super().check()
@@ -78,7 +81,7 @@ class ImageVAE(LatentModel):
     def __init__(self, config: ImageVAEConfig) -> None:
         super().__init__(config)
         c = config
-        self.encoder = ImageEncoder(c.image_size, c.image_channels, c.latent_dim)
+        self.encoder = ImageEncoder(c.image_size, c.image_channels, c.latent_dim, c.logvar_bias)
         self.decoder = ImageDecoder(c.image_size, c.image_channels, c.latent_dim)
         if c.objective == "factor":
             from demospace.models.disentangle import build_discriminator

@@ -62,10 +62,17 @@ def _padding(kernel: int) -> tuple[int, int]:
     return (1, 0) if kernel == 4 else (kernel // 2, 1)
 
 
-class ImageEncoder(nn.Module):
-    """Strided convs + FC trunk shared by the mean and log-variance heads (section 4.4.2)."""
+#: initial bias of the log-variance head: the JL1-VAE reference code lowers PyTorch's default by 3,
+#: so each posterior starts with sigma ~ 0.22 instead of ~ 1 (the decoder sees the encoder's means,
+#: not pure noise, from the first step)
+LOGVAR_BIAS = -3.0
 
-    def __init__(self, image_size: int, channels: int, latent_dim: int) -> None:
+
+class ImageEncoder(nn.Module):
+    """Strided convs + FC trunk shared by the mean and log-variance heads (section 4.4.2).
+    `logvar_bias` is added to the log-variance head's default-initialised bias."""
+
+    def __init__(self, image_size: int, channels: int, latent_dim: int, logvar_bias: float = LOGVAR_BIAS) -> None:
         super().__init__()
         arch = architecture(image_size)
         pad, _ = _padding(arch.kernel)
@@ -78,6 +85,8 @@ class ImageEncoder(nn.Module):
         self.trunk = nn.Sequential(*layers)
         self.mu = nn.Linear(arch.fc, latent_dim)
         self.logvar = nn.Linear(arch.fc, latent_dim)
+        with torch.no_grad():  # no random draw: the initialisation's RNG stream is unchanged
+            self.logvar.bias.add_(logvar_bias)
         self.memory_format = MEMORY_FORMAT
         _relayout(self, self.memory_format)
 
