@@ -102,6 +102,24 @@ def test_natural_patches_from_bundled_photographs() -> None:
         natural_patches(10, images=["lena"])
 
 
+
+def test_natural_patches_keep_their_contrast() -> None:
+    """A plain min-max over all photographs (clip 0, the reference's rule) is set by a few extreme
+    edges (moon) and leaves SD 0.025; clipping 0.1 % of the pooled pixels at each end keeps ~4x more."""
+    pytest.importorskip("skimage")
+    from demospace.images.patches import natural_patches, prepared_photographs
+
+    plain, clipped = natural_patches(4000, seed=1, clip=0.0), natural_patches(4000, seed=1)
+    assert plain.std() < 0.035 and clipped.std() > 0.07
+    imgs = prepared_photographs(clip=0.001)
+    pooled = np.concatenate([i.ravel() for i in imgs])
+    assert pooled.min() == 0.0 and pooled.max() == 1.0
+    assert 0.0015 < np.mean((pooled == 0.0) | (pooled == 1.0)) < 0.0025  # 0.1 % at each end
+    with pytest.raises(ConfigError, match="clip"):
+        natural_patches(10, clip=0.6)
+    with pytest.raises(ConfigError, match="clip"):
+        load_image_set("images:patches", {"n_patches": 10, "clip": -1})
+
 def _mpi3d_file(tmp_path, sizes=(4, 2, 2, 1, 3, 5, 5), side=8):
     n = int(np.prod(sizes))
     imgs = np.zeros((n, side, side, 3), np.uint8)

@@ -8,6 +8,12 @@ R(f) = f exp(-(f / f0)^4) (f0 = 200 cycles per 512 pixels, scaled to the image) 
 unit variance, then the whole set min-max scaled to [0, 1] (the reference implementation's
 normalisation, needed by the Bernoulli loss), then random 16 x 16 crops, the same number
 from every photograph (100,000 in all in A.14).
+
+One departure, to keep the patches' contrast: before the min-max scaling the pooled whitened
+pixels are clipped at their `clip` and 1 - `clip` quantiles (default 0.1 %). A few bundled
+photographs have extreme edges after whitening (moon: -19 to +20 SD), so the reference's plain
+min-max (`clip=0`) squeezes every patch into SD 0.025 around 0.5, and VAEs trained on that
+collapse (KL 0-2 nats); clipping 0.2 % of the pixels gives SD 0.09.
 """
 
 from __future__ import annotations
@@ -62,23 +68,34 @@ def whiten(img: np.ndarray) -> np.ndarray:
     return out / out.std()
 
 
-def prepared_photographs(names: Sequence[str] | None = None, whitened: bool = True) -> list[np.ndarray]:
-    """The photographs, whitened (optional) and min-max scaled together to [0, 1]."""
+#: fraction of the pooled pixels clipped at each end before the min-max scaling
+CLIP = 0.001
+
+
+def prepared_photographs(names: Sequence[str] | None = None, whitened: bool = True,
+                         clip: float = CLIP) -> list[np.ndarray]:
+    """The photographs, whitened (optional), clipped at the pooled `clip` / 1 - `clip` quantiles
+    and min-max scaled together to [0, 1] (`clip=0`: plain min-max, the reference's rule)."""
+    if not 0.0 <= clip < 0.5:
+        raise ConfigError(f"data.options.clip: must be in [0, 0.5), got {clip}.")
     imgs = [photograph(n) for n in (names or list(PHOTOGRAPHS))]
     if whitened:
         imgs = [whiten(i) for i in imgs]
-    lo, hi = min(float(i.min()) for i in imgs), max(float(i.max()) for i in imgs)
-    return [(i - lo) / (hi - lo) for i in imgs]
+    if clip > 0:
+        lo, hi = (float(v) for v in np.quantile(np.concatenate([i.ravel() for i in imgs]), [clip, 1.0 - clip]))
+    else:
+        lo, hi = min(float(i.min()) for i in imgs), max(float(i.max()) for i in imgs)
+    return [(np.clip(i, lo, hi) - lo) / (hi - lo) for i in imgs]
 
 
 def natural_patches(n_patches: int = 100_000, seed: int = 0, images: Sequence[str] | None = None,
-                    whitened: bool = True) -> np.ndarray:
+                    whitened: bool = True, clip: float = CLIP) -> np.ndarray:
     """Random 16 x 16 crops, as many from each photograph, float32 (n_patches, 1, 16, 16) in [0, 1]."""
     from sklearn.feature_extraction.image import extract_patches_2d
 
     if n_patches < 1:
         raise ConfigError(f"data.options.n_patches: must be >= 1, got {n_patches}.")
-    prepared = prepared_photographs(images, whitened)
+    prepared = prepared_photographs(images, whitened, clip)
     per = np.full(len(prepared), n_patches // len(prepared))
     per[: n_patches % len(prepared)] += 1
     out = [extract_patches_2d(img, (PATCH, PATCH), max_patches=int(k), random_state=seed * 1000 + i)

@@ -38,9 +38,12 @@ class PatchOptions:
     seed: int = 0
     images: list[str] | None = None
     whiten: bool = True
+    #: pooled-pixel quantile clipped at each end before scaling to [0, 1] (0: plain min-max)
+    clip: float = 0.001
 
     def check(self) -> None:
         require(self.n_patches >= 1, "n_patches", f"must be >= 1, got {self.n_patches}.")
+        require(0.0 <= self.clip < 0.5, "clip", f"must be in [0, 0.5), got {self.clip}.")
 
 
 @dataclass
@@ -85,7 +88,7 @@ def _patches(options: Mapping[str, Any]) -> ImageSet:
     from demospace.images.patches import natural_patches
 
     opt = from_mapping(PatchOptions, options, "data.options")
-    patches = natural_patches(opt.n_patches, opt.seed, opt.images, opt.whiten)
+    patches = natural_patches(opt.n_patches, opt.seed, opt.images, opt.whiten, opt.clip)
     return ImageSet("patches", ImageArray(patches), vars(opt))
 
 
