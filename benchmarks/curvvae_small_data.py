@@ -13,7 +13,18 @@ each VAE at every seed and learning rate, trained by `demospace.training.Trainer
 batch of the 200 poses). Writes a PNG of training RMSE against test RMSE for every model, a
 CSV of all runs and its section of docs/BENCHMARKS.md (best test RMSE per family).
 
-    .venv/bin/python benchmarks/curvvae_small_data.py [--workers 2] [--seeds 3] [--quick]
+The headline run measures curvature as section 2.3.1 does and as the model does by default
+(`CurvatureOptions`): at the noisy embeddings z = f(x) + eps, on a spherical shell of small
+absolute radius (0.01). Other settings (`--curv-points gaussian --curv-radius 0.5 --curv-relative`,
+the previous benchmark) are a labelled variant with its own section and files.
+
+`--confirm-top K --confirm-seeds N` retrains the K best settings of each family (by the grid's
+mean test RMSE) on N fresh seeds and reports the difference between the two families' grid winners
+with a 95 % Welch confidence interval computed on the fresh seeds only (the seeds that chose
+the winners are left out, so the interval is not biased by the selection).
+
+    .venv/bin/python benchmarks/curvvae_small_data.py [--workers 2] [--seeds 2] [--confirm-top 3 --confirm-seeds 8]
+    .venv/bin/python benchmarks/curvvae_small_data.py --quick
 """
 
 from __future__ import annotations
@@ -61,6 +72,8 @@ class Row:
     test_rmse: float
     seconds: float
     status: str
+    #: "grid" (the sweep that chooses settings) or "confirm" (fresh seeds of the chosen ones)
+    stage: str = "grid"
 
 
 def fork_poses(train_size: int, split_seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -175,12 +188,12 @@ def plot(rows: list[Row], path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def best_by_setting(rows: list[Row], family: str) -> list[tuple[float, float, float, float, int]]:
-    """(beta or gamma, lr, mean test, sd test, n) per setting of `family`, sorted by mean test RMSE."""
+def best_by_setting(rows: list[Row], family: str, stage: str = "grid") -> list[tuple[float, float, float, float, int]]:
+    """(beta or gamma, lr, mean test, sd test, n) per setting of `family` in `stage`, sorted by mean test RMSE."""
     key = "gamma" if family == "CurvVAE" else "beta"
     groups: dict[tuple[float, float], list[float]] = {}
     for r in rows:
-        if r.family == family and r.status == "finished":
+        if r.family == family and r.status == "finished" and r.stage == stage:
             groups.setdefault((getattr(r, key), r.lr), []).append(r.test_rmse)
     out = [(k[0], k[1], float(np.mean(v)), float(np.std(v, ddof=1)) if len(v) > 1 else 0.0, len(v))
            for k, v in groups.items()]
@@ -212,22 +225,93 @@ def write_rows(rows: list[Row], meta: dict, out: Path) -> None:
 def read_rows(out: Path) -> tuple[list[Row], dict]:
     with out.with_suffix(".csv").open() as f:
         rows = [Row(r["family"], float(r["beta"]), float(r["gamma"]), float(r["lr"]), int(r["seed"]),
-                    float(r["train_rmse"]), float(r["test_rmse"]), float(r["seconds"]), r["status"])
+                    float(r["train_rmse"]), float(r["test_rmse"]), float(r["seconds"]), r["status"],
+                    r.get("stage") or "grid")
                 for r in csv.DictReader(f)]
     return rows, json.loads(out.with_suffix(".json").read_text())
 
 
+#: relative difference below which two RMSEs are reported as a tie
+TIE = 0.01
+
+
+def is_text_version(meta: dict) -> bool:
+    """Whether the run measured curvature as 2.3.1 does (the model's defaults)."""
+    from demospace.models.curvature_options import CurvatureOptions
+
+    d = CurvatureOptions()
+    return (meta["curv_points"] == d.curv_points and meta["curv_radius"] == d.curv_radius
+            and meta["curv_relative"] == d.curv_relative)
+
+
+def welch(a: list[float], b: list[float]) -> tuple[float, float, float, float]:
+    """mean(a) - mean(b), its 95 % Welch confidence interval (lo, hi) and the two-sided p-value."""
+    from scipy import stats
+
+    res = stats.ttest_ind(a, b, equal_var=False)
+    ci = res.confidence_interval(0.95)
+    return float(np.mean(a) - np.mean(b)), float(ci.low), float(ci.high), float(res.pvalue)
+
+
+def confirm_text(rows: list[Row]) -> str:
+    """The fresh-seed table and the CI of (best CurvVAE - best beta-VAE), or '' without a confirm stage."""
+    if not any(r.stage == "confirm" for r in rows):
+        return ""
+    lines, winners = [], {}
+    for fam in ("beta-VAE", "CurvVAE"):
+        name = "gamma" if fam == "CurvVAE" else "beta"
+        grid = best_by_setting(rows, fam, "grid")
+        fresh = {(v, lr): (m, sd, n) for v, lr, m, sd, n in best_by_setting(rows, fam, "confirm")}
+        for rank, (v, lr, gm, _gsd, gn) in enumerate(grid):
+            if (v, lr) not in fresh:
+                continue
+            m, sd, n = fresh[(v, lr)]
+            if not winners.get(fam):
+                winners[fam] = (v, lr)
+            lines.append(f"| {fam} | {name}={fmt(v)}, lr={fmt(lr)} | {rank + 1} | {gm:.4f} (n={gn}) | "
+                         f"{m:.4f} ± {sd:.4f} (n={n}) |")
+
+    def fresh_values(fam: str) -> list[float]:
+        key = "gamma" if fam == "CurvVAE" else "beta"
+        v, lr = winners[fam]
+        return [r.test_rmse for r in rows if r.family == fam and r.stage == "confirm" and r.status == "finished"
+                and getattr(r, key) == v and r.lr == lr]
+
+    curv, beta = fresh_values("CurvVAE"), fresh_values("beta-VAE")
+    d, lo, hi, p = welch(curv, beta)
+    if hi < 0:
+        reading = "CurvVAE significantly lower (the dissertation's ordering)"
+    elif lo > 0:
+        reading = "CurvVAE significantly higher (the opposite of the dissertation's ordering)"
+    else:
+        reading = "no significant difference at this number of seeds"
+    return f"""
+Fresh seeds of the grid's best settings (chosen by the grid's mean test RMSE; the fresh seeds did not take part
+in the choice, so their means are unbiased estimates of those settings' test RMSE):
+
+| family | setting | grid rank | grid mean test RMSE | fresh seeds: mean ± sd |
+| --- | --- | ---: | ---: | ---: |
+{chr(10).join(lines)}
+
+Best CurvVAE minus best beta-VAE (the grid winners, fresh seeds only): **{d:+.4f}** (95 % Welch CI
+[{lo:+.4f}, {hi:+.4f}], p = {p:.3g}, n = {len(curv)} and {len(beta)}): {reading}.
+"""
+
+
 def report(rows: list[Row], meta: dict, out: Path) -> str:
     """PNG and the Markdown section for finished `rows` of a run described by `meta`."""
-    betas = sorted({r.beta for r in rows if r.family == "beta-VAE"})
-    gammas = sorted({r.gamma for r in rows if r.family == "CurvVAE"})
+    grid = [r for r in rows if r.stage == "grid"]
+    betas = sorted({r.beta for r in grid if r.family == "beta-VAE"})
+    gammas = sorted({r.gamma for r in grid if r.family == "CurvVAE"})
     n_vae = sum(r.family in ("beta-VAE", "CurvVAE") for r in rows)
     lrs, seeds, steps = meta["lrs"], meta["seeds"], meta["steps"]
-    title = (f"{meta['train_size']} fork poses: beta-VAE ({len(betas)} betas) vs CurvVAE ({len(gammas)} gammas, "
-             f"beta=1e-5) vs PCA\n{len(seeds)} seeds x lrs {lrs}, {steps} full-batch steps")
+    text_version = is_text_version(meta)
+    label = "curvature as in 2.3.1" if text_version else "variant: curvature at Gaussian draws"
+    title = (f"{meta['train_size']} fork poses ({label}): beta-VAE ({len(betas)} betas) vs CurvVAE "
+             f"({len(gammas)} gammas, beta=1e-5) vs PCA\n{len(seeds)} seeds x lrs {lrs}, {steps} full-batch steps")
     plot(rows, out, title)
-    ok = [r for r in rows if r.status in ("finished", "fitted")]
-    diverged = [r for r in rows if r not in ok]
+    ok = [r for r in grid if r.status in ("finished", "fitted")]
+    diverged = [r for r in rows if r.status not in ("finished", "fitted")]
     lines, best = [], {}
     for fam in ("beta-VAE", "CurvVAE"):
         rs = [r for r in ok if r.family == fam]
@@ -243,39 +327,53 @@ def report(rows: list[Row], meta: dict, out: Path) -> str:
     lines.append(f"| PCA | {bp.test_rmse:.4f} | {bp.train_rmse:.4f} | {bp.family[4:]} components | — |")
     pca_rows = "\n".join(f"| {r.family} | {r.train_rmse:.4f} | {r.test_rmse:.4f} |" for r in rows
                          if r.family.startswith("PCA"))
-    where = (f"{meta['curv_n_points']} points drawn from a Gaussian fitted to the batch embeddings"
-             if meta["curv_points"] == "gaussian" else "the noisy embeddings")
+    if meta["curv_points"] == "gaussian":
+        where = f"{meta['curv_n_points']} points drawn from a Gaussian fitted to the batch embeddings"
+    else:
+        where = "the noisy embeddings z = f(x) + eps of the batch (2.3.1)"
     spread = " x the spread of the embeddings" if meta["curv_relative"] else ""
     curv_txt = f"curvature at {where}, shell radius {meta['curv_radius']}{spread}"
     gap = (best["beta-VAE"] - best["CurvVAE"]) / best["beta-VAE"]
-    verdict = (f"The best CurvVAE is {100 * gap:.1f} % below the best beta-VAE" if gap > 0 else
-               f"The best CurvVAE is {-100 * gap:.1f} % above the best beta-VAE")
+    pair = f"({best['CurvVAE']:.4f} vs {best['beta-VAE']:.4f})"
+    if abs(gap) < TIE:
+        verdict = f"The best single CurvVAE and the best single beta-VAE are equal to within {100 * TIE:.0f} % {pair}"
+    elif gap > 0:
+        verdict = f"The best single CurvVAE is {100 * gap:.1f} % below the best single beta-VAE {pair}"
+    else:
+        verdict = f"The best single CurvVAE is {-100 * gap:.1f} % above the best single beta-VAE {pair}"
     verdict += (f", and both are {100 * (1 - max(best['beta-VAE'], best['CurvVAE']) / best['PCA']):.0f} % or more "
                 f"below PCA-3." if max(best["beta-VAE"], best["CurvVAE"]) < best["PCA"] else ".")
-    agrees = gap > 0 and best["CurvVAE"] < best["PCA"]
-    verdict += (" This agrees with the dissertation's finding (no beta reaches the best CurvVAE; CurvVAE beats PCA)."
-                if agrees else " So the dissertation's finding that no beta gives beta-VAE a test error as low as the "
-                "best CurvVAE is not reproduced here; CurvVAE and beta-VAE both beat PCA.")
+    if gap >= TIE and best["CurvVAE"] < best["PCA"]:
+        verdict += (" On single models this agrees with the dissertation (no beta reaches the best CurvVAE; CurvVAE "
+                    "beats PCA).")
+    else:
+        verdict += (" So the dissertation's finding that no beta gives beta-VAE a test error as low as the best "
+                    "CurvVAE is not reproduced on single models; both families beat PCA.")
     rel_png = os.path.relpath(out, DOC.parent)
-    text = f"""## CurvVAE on a small pose set (Fig. 2.2 analogue)
-
+    heading = ("## CurvVAE on a small pose set (Fig. 2.2 analogue)" if text_version else
+               "## CurvVAE on a small pose set, variant: curvature at Gaussian draws (Fig. 2.2 analogue)")
+    intro = ("" if text_version else "\nA labelled variant, not the method of 2.3.1: the headline run (curvature "
+             "at the noisy embeddings, as the text and the model's defaults do) is the section above.\n")
+    text = f"""{heading}
+{intro}
 {meta['train_size']} random poses of the 48,000 in `fork_yarn/train.npz` train (split seed {meta['split_seed']}), the
 other {meta['n_test']:,} test; 3 latent dimensions. beta-VAE = the pose VAE of 2.3.2 (MLP, 1000 ReLU units in encoder
 and decoder) with {len(betas)} betas in [1e-5, 10]; CurvVAE = the same with beta = 1e-5 and {len(gammas)} gammas in
 [{fmt(min(gammas))}, {fmt(max(gammas))}] ({curv_txt}); {len(seeds)} seeds x learning rates {lrs}, {steps} full-batch
-Adam steps each ({n_vae} VAEs), trained by `demospace.training.Trainer`. RMSE = sqrt(mean squared Euclidean error per
-pose) of the noiseless reconstruction, in the file's normalised units (positions x 28.8 per metre, quaternions
-x 2.3: 0.1 is about 3.5 mm). "Best" is chosen on the test set itself, as Fig. 2.2 shows it.
+Adam steps each ({n_vae} VAEs in all; the dissertation: 10 seeds, 870 VAEs), trained by `demospace.training.Trainer`.
+RMSE = sqrt(mean squared Euclidean error per pose) of the noiseless reconstruction, in the file's normalised units
+(positions x 28.8 per metre, quaternions x 2.3: 0.1 is about 3.5 mm). "Best" is chosen on the test set itself, as
+Fig. 2.2 shows it.
 
 | family | best test RMSE (one model) | its train RMSE | setting | best setting, mean ± sd over seeds |
 | --- | ---: | ---: | --- | --- |
 {chr(10).join(lines)}
 
 {verdict}
-
-Mean test RMSE over seeds at the best learning rate, per setting:
-- beta-VAE: {per_setting(rows, "beta-VAE")};
-- CurvVAE (beta = 1e-5): {per_setting(rows, "CurvVAE")}.
+{confirm_text(rows)}
+Mean test RMSE over the grid's seeds at the best learning rate, per setting:
+- beta-VAE: {per_setting(grid, "beta-VAE")};
+- CurvVAE (beta = 1e-5): {per_setting(grid, "CurvVAE")}.
 
 | PCA | train RMSE | test RMSE |
 | --- | ---: | ---: |
@@ -293,34 +391,57 @@ Mean test RMSE over seeds at the best learning rate, per setting:
 
 
 def main() -> None:
+    from demospace.models.curvature_options import CurvatureOptions
+
+    text = CurvatureOptions()  # 2.3.1's curvature points: the model's defaults
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=int, default=2, help="seeds per setting")
+    ap.add_argument("--seeds", type=int, default=2, help="seeds per setting in the grid")
     ap.add_argument("--lrs", default="1e-3,3e-4,1e-4", help="comma-separated Adam learning rates")
     ap.add_argument("--steps", type=int, default=2000, help="full-batch Adam steps per model")
     ap.add_argument("--train-size", type=int, default=200)
     ap.add_argument("--split-seed", type=int, default=0)
     ap.add_argument("--gamma-range", default="-5,0", help="log10 of the smallest and largest of the 16 gammas")
-    ap.add_argument("--curv-radius", type=float, default=0.5)
-    ap.add_argument("--curv-relative", action=argparse.BooleanOptionalAction, default=True)
-    ap.add_argument("--curv-points", default="gaussian", choices=["embeddings", "gaussian"])
+    ap.add_argument("--curv-radius", type=float, default=text.curv_radius)
+    ap.add_argument("--curv-relative", action=argparse.BooleanOptionalAction, default=text.curv_relative)
+    ap.add_argument("--curv-points", default=text.curv_points, choices=["embeddings", "gaussian"])
     ap.add_argument("--curv-n-points", type=int, default=256, help="Gaussian curvature points per step")
+    ap.add_argument("--confirm-top", type=int, default=0, help="settings per family retrained on fresh seeds")
+    ap.add_argument("--confirm-seeds", type=int, default=8, help="fresh seeds per confirmed setting")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="1 seed, 1 lr, 300 steps, 4+4 settings (smoke test)")
     ap.add_argument("--report-only", action="store_true",
                     help="no training: rebuild the PNG and the section from the CSV and JSON of an earlier run")
     ap.add_argument("--no-doc", action="store_true", help="do not write docs/BENCHMARKS.md")
-    ap.add_argument("--out", type=Path, default=OUT / "curvvae_small_data.png")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="PNG (CSV and JSON beside it); default docs/figures/curvvae_small_data[_gaussian].png")
     args = ap.parse_args()
+    variant = {"curv_points": args.curv_points, "curv_radius": args.curv_radius, "curv_relative": args.curv_relative}
+    section = "curvvae_small_data" if is_text_version(variant) else "curvvae_small_data_gaussian"
+    out = args.out or OUT / f"{section}.png"
 
     if args.report_only:
-        rows, meta = read_rows(args.out)
+        rows, meta = read_rows(out)
+        section = "curvvae_small_data" if is_text_version(meta) else "curvvae_small_data_gaussian"
     else:
         rows, meta = run(args)
-        write_rows(rows, meta, args.out)
-    text = report(rows, meta, args.out)
-    print(text)
+        write_rows(rows, meta, out)
+    text_md = report(rows, meta, out)
+    print(text_md)
     if not args.no_doc and not args.quick:
-        write_section("curvvae_small_data", text)
+        write_section(section, text_md, script="curvvae_small_data")
+
+
+def train_all(jobs: list[Job], workers: int, train: np.ndarray, test: np.ndarray, stage: str) -> list[Row]:
+    """Every job in a process pool (progress every 10 models); rows tagged with `stage`."""
+    rows: list[Row] = []
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(workers, initializer=_init, initargs=(train, test)) as pool:
+        for i, row in enumerate(pool.map(run_vae, jobs, chunksize=1)):
+            row.stage = stage
+            rows.append(row)
+            if (i + 1) % 10 == 0 or i + 1 == len(jobs):
+                print(f"  {stage}: {i + 1}/{len(jobs)} done, {time.perf_counter() - t0:.0f} s", flush=True)
+    return rows
 
 
 def run(args: argparse.Namespace) -> tuple[list[Row], dict]:
@@ -331,8 +452,10 @@ def run(args: argparse.Namespace) -> tuple[list[Row], dict]:
     lrs = [float(v) for v in args.lrs.split(",")]
     seeds = list(range(args.seeds))
     steps = args.steps
+    confirm_top, confirm_seeds = args.confirm_top, args.confirm_seeds
     if args.quick:
         betas, gammas, lrs, seeds, steps = betas[::4], gammas[::5], lrs[:1], [0], 300
+        confirm_top, confirm_seeds = min(confirm_top, 1), min(confirm_seeds, 2)
     curv = {"curv_radius": args.curv_radius, "curv_relative": args.curv_relative, "curv_points": args.curv_points,
             "curv_n_points": args.curv_n_points}
     train, test = fork_poses(args.train_size, args.split_seed)
@@ -342,13 +465,19 @@ def run(args: argparse.Namespace) -> tuple[list[Row], dict]:
           f"{len(train)} train / {len(test)} test poses; {args.workers} workers", flush=True)
     t0 = time.perf_counter()
     rows: list[Row] = run_pca(train, test)
-    with ProcessPoolExecutor(args.workers, initializer=_init, initargs=(train, test)) as pool:
-        for i, row in enumerate(pool.map(run_vae, jobs, chunksize=1)):
-            rows.append(row)
-            if (i + 1) % 10 == 0 or i + 1 == len(jobs):
-                print(f"  {i + 1}/{len(jobs)} done, {time.perf_counter() - t0:.0f} s", flush=True)
+    rows += train_all(jobs, args.workers, train, test, "grid")
+    if confirm_top > 0:
+        fresh = list(range(len(seeds), len(seeds) + confirm_seeds))
+        more = []
+        for fam in ("CurvVAE", "beta-VAE"):
+            for v, lr, *_ in best_by_setting(rows, fam, "grid")[:confirm_top]:
+                beta, gamma = (1e-5, v) if fam == "CurvVAE" else (v, 0.0)
+                more += [Job(fam, beta, gamma, lr, s, steps, curv) for s in fresh]
+        print(f"confirming the {confirm_top} best settings per family on seeds {fresh}: {len(more)} VAEs", flush=True)
+        rows += train_all(more, args.workers, train, test, "confirm")
     meta = {"train_size": args.train_size, "split_seed": args.split_seed, "n_test": len(test), "lrs": lrs,
-            "seeds": seeds, "steps": steps, **curv, "workers": args.workers, "wall_s": time.perf_counter() - t0,
+            "seeds": seeds, "steps": steps, **curv, "confirm_top": confirm_top, "confirm_seeds": confirm_seeds,
+            "workers": args.workers, "wall_s": time.perf_counter() - t0,
             "machine": machine(), "command": " ".join(["benchmarks/curvvae_small_data.py", *sys.argv[1:]]),
             "date": time.strftime("%Y-%m-%d")}
     return rows, meta
