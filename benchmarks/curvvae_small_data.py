@@ -307,8 +307,9 @@ def report(rows: list[Row], meta: dict, out: Path) -> str:
     lrs, seeds, steps = meta["lrs"], meta["seeds"], meta["steps"]
     text_version = is_text_version(meta)
     label = "curvature as in 2.3.1" if text_version else "variant: curvature at Gaussian draws"
-    title = (f"{meta['train_size']} fork poses ({label}): beta-VAE ({len(betas)} betas) vs CurvVAE "
-             f"({len(gammas)} gammas, beta=1e-5) vs PCA\n{len(seeds)} seeds x lrs {lrs}, {steps} full-batch steps")
+    title = (f"{meta['train_size']} fork poses ({label})\nbeta-VAE ({len(betas)} betas) vs CurvVAE "
+             f"({len(gammas)} gammas, beta=1e-5) vs PCA\n{len(seeds)} seeds x lrs {lrs}, {steps} full-batch steps"
+             + (f"\n+ {meta['confirm_seeds']} fresh seeds of the best settings" if meta.get("confirm_top") else ""))
     plot(rows, out, title)
     ok = [r for r in grid if r.status in ("finished", "fitted")]
     diverged = [r for r in rows if r.status not in ("finished", "fitted")]
