@@ -21,16 +21,15 @@ in closed form. Finished runs are reused, so an interrupted invocation continues
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from _doc import write_section  # noqa: E402
+from _train import train_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 #: train.device of every run (--device)
@@ -74,18 +73,7 @@ def config(model: str, dim: int, epochs: int, minutes: float | None, seed: int) 
 
 
 def run(out: Path, cfg: dict) -> dict:
-    if (out / "metrics.json").exists():
-        return json.loads((out / "metrics.json").read_text())
-    out.parent.mkdir(parents=True, exist_ok=True)
-    path = out.parent / f"{out.name}.config.json"
-    path.write_text(json.dumps({**cfg, "out": str(out)}))
-    resume = ["--resume"] if out.exists() else []  # continues a checkpoint, or starts afresh
-    env = {**os.environ, "DEMOSPACE_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([sys.executable, "-m", "demospace", "train", str(path), *resume],
-                          capture_output=True, text=True, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{out}: {proc.stderr[-2000:]}")
-    return json.loads((out / "metrics.json").read_text())
+    return train_config({**cfg, "out": str(out)})
 
 
 def plot(results: dict, dims: list[int], figure: str, models: list[str], png: Path) -> None:

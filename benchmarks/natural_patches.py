@@ -17,8 +17,6 @@ Runs are reused when finished (a rerun continues a stopped one from its checkpoi
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import subprocess
 import sys
 import time
@@ -26,9 +24,9 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from _doc import machine, write_section  # noqa: E402
+from _train import ENV, train_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "DEMOSPACE_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 #: name -> image-VAE options (A.14)
 MODELS = {
     "beta-VAE": {"beta": 0.01, "jacobian_gamma": 0.0},
@@ -54,18 +52,7 @@ def run_config(name: str, options: dict, args: argparse.Namespace, out: Path) ->
 
 
 def train_one(cfg: dict) -> dict:
-    out = Path(cfg["out"])
-    if (out / "metrics.json").exists():
-        return json.loads((out / "metrics.json").read_text())
-    out.parent.mkdir(parents=True, exist_ok=True)
-    path = out.parent / f"{out.name}.config.json"
-    path.write_text(json.dumps(cfg))
-    resume = ["--resume"] if out.exists() else []
-    proc = subprocess.run([sys.executable, "-m", "demospace", "train", str(path), *resume], capture_output=True,
-                          text=True, env=ENV)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{out}: training failed\n{proc.stderr[-2000:]}")
-    return json.loads((out / "metrics.json").read_text())
+    return train_config(cfg)
 
 
 def bernoulli_nll(x, p) -> float:  # noqa: ANN001 - numpy arrays (N, D)

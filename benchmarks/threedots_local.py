@@ -30,6 +30,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from _doc import machine, write_section  # noqa: E402
+from _train import ENV, train_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 #: train.device of every run (--device)
@@ -66,7 +67,6 @@ ESTIMATORS = {
     "JL1 sampled k=2, shared decoder call": {"jacobian": "sampled", "jacobian_columns": 2,
                                              "jacobian_detach": False},
 }
-ENV = {**os.environ, "DEMOSPACE_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 #: optimiser and schedule of every run (--lr, --anneal); A.13: Adam 1e-4, annealing over a third
@@ -87,18 +87,7 @@ def run_config(options: dict, seed: int, steps: int, n_images: int, out: Path) -
 
 
 def train_one(cfg: dict) -> dict:
-    out = Path(cfg["out"])
-    if (out / "metrics.json").exists():
-        return json.loads((out / "metrics.json").read_text())
-    out.parent.mkdir(parents=True, exist_ok=True)
-    path = out.parent / f"{out.name}.config.json"
-    path.write_text(json.dumps(cfg))
-    resume = ["--resume"] if out.exists() else []
-    proc = subprocess.run([sys.executable, "-m", "demospace", "train", str(path), *resume], capture_output=True,
-                          text=True, env=ENV)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{out}: training failed\n{proc.stderr[-2000:]}")
-    return json.loads((out / "metrics.json").read_text())
+    return train_config(cfg)
 
 
 def evaluate_one(folder: Path, args: argparse.Namespace) -> dict:
