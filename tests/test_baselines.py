@@ -112,6 +112,12 @@ def test_parametric_dmp_weights_model_folder_round_trip(tmp_path) -> None:
     y = m1.decode_normalized(z).numpy()
     direct = m1.model.dmp_rollout(m1.model.latent_to_params(torch.from_numpy(z)))
     assert np.abs(y - direct).max() < 1e-4  # float32 output of the stored affine map
+    cfg_path = folder / "config.json"  # a folder written before `parameters` existed: kernel weights
+    written = json.loads(cfg_path.read_text())
+    del written["model"]["parameters"]
+    cfg_path.write_text(json.dumps(written))
+    old = load_model(folder)
+    assert old.model.config.parameters == "weights" and (old.decode(z) == m1.decode(z)).all()
 
 
 # -- the forcing-term Parametric DMP (the reference's baseline, the default) --------------------

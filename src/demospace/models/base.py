@@ -44,6 +44,9 @@ class LatentModel(nn.Module, ABC):
     annealable: ClassVar[tuple[str, ...]] = ()
     #: config keys renamed since a release: old name -> new name, applied when reading a model folder
     legacy_keys: ClassVar[dict[str, str]] = {}
+    #: config keys added since a release -> the value that folders written before them used
+    #: (their new default differs), applied when reading a model folder that lacks the key
+    legacy_defaults: ClassVar[dict[str, Any]] = {}
     #: what the model encodes and decodes: "trajectory" (B, T, D) or "image" (B, C, H, W)
     data_kind: ClassVar[str] = "trajectory"
     #: `decode(z, t)` evaluates the decoder itself at any normalised time t (False: it decodes

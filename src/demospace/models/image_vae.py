@@ -77,6 +77,8 @@ class ImageVAE(LatentModel):
     data_kind = "image"
     annealable = ("beta", "jacobian_gamma", "capacity")
     legacy_keys = {"gamma": "jacobian_gamma", "fd_eps": "jacobian_eps"}
+    #: folders written before `logvar_bias` existed were initialised with PyTorch's default
+    legacy_defaults = {"logvar_bias": 0.0}
 
     def __init__(self, config: ImageVAEConfig) -> None:
         super().__init__(config)

@@ -116,6 +116,8 @@ class ParametricDMP(LatentModel):
     rollout_offset: torch.Tensor
     trainable = False
     torch_decoder = False
+    #: folders written before `parameters` existed hold kernel-weight DMPs
+    legacy_defaults = {"parameters": "weights"}
 
     def __init__(self, config: ParametricDMPConfig) -> None:
         super().__init__(config)

@@ -179,6 +179,7 @@ def read_model(folder: str | Path, kind: str | None = None) -> tuple[LatentModel
                               f"with {_LOADERS.get(cls.data_kind, 'its own loader')}.")
     written: dict[str, Any] = dict(cfg["model"])
     params = {cls.legacy_keys.get(k, k): v for k, v in written.items()}
+    params = {**{k: v for k, v in cls.legacy_defaults.items() if k not in params}, **params}
     try:
         model = build_model(cfg["family"], params, prefix="model")
     except Exception as exc:  # written by us, but by an incompatible version
