@@ -98,13 +98,21 @@ def plot(results: dict, dims: list[int], figure: str, models: list[str], png: Pa
     plt.close(fig)
 
 
-def epochs_of(result: dict, n_train: int) -> str:
-    """Epochs the run trained ('closed form' for fits), from its steps and the training set size."""
+def epochs_of(result: dict, n_train: int) -> float | None:
+    """Epochs the run trained (None for closed-form fits), from its steps and the training set size."""
     training = result.get("training", {})
     if training.get("status") == "fitted":
+        return None
+    return int(training.get("steps") or 0) / -(-n_train // 64)
+
+
+def epochs_text(epochs: list[float | None]) -> str:
+    """'closed form', one count, or the range over the runs of a model."""
+    done = [e for e in epochs if e is not None]
+    if not done:
         return "closed form"
-    steps = int(training.get("steps") or 0)
-    return f"{steps / -(-n_train // 64):,.0f}"
+    lo, hi = min(done), max(done)
+    return f"{lo:,.0f}" if round(lo) == round(hi) else f"{lo:,.0f}-{hi:,.0f}"
 
 
 #: a VAE whose training-split rate is below this learnt (almost) nothing from its latent
@@ -121,12 +129,12 @@ def table(results: dict, dims: list[int], models: list[str], n_train: int) -> st
     rows = [header, "| --- |" + " ---: |" * len(dims) + " --- |"]
     for m in models:
         done = [d for d in dims if (m, d) in results]
-        epochs = sorted({epochs_of(results[(m, d)], n_train) for d in done})
+        epochs = epochs_text([epochs_of(results[(m, d)], n_train) for d in done])
         for split in ("train", "val"):
             cells = [f"{results[(m, d)]['splits'][split]['armse']:.3f}{'*' if collapsed(results[(m, d)]) else ''}"
                      if (m, d) in results else "—" for d in dims]
             rows.append(f"| {m} ({'train' if split == 'train' else 'held-out'}) | " + " | ".join(cells)
-                        + f" | {', '.join(epochs) if split == 'train' else ''} |")
+                        + f" | {epochs if split == 'train' else ''} |")
         if any("rate_bits" in results[(m, d)]["splits"]["train"] for d in done):
             cells = [f"{results[(m, d)]['splits']['train'].get('rate_bits', float('nan')):.1f}"
                      if (m, d) in results else "—" for d in dims]
