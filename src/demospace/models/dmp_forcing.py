@@ -96,7 +96,7 @@ def _matrices(n_steps: int) -> tuple[np.ndarray, np.ndarray]:
     a, b = _z_system()
     u = (eye[:, -1:] - eye)[:, :, None]  # g - y
     z = _foh_steps(a, b, u, np.zeros((n_steps, 1)), dt)[:, :, 0]
-    f = TAU * np.gradient(eye, t, axis=1) - z
+    f = TAU * np.asarray(np.gradient(eye, t, axis=1)) - z
     enc = np.concatenate([f, eye[:, :1], eye[:, -1:]], axis=1).T  # (T + 2, T)
     a, b = _yz_system()
     units = np.eye(n_steps + 2)  # row j: the unit parameter vector e_j
