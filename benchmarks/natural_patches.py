@@ -39,7 +39,7 @@ MIN_GAIN = 0.10
 ACTIVE_KL = 0.1
 
 
-def run_config(name: str, options: dict, args: argparse.Namespace, out: Path) -> dict:
+def run_config(options: dict, args: argparse.Namespace, out: Path) -> dict:
     anneal = max(1, args.steps // 2)
     return {"data": {"source": "images:patches", "options": {"n_patches": args.n_patches, "seed": 0},
                      "val_fraction": 0.02},
@@ -49,10 +49,6 @@ def run_config(name: str, options: dict, args: argparse.Namespace, out: Path) ->
                       "checkpoint_every": 1000, "log_every": 50, "progress": False, "tensorboard": False,
                       "threads": 1, "device": args.device},
             "out": str(out)}
-
-
-def train_one(cfg: dict) -> dict:
-    return train_config(cfg)
 
 
 def bernoulli_nll(x, p) -> float:  # noqa: ANN001 - numpy arrays (N, D)
@@ -112,9 +108,9 @@ def main() -> None:
     t0 = time.perf_counter()
     models = {n: {**o, **(ESTIMATORS[args.estimator] if o["jacobian_gamma"] else {})} for n, o in MODELS.items()}
     tag = f"s{args.steps}" + ("" if args.estimator == "fd" else f"_{args.estimator}")
-    jobs = {n: run_config(n, o, args, args.out / f"{n}_{tag}_seed{args.seed}") for n, o in models.items()}
+    jobs = {n: run_config(o, args, args.out / f"{n}_{tag}_seed{args.seed}") for n, o in models.items()}
     with ThreadPoolExecutor(args.workers) as pool:
-        metrics = dict(zip(jobs, pool.map(train_one, jobs.values()), strict=True))
+        metrics = dict(zip(jobs, pool.map(train_config, jobs.values()), strict=True))
     refs = references()
     removable = refs["mean patch"] - refs["entropy floor"]
     rows, ok = [], {}

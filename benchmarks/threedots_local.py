@@ -86,10 +86,6 @@ def run_config(options: dict, seed: int, steps: int, n_images: int, out: Path) -
             "out": str(out)}
 
 
-def train_one(cfg: dict) -> dict:
-    return train_config(cfg)
-
-
 def evaluate_one(folder: Path, args: argparse.Namespace) -> dict:
     out = folder.parent / f"{folder.name}.local.json"
     if out.exists():
@@ -232,7 +228,7 @@ def main() -> None:
             for name, (opts, seeds) in names.items() for s in seeds}
 
     def pipeline(key: tuple[str, int]) -> tuple[dict, dict]:
-        metrics = train_one(jobs[key])
+        metrics = train_config(jobs[key])
         return metrics, evaluate_one(Path(jobs[key]["out"]), args)
 
     with ThreadPoolExecutor(args.workers) as pool:

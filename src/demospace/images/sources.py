@@ -19,6 +19,7 @@ import numpy as np
 from demospace.config import from_mapping, require
 from demospace.errors import ConfigError
 from demospace.images.data import ImageArray
+from demospace.images.patches import CLIP as PATCH_CLIP
 
 PREFIX = "images:"
 
@@ -39,7 +40,7 @@ class PatchOptions:
     images: list[str] | None = None
     whiten: bool = True
     #: pooled-pixel quantile clipped at each end before scaling to [0, 1] (0: plain min-max)
-    clip: float = 0.001
+    clip: float = PATCH_CLIP
 
     def check(self) -> None:
         require(self.n_patches >= 1, "n_patches", f"must be >= 1, got {self.n_patches}.")
