@@ -333,10 +333,10 @@ def test_cli_runs_every_method_and_writes_its_files(fork_model: Path, tmp_path: 
 
 
 def test_a_scripted_scoop_succeeds_where_a_far_yarn_fails(sim: YarnSim, fork: np.ndarray) -> None:
-    """Demonstration 10 scoops a yarn lying across its floor sweep 12 mm before its end (its label
-    turned by 0.3 rad; 5-6 of 8 seeds for poses within a few mm of it), and never one on the
-    opposite side of the plate."""
-    pose = StringPose(-0.00357, 0.05146, 0.0266)
-    near = [sim.rollout(fork[10], pose, s).success for s in range(8)]
-    far = [sim.rollout(fork[10], StringPose(-pose.dx, -pose.dy, pose.theta), s).success for s in range(3)]
-    assert sum(near) >= 5 and not any(far)
+    """Demonstration 25 scoops a yarn lying across the end of its floor sweep, 12 mm before it
+    (its simulated label; 8 of 8 seeds when this was written), and never one on the opposite
+    side of the plate."""
+    pose = StringPose(0.004249, 0.060848, -0.0008)
+    near = [sim.rollout(fork[25], pose, s).success for s in range(8)]
+    far = [sim.rollout(fork[25], StringPose(-pose.dx, -pose.dy, pose.theta), s).success for s in range(3)]
+    assert sum(near) >= 6 and not any(far)

@@ -34,8 +34,9 @@ decoded fork path drives the fork as it is. The geometry was chosen from the for
   as wide as the four prongs and 1.8 mm thick, tapering to 0.5 mm at the tips over 8 mm (a
   plastic fork's tines are thin at the end; the tips slide under the yarn); separate prongs
   would let a soft-contact capsule slip between them, which the real yarn, thicker than the
-  gaps, cannot. Measured on 160 trials (20 demonstrations at poses by their floor sweep),
-  success did not change beyond noise (8-11 %) with: fork friction 1.0 or 1.5, plate friction
+  gaps, cannot. Measured on 160 trials (20 demonstrations at poses by their floor sweep; with
+  the stiff 2 g yarn of that time, below), success did not change beyond noise (8-11 %) with:
+  fork friction 1.0 or 1.5, plate friction
   0.3 (0.6: 6 %), yarn 4x less stiff, rolling friction, a 3 mm yarn (a 1.75 mm one: 2 %), a wider
   and longer head, raised prong ridges, 3 or 6 s instead of 4 s per path. The dominant failures
   are a yarn that only the first few millimetres of the tines get under (it slides off when the
@@ -46,6 +47,14 @@ decoded fork path drives the fork as it is. The geometry was chosen from the for
   is 2 cm thick and the walls 8 mm, and the yarn's contacts are soft.
 * Yarn: 11 overlapping capsules, 7 cm fully stretched, joined by pairs of hinges with
   stiffness towards resting angles that each trial draws at random (`sim.YarnSim.place_yarn`).
+  It is limp: 0.25 g (a bulky 5 mm yarn), joint stiffness 5e-7 N m/rad (EI about 3e-9 N m^2).
+  Until 2026-12-18 it weighed 2 g with a 400x stiffer joint (2e-4); it then lay across the
+  fork like a rod and slid off, and 2 % of the trials of real demonstrations at their own labels
+  lifted it (every real one did). `benchmarks/yarn_physics.py` measures that rate against the
+  yarn's mass, stiffness and joint armature (docs/BENCHMARKS.md, "Yarn physics"). On the
+  seeds that chose it the rate rose to about a third; on fresh seeds it is 12-18 % for any
+  stiffness of 1e-6 or less (within noise of each other) against 2 % before. A lighter joint
+  armature (2e-9 instead of 2e-7) lost most of the gain, so the armature stays as it was.
 """
 
 from __future__ import annotations
@@ -126,9 +135,10 @@ class YarnGeometry:
     capsules: int = 11
     length: float = 0.07
     radius: float = 0.0025
-    mass: float = 0.002
-    stiffness: float = 2e-4  # N m / rad, towards the resting angle
-    damping: float = 2e-5
+    mass: float = 0.00025  # kg: a bulky 5 mm yarn, 7 cm
+    stiffness: float = 5e-7  # N m / rad per joint, towards the resting angle: a limp yarn (module docstring)
+    damping: float = 5e-8
+    armature: float = 2e-7  # kg m^2 added to each joint, for the solver's stability
     friction: float = 1.0
     rolling: float = 0.001
     condim: int = 4
@@ -209,7 +219,7 @@ def _wall_geoms(p: PlateGeometry) -> list[str]:
 def _yarn_bodies(y: YarnGeometry) -> str:
     s, half = y.spacing, y.spacing / 2
     mass = y.mass / y.capsules
-    joint = (f'stiffness="{y.stiffness:g}" damping="{y.damping:g}" armature="2e-7" '
+    joint = (f'stiffness="{y.stiffness:g}" damping="{y.damping:g}" armature="{y.armature:g}" '
              'limited="true" range="-1.2 1.2"')
     xml = []
     for i in range(y.capsules):
