@@ -9,7 +9,7 @@ fork tip against the commanded path), the start sampling (tries, rejections by r
 time, and whether the default hold (fingertips on the handle's end) finds any start. Prints a
 table, writes its section of docs/BENCHMARKS.md and, with --json, the numbers.
 
-    .venv/bin/python benchmarks/yarn_arm.py [--cases 10:-0.00357,0.05146,0.0266 182 202] [--seeds 10]
+    .venv/bin/python benchmarks/yarn_arm.py [--cases 25 10:-0.00357,0.05146,0.0266 202] [--seeds 10]
         [--grip-depth -0.08] [--limits driver] [--json out.json] [--no-doc]
 """
 
@@ -38,7 +38,7 @@ def _case(text: str, labels: list[Any]) -> tuple[int, Any]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--cases", nargs="+", default=["10:-0.00357,0.05146,0.0266", "182", "202"])
+    ap.add_argument("--cases", nargs="+", default=["25", "10:-0.00357,0.05146,0.0266", "202"])
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--grip-depth", type=float, default=-0.08, help="the hold the arm runs (fork_tool grip_depth)")
     ap.add_argument("--limits", choices=["driver", "dissertation"], default="driver")

@@ -168,16 +168,22 @@ def _reading(counts: dict[str, list[int]], labels: list) -> str:
     p_nn, p_search = above("1nn", "random"), above("search", "1nn")
     dy = np.array([lab.dy for lab in labels])
     r = np.array([math.hypot(lab.dx, lab.dy) for lab in labels])
-    met = rate["1nn"] >= 0.53 and rate["search"] >= 0.71
+    def vs(m: str, target: float) -> str:
+        return f"{'at or above' if rate[m] >= target else 'below'} its {target:.0%}"
+
     return (f"Reading: 1NN {rate['1nn']:.0%} vs random {rate['random']:.0%} (one-sided Fisher p = {p_nn:.2g}: "
             f"{'above' if p_nn < 0.05 else 'not clearly above'} random); search {rate['search']:.0%} vs 1NN "
-            f"(p = {p_search:.2g}: {'above' if p_search < 0.05 else 'not clearly above'} 1NN). The dissertation's "
-            f"53 % -> 71 % is {'met' if met else 'not reproduced'}: "
-            + ("" if met else "few simulated scoops succeed at all (the simulated labels' own success rate above); ")
-            + f"the 1NN labels lie at dy median {1e3 * np.median(dy):+.0f} mm (quartiles "
+            f"(p = {p_search:.2g}: {'above' if p_search < 0.05 else 'not clearly above'} 1NN). Against the "
+            f"dissertation: search {vs('search', 0.71)}, 1NN {vs('1nn', 0.53)}. The 1NN embedding decoded by the "
+            f"model (the search's start) scores {rate['1nn_decoded']:.0%}. "
+            + ("The 1NN labels" if rate["1nn"] >= 0.53 else
+               "Our 1NN labels are read off the motions (the fork data records no string positions; the "
+               "dissertation photographed them) and")
+            + f" lie at dy median {1e3 * np.median(dy):+.0f} mm (quartiles "
             f"{1e3 * np.quantile(dy, 0.25):+.0f} / {1e3 * np.quantile(dy, 0.75):+.0f} mm; {np.mean(r > 0.04):.0%} "
             "more than 40 mm from the centre): every demonstration sweeps towards the plate's +y wall, so a string "
-            "on the near side of the plate is one that no demonstration, and so no 1NN choice, scoops.")
+            "on the near side of the plate is one that no demonstration, and so no 1NN choice, scoops; the search "
+            "can move the motion there.")
 
 
 def _scoop_strip(task: object, rows: list[dict], tmodel: object, trials: int) -> str:
