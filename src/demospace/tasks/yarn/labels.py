@@ -22,8 +22,9 @@ then checked in simulation: the string pose the demonstration picks up most ofte
 Two rules, checked rather than assumed (1NN with the labels must beat a random demonstration;
 benchmarks/yarn_task.py, docs/BENCHMARKS.md): `demo_string_pose`, the geometric rule (the floor
 sweep's midpoint, across its overall heading), is what a `YarnTask` uses by default, because it
-passes that check (1NN 6.1 % vs random 1.9 % over 360 trials, one-sided Fisher p = 0.003) and the
-simulated labels above do not (2.2 %, p = 0.5). The simulated labels lie where each sweep ends,
+passes that check and the simulated labels above do not: with the limp yarn shipped now, 1NN 13-16 %
+vs random 5-6 % (two runs of 180 trials, one-sided Fisher p <= 0.009 each), the simulated labels 2 %;
+with the earlier stiff yarn 6.1 % vs 1.9 % (p = 0.003) and 2.2 %. The simulated labels lie where each sweep ends,
 against the plate's +y wall (median dy +60 mm; the geometric ones +21 mm, 40 mm apart at the median),
 so a string near the centre is matched to a demonstration that scoops elsewhere.
 """
