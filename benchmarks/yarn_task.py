@@ -10,7 +10,7 @@ Wilson 95 % intervals, rollouts, wall time and rollouts per second (one rollout 
 pool), and a picture per pose; writes its section of docs/BENCHMARKS.md.
 
     .venv/bin/python benchmarks/yarn_task.py [--model pretrained/fork_timewarpvae_b0.01] \
-        [--poses 9] [--trials 20] [--iterations 4] [--population 8] [--search-trials 4] [--workers 2]
+        [--poses 9] [--trials 20] [--iterations 6] [--population 12] [--search-trials 4] [--workers 2]
 """
 
 from __future__ import annotations
@@ -44,8 +44,8 @@ def main() -> None:
     ap.add_argument("--model", default=str(ROOT / "pretrained" / "fork_timewarpvae_b0.01"))
     ap.add_argument("--poses", type=int, default=9)
     ap.add_argument("--trials", type=int, default=20)
-    ap.add_argument("--iterations", type=int, default=4)
-    ap.add_argument("--population", type=int, default=8)
+    ap.add_argument("--iterations", type=int, default=6)
+    ap.add_argument("--population", type=int, default=12)
     ap.add_argument("--search-trials", type=int, default=4)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
@@ -169,7 +169,7 @@ def _reading(counts: dict[str, list[int]], labels: list) -> str:
     dy = np.array([lab.dy for lab in labels])
     r = np.array([math.hypot(lab.dx, lab.dy) for lab in labels])
     def vs(m: str, target: float) -> str:
-        return f"{'at or above' if rate[m] >= target else 'below'} its {target:.0%}"
+        return f"{rate[m]:.1%}, {'at or above' if rate[m] >= target else 'below'} its {target:.0%}"
 
     return (f"Reading: 1NN {rate['1nn']:.0%} vs random {rate['random']:.0%} (one-sided Fisher p = {p_nn:.2g}: "
             f"{'above' if p_nn < 0.05 else 'not clearly above'} random); search {rate['search']:.0%} vs 1NN "
