@@ -36,9 +36,9 @@ decoded fork path drives the fork as it is. The geometry was chosen from the for
   would let a soft-contact capsule slip between them, which the real yarn, thicker than the
   gaps, cannot. Measured on 160 trials (20 demonstrations at poses by their floor sweep; with
   the stiff 2 g yarn of that time, below), success did not change beyond noise (8-11 %) with:
-  fork friction 1.0 or 1.5, plate friction
-  0.3 (0.6: 6 %), yarn 4x less stiff, rolling friction, a 3 mm yarn (a 1.75 mm one: 2 %), a wider
-  and longer head, raised prong ridges, 3 or 6 s instead of 4 s per path. The dominant failures
+  fork friction 1.0 or 1.5, plate friction 0.3 (0.6: 6 %), yarn 4x less stiff, rolling
+  friction, a 3 mm yarn (a 1.75 mm one: 2 %), a wider and longer head, raised prong ridges,
+  3 or 6 s instead of 4 s per path. With that yarn the dominant failures
   are a yarn that only the first few millimetres of the tines get under (it slides off when the
   fork leaves the wall) and one the head (20 mm wide) misses to the side.
   The fork is a mocap body: it follows its path exactly and touches only the yarn (a soft
