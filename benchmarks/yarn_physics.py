@@ -36,9 +36,9 @@ SETTINGS: tuple[tuple[str, dict[str, float]], ...] = (
     ("2 g, k 2e-6", {"mass": 0.002, "stiffness": 2e-6, "damping": 2e-7}),
     ("0.25 g, k 5e-6", {"mass": 0.00025, "stiffness": 5e-6, "damping": 5e-7}),
     ("0.25 g, k 1e-6", {"mass": 0.00025, "stiffness": 1e-6, "damping": 1e-7}),
-    ("0.25 g, k 5e-7 (shipped)", {}),
+    ("shipped (`YarnGeometry` defaults)", {}),
     ("0.25 g, k 2e-7", {"mass": 0.00025, "stiffness": 2e-7, "damping": 2e-8}),
-    ("0.25 g, k 5e-7, armature 2e-9", {"armature": 2e-9}),
+    ("shipped, armature 2e-9", {"armature": 2e-9}),
 )
 
 
