@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -45,7 +46,8 @@ def train(recipe: str, seed: int, out: Path, baseline_steps: int, device: str) -
         cmd += ["--steps", str(baseline_steps)]
     if (folder / "config.json").exists():
         cmd.append("--resume")
-    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+    # one thread for numba's DTW and OpenMP too, as for torch (train.threads=1)
+    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL, env={**os.environ, "OMP_NUM_THREADS": "1"})
     return folder
 
 
@@ -75,7 +77,9 @@ def main() -> None:
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    jobs = [(r, s) for s in args.seeds for r in ("dissertation", "fast")]
+    # the long runs first: with 2 workers the fast runs then share the cores with a dissertation run, as the
+    # dissertation runs share them with each other
+    jobs = [(r, s) for r in ("dissertation", "fast") for s in args.seeds]
     if args.report:
         folders = {j: args.out / f"{j[0]}_s{j[1]}" for j in jobs}
         args.seeds = [s for s in args.seeds if all((folders[r, s] / "log.jsonl").exists() and curve(folders[r, s])
@@ -95,7 +99,7 @@ def main() -> None:
         base_status = _status(folders["dissertation", seed])
         rows.append({"seed": seed, "target": best[2], "base_step": best[0], "base_s": best[1],
                      "fast_best": fast_best[2], "fast_best_step": fast_best[0], "fast_best_s": fast_best[1],
-                     "reach": reach, "fast_status": status, "fast_steps": fast[-1][0] if fast else 0,
+                     "reach": reach, "base_reach": first_reaching(base, fast_best[2]), "fast_status": status, "fast_steps": fast[-1][0] if fast else 0,
                      "base_status": base_status, "base_steps": base[-1][0]})
     _plot(curves)
     from demospace.training.recipes import RECIPES
@@ -111,7 +115,8 @@ def main() -> None:
         f"peak {fast_cfg['lr']:g} after a {fast_cfg['warmup_steps']}-step linear warm-up, cosine decay to "
         f"{fast_cfg['lr'] * fast_cfg['min_lr_ratio']:g} at {fast_cfg['steps']:,} steps, validation every "
         f"{fast_cfg['eval_every']}, early stopping after {fast_cfg['early_stopping']} evaluations without "
-        "improvement (`demospace.training.recipes.RECIPES`). Target per seed: the best validation A-RMSE "
+        f"improvement, validated and saved from a moving average of the weights (decay {fast_cfg['ema_decay']:g}; "
+        "`demospace.training.recipes.RECIPES`). Target per seed: the best validation A-RMSE "
         "of the dissertation's schedule; it is met when `fast` reaches it in ≤ 1/4 of that schedule's wall time "
         "to its best.",
         "",
@@ -132,6 +137,22 @@ def main() -> None:
             met = "yes" if r["reach"][1] <= r["base_s"] / 4 else "no"
         lines.append(f"| {label} | {r['target']:.4f} | {r['base_step']:,} | {r['base_s'] / 60:.1f} min | "
                      f"{reach_step} | {reach_s} | {ratio} | {sratio} | {r['fast_best']:.4f} ({r['fast_best_step']:,}) | {met} |")
+    lines += [
+        "",
+        "The other way round: how long the dissertation's schedule needs to reach the best validation A-RMSE "
+        "that `fast` reaches (the speed-up at the accuracy `fast` gives):",
+        "",
+        "| seed | fast: best val A-RMSE | at step | wall time | dissertation: reaches it at step | wall time | "
+        "speed-up (time) | speed-up (steps) |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in rows:
+        br = r["base_reach"]
+        cells = (["never", "-", "-", "-"] if br is None else
+                 [f"{br[0]:,}", f"{br[1] / 60:.1f} min", f"{br[1] / max(r['fast_best_s'], 1e-9):.1f}x",
+                  f"{br[0] / max(r['fast_best_step'], 1):.1f}x"])
+        lines.append(f"| {r['seed']} | {r['fast_best']:.4f} | {r['fast_best_step']:,} | {r['fast_best_s'] / 60:.1f} min | "
+                     + " | ".join(cells) + " |")
     met_all = all(r["reach"] is not None and r["reach"][1] <= r["base_s"] / 4 for r in rows)
     med_base = statistics.median(r["target"] for r in rows)
     med_fast = statistics.median(r["fast_best"] for r in rows)

@@ -22,6 +22,7 @@ from safetensors.torch import load_file, save_file
 
 from demospace.errors import CheckpointError
 from demospace.io_atomic import atomic_path, atomic_write_json, find_intact, replace_folder
+from demospace.training.averaging import WeightAverage
 
 FORMAT = "demospace-model"
 FORMAT_VERSION = 1
@@ -30,6 +31,8 @@ CONFIG, WEIGHTS, NORMALIZER, METRICS, LOG = (
 CHECKPOINT = "checkpoint"
 #: key prefix of an auxiliary optimiser's tensors in optimizer.safetensors
 AUX_PREFIX = "aux."
+#: the weight average's tensors in a checkpoint (`demospace.training.averaging`, train.ema_decay)
+AVERAGE = "ema.safetensors"
 
 
 def save_tensors(path: Path, tensors: Mapping[str, torch.Tensor], meta: Mapping[str, str] | None = None) -> None:
@@ -117,13 +120,18 @@ def optimizer_from_tensors(opt: torch.optim.Optimizer, tensors: Mapping[str, tor
 
 
 def save_checkpoint(folder: Path, model: torch.nn.Module, opt: torch.optim.Optimizer | None,
-                    state: Mapping[str, Any], aux_opt: torch.optim.Optimizer | None = None) -> None:
+                    state: Mapping[str, Any], aux_opt: torch.optim.Optimizer | None = None,
+                    average: WeightAverage | None = None) -> None:
     """Write weights + optimiser + RNG + trainer state as one unit: into a fresh
     temporary folder, then swapped in by renames. `aux_opt` (a model's auxiliary optimiser,
-    e.g. FactorVAE's discriminator) is stored beside the main one under the prefix "aux."."""
+    e.g. FactorVAE's discriminator) is stored beside the main one under the prefix "aux.".
+    With a weight `average`, the checkpoint keeps it too and the folder's weights are the average."""
     folder = Path(folder)
     with replace_folder(folder / CHECKPOINT) as tmp:  # a crash mid-swap leaves the old one in .checkpoint.old
         save_tensors(tmp / WEIGHTS, model.state_dict())
+        if average is not None:
+            save_tensors(tmp / AVERAGE, average.state_dict())
+            state = {**state, "ema_updates": average.updates}
         extra: dict[str, Any] = {}
         tensors = {"rng.torch": torch.get_rng_state()}
         if torch.cuda.is_available() and torch.cuda.is_initialized():  # the sampling noise of a CUDA run
@@ -138,7 +146,7 @@ def save_checkpoint(folder: Path, model: torch.nn.Module, opt: torch.optim.Optim
             aux_extra = {"aux_optimizer": aux_rest}
         save_tensors(tmp / "optimizer.safetensors", tensors)
         atomic_write_json(tmp / "state.json", {**state, "optimizer": extra, **aux_extra})
-    save_tensors(folder / WEIGHTS, model.state_dict())
+    save_tensors(folder / WEIGHTS, (model if average is None else average).state_dict())
 
 
 def find_checkpoint(folder: Path) -> Path | None:
@@ -147,10 +155,18 @@ def find_checkpoint(folder: Path) -> Path | None:
 
 
 def load_checkpoint(ckpt: Path, model: torch.nn.Module, opt: torch.optim.Optimizer | None,
-                    aux_opt: torch.optim.Optimizer | None = None) -> dict[str, Any]:
-    """Restore weights, optimiser(s) and RNG from `ckpt`; return the trainer state."""
+                    aux_opt: torch.optim.Optimizer | None = None,
+                    average: WeightAverage | None = None) -> dict[str, Any]:
+    """Restore weights, optimiser(s), weight average and RNG from `ckpt`; return the trainer state."""
     state = read_json(ckpt / "state.json", "checkpoint state")
     load_weights(model, ckpt / WEIGHTS)
+    if average is not None:
+        if not (ckpt / AVERAGE).is_file():
+            raise CheckpointError(f"{ckpt}: train.ema_decay is on but the checkpoint has no weight average "
+                                  f"({AVERAGE}); it was written without it. Resume with the folder's own "
+                                  "config, or pass --new-run.")
+        load_weights(average.module, ckpt / AVERAGE)
+        average.updates = int(state.get("ema_updates") or 0)
     tensors = load_tensors(ckpt / "optimizer.safetensors")
     if opt is not None:
         optimizer_from_tensors(opt, tensors, state.get("optimizer", {}))

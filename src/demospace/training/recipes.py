@@ -3,7 +3,8 @@
 "dissertation" (the default) is A.10.1's: Adam at a constant train.lr for the configured budget;
 reproductions use it. "fast" is a schedule for a laptop CPU, found on the fork TimewarpVAE's
 validation split (docs/BENCHMARKS.md, "Time to accuracy"): a higher peak rate with warm-up and a
-cosine decay, a shorter budget, and early stopping on the validation score. The model is unchanged.
+cosine decay, a shorter budget, early stopping on the validation score, and a moving average of the
+weights (`train.ema_decay`) as the model that is validated and saved. The model is unchanged.
 
 A recipe other than "dissertation" *replaces* the keys it lists, also ones the config sets (so
 ``--set train.recipe=fast`` works on a config written for the dissertation's schedule); to change
@@ -18,7 +19,7 @@ from typing import Any
 RECIPES: dict[str, dict[str, Any]] = {
     "dissertation": {},
     "fast": {"lr": 1e-3, "lr_schedule": "onecycle", "warmup_steps": 300, "min_lr_ratio": 0.01,
-             "steps": 4000, "eval_every": 250, "early_stopping": 6},
+             "steps": 4000, "eval_every": 250, "early_stopping": 6, "ema_decay": 0.99},
 }
 
 

@@ -28,7 +28,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, cast
 
 import numpy as np
 import torch
@@ -41,6 +41,7 @@ from demospace.io_atomic import previous_folder
 from demospace.models.base import LatentModel
 from demospace.progress import progress_bar
 from demospace.training import checkpoint as ckpt
+from demospace.training.averaging import WeightAverage
 from demospace.training.schedules import annealed_weights, lr_factor
 from demospace.training.sinks import JsonlLog, Sink, open_sinks
 
@@ -92,6 +93,9 @@ class TrainConfig:
     #: stop when the validation score (the first value `evaluate` returns, lower is better) has not
     #: improved for this many evaluations (every eval_every steps); 0 = off
     early_stopping: int = 0
+    #: decay of an exponential moving average of the weights (0 = off; e.g. 0.99): when on, the
+    #: validation score, early stopping and the saved model use the average (`averaging.WeightAverage`)
+    ema_decay: float = 0.0
 
     def check(self) -> None:
         require(self.epochs >= 1, "epochs", f"must be >= 1, got {self.epochs}.")
@@ -111,6 +115,7 @@ class TrainConfig:
         check_device_name(self.device, "device")
         require(self.warmup_steps >= 0, "warmup_steps", f"must be >= 0, got {self.warmup_steps}.")
         require(0 <= self.min_lr_ratio <= 1, "min_lr_ratio", f"must be in [0, 1], got {self.min_lr_ratio}.")
+        require(0 <= self.ema_decay < 1, "ema_decay", f"must be in [0, 1) (0 = off), got {self.ema_decay}.")
         require(self.early_stopping >= 0, "early_stopping", f"must be >= 0 evaluations, got {self.early_stopping}.")
         require(self.early_stopping == 0 or self.eval_every > 0, "early_stopping",
                 "needs validation scores: set train.eval_every (and data.val_fraction > 0).")
@@ -234,6 +239,7 @@ class Trainer:
             self.main_params = list(model.parameters())
             self.aux_opt = None
         self.opt = torch.optim.Adam(self.main_params, lr=config.lr)
+        self.average = WeightAverage(self.model, config.ema_decay) if config.ema_decay > 0 else None
         self.targets = {k: float(getattr(model.config, k)) for k in config.anneal}
         self.elapsed = 0.0
         #: early stopping: the best validation score so far and evaluations since it (checkpointed)
@@ -245,12 +251,14 @@ class Trainer:
         ckpt.save_checkpoint(self.folder, self.model, self.opt,
                              {"step": step, "total_steps": self.total, "status": status,
                               "elapsed": self.elapsed, "last_terms": last_terms,
-                              "best_val": self.best, "evals_since_best": self.since_best}, aux_opt=self.aux_opt)
+                              "best_val": self.best, "evals_since_best": self.since_best}, aux_opt=self.aux_opt,
+                             average=self.average)
         if self.on_checkpoint is not None:
             self.on_checkpoint()
 
     def fit(self, resume: bool = False) -> dict[str, Any]:
-        """Train to `total` steps (or the time budget); return a summary dict.
+        """Train to `total` steps (or the time budget); return a summary dict. Afterwards the model
+        holds the weights the folder saved (the weight average, with train.ema_decay).
 
         SIGINT / SIGTERM stop at the next step boundary with a checkpoint and a `TrainingError`;
         a second one raises KeyboardInterrupt at once, keeping the last checkpoint."""
@@ -261,7 +269,7 @@ class Trainer:
         found = resume_checkpoint(self.folder) if resume else None
         resumed_time = 0.0
         if found is not None:
-            state = ckpt.load_checkpoint(found, self.model, self.opt, self.aux_opt)
+            state = ckpt.load_checkpoint(found, self.model, self.opt, self.aux_opt, self.average)
             start, resumed_time = int(state["step"]), float(state.get("elapsed", 0.0))
             best = state.get("best_val")
             self.best = None if best is None else float(best)
@@ -313,6 +321,8 @@ class Trainer:
                     tb.close()
             self.elapsed = time.perf_counter() - t0 + resumed_time
             self._save(step, last, status)
+        if self.average is not None:  # the model the folder saved (the checkpoint keeps the raw weights)
+            self.model.load_state_dict(self.average.state_dict())
         self.model.eval()
         summary = {"steps": step, "total_steps": self.total, "status": status,
                    "seconds": self.elapsed, "final_terms": last}
@@ -334,6 +344,10 @@ class Trainer:
         return self.cfg.early_stopping > 0 and self.since_best >= self.cfg.early_stopping
 
     def _evaluate(self, evaluate: Callable[[LatentModel], dict[str, float]]) -> dict[str, float]:
+        """`evaluate` of the model the run would save now: the weight average when there is one."""
+        if self.average is not None:
+            with torch.no_grad():
+                return evaluate(cast(LatentModel, self.average.module))
         self.model.eval()
         with torch.no_grad():
             out = evaluate(self.model)
@@ -379,6 +393,8 @@ class Trainer:
                                 f"{values}); weights were not updated. Try a lower train.lr or "
                                 "train.grad_clip.")
         self.opt.step()
+        if self.average is not None:
+            self.average.update(self.model)
         values["grad_norm"] = float(norm)
         if self.aux_opt is not None:
             values.update(self._aux_step(self.aux_opt, x, step))

@@ -1,0 +1,90 @@
+"""train.ema_decay: the exponential moving average of the weights, in the trainer and its checkpoints."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from safetensors.torch import load_file
+from test_trainer import _config, _run
+
+from demospace.api import train
+from demospace.errors import CheckpointError
+from demospace.training import checkpoint as ckpt
+from demospace.training.averaging import WeightAverage
+
+
+class _Counting(torch.nn.Module):
+    def __init__(self) -> None:
+        super().__init__()
+        self.lin = torch.nn.Linear(3, 2)
+        self.register_buffer("seen", torch.zeros((), dtype=torch.long))
+        self.register_buffer("scale", torch.ones(2))
+
+
+@settings(max_examples=25, deadline=None)
+@given(decay=st.floats(0.5, 0.999), n=st.integers(1, 30), seed=st.integers(0, 2**31 - 1))
+def test_the_average_is_the_warmed_up_ema_computed_by_hand(decay: float, n: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    model = _Counting()
+    avg = WeightAverage(model, decay)
+    expected = {k: v.detach().double().numpy().copy() for k, v in model.state_dict().items()}
+    for i in range(n):
+        with torch.no_grad():
+            for t in [*model.parameters(), model.scale]:
+                t.copy_(torch.from_numpy(rng.normal(size=tuple(t.shape))).float())
+            model.seen += 1
+        avg.update(model)
+        d = min(decay, (1 + i) / (10 + i))
+        for k, v in model.state_dict().items():
+            now = v.detach().double().numpy()
+            expected[k] = now if k == "seen" else d * expected[k] + (1 - d) * now
+    got = avg.state_dict()
+    assert int(got["seen"]) == n  # a counter is copied, not averaged
+    for k in ("lin.weight", "lin.bias", "scale"):
+        np.testing.assert_allclose(got[k].double().numpy(), expected[k], rtol=1e-5, atol=1e-6)
+    assert avg.updates == n and not any(p.requires_grad for p in avg.module.parameters())
+
+
+def test_a_decay_outside_0_1_is_refused() -> None:
+    with pytest.raises(ValueError, match="decay must be in"):
+        WeightAverage(torch.nn.Linear(1, 1), 1.0)
+
+
+def test_an_ema_run_validates_and_saves_the_average(tmp_path, wavy_npz) -> None:
+    folder = train(_config(wavy_npz, tmp_path / "m", ema_decay=0.9, eval_every=10))
+    exported = load_file(folder / ckpt.WEIGHTS)
+    average = load_file(folder / ckpt.CHECKPOINT / ckpt.AVERAGE)
+    raw = load_file(folder / ckpt.CHECKPOINT / ckpt.WEIGHTS)
+    assert all(torch.equal(exported[k], average[k]) for k in exported)
+    assert not all(torch.equal(exported[k], raw[k]) for k in exported)  # the raw weights are kept for resuming
+    state = json.loads((folder / ckpt.CHECKPOINT / "state.json").read_text())
+    assert state["ema_updates"] == 30
+    # the last logged validation score is the saved model's: metrics.json scores the same weights
+    last = [json.loads(line) for line in (folder / ckpt.LOG).read_text().splitlines()][-1]
+    metrics = json.loads((folder / ckpt.METRICS).read_text())
+    assert last["val_armse"] == pytest.approx(metrics["splits"]["val"]["armse"], rel=1e-5)
+
+
+@pytest.mark.slow
+def test_sigkill_and_resume_with_an_ema_is_exact(tmp_path, wavy_npz) -> None:
+    extra = {"ema_decay": 0.95, "eval_every": 5}
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    assert _run(_config(wavy_npz, full, **extra)) == 0
+    assert _run(_config(wavy_npz, killed, **extra), kill_at=25) == -9
+    assert _run(_config(wavy_npz, killed, **extra), resume=True) == 0
+    for name in (ckpt.WEIGHTS, f"{ckpt.CHECKPOINT}/{ckpt.AVERAGE}", f"{ckpt.CHECKPOINT}/{ckpt.WEIGHTS}"):
+        a, b = load_file(full / name), load_file(killed / name)
+        assert all(torch.equal(a[k], b[k]) for k in a), name
+
+
+def test_resuming_with_an_ema_from_a_checkpoint_without_one_is_refused(tmp_path, wavy_npz) -> None:
+    folder = train(_config(wavy_npz, tmp_path / "m", steps=4, checkpoint_every=2))
+    model = torch.nn.Linear(1, 1)
+    ckpt.save_checkpoint(folder, model, None, {"step": 2})
+    with pytest.raises(CheckpointError, match=r"train.ema_decay is on but the checkpoint has no weight average"):
+        ckpt.load_checkpoint(ckpt.find_checkpoint(folder), model, None, average=WeightAverage(model, 0.9))
