@@ -37,12 +37,10 @@ class WeightAverage:
     def update(self, model: torch.nn.Module) -> None:
         """Move the average towards `model`'s current weights."""
         weight = 1.0 - self.current_decay()
-        mine = [t for t in _tensors(self.module) if t.is_floating_point()]
-        theirs = [t for t in _tensors(model) if t.is_floating_point()]
-        if mine:
-            torch._foreach_lerp_(mine, [t.detach() for t in theirs], weight)
         for a, b in zip(_tensors(self.module), _tensors(model), strict=True):
-            if not a.is_floating_point():
+            if a.is_floating_point():
+                a.lerp_(b, weight)
+            else:
                 a.copy_(b)
         self.updates += 1
 
