@@ -192,9 +192,11 @@ def _plot(curves: dict[int, tuple[list, list]]) -> None:
         for points, colour, name in ((base, "tab:blue", "dissertation"), (fast, "tab:orange", "fast")):
             ax.plot([p[1] / 60 for p in points], [p[2] for p in points], color=colour, alpha=0.8,
                     label=f"{name}" if seed == min(curves) else None)
+        best = min(p[2] for p in base)
+        ax.axhline(best, color="tab:blue", ls=":", lw=0.8, label="dissertation's best (per seed)" if seed == min(curves) else None)
     ax.set_xlabel("wall time (min, 1 thread)")
     ax.set_ylabel("validation A-RMSE")
-    ax.set_ylim(0.2, 0.6)
+    ax.set_ylim(0.245, 0.30)  # the region where the recipes differ; the first evaluations lie above it
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title("Fork TimewarpVAE: time to accuracy (one line per seed)")
