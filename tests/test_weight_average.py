@@ -88,3 +88,13 @@ def test_resuming_with_an_ema_from_a_checkpoint_without_one_is_refused(tmp_path,
     ckpt.save_checkpoint(folder, model, None, {"step": 2})
     with pytest.raises(CheckpointError, match=r"train.ema_decay is on but the checkpoint has no weight average"):
         ckpt.load_checkpoint(ckpt.find_checkpoint(folder), model, None, average=WeightAverage(model, 0.9))
+
+
+@pytest.mark.parametrize("value", [1.0, -0.1, float("nan")])
+def test_an_ema_decay_outside_0_1_is_a_config_error_naming_the_key(value: float) -> None:
+    from demospace.errors import ConfigError
+    from demospace.training.run_config import parse_run_config
+
+    with pytest.raises(ConfigError, match=r"train.ema_decay: must be in \[0, 1\) \(0 = off\)"):
+        parse_run_config({"data": {"source": "x.npz"}, "model": {"family": "beta_vae"},
+                          "train": {"ema_decay": value}})
