@@ -98,3 +98,30 @@ def test_an_ema_decay_outside_0_1_is_a_config_error_naming_the_key(value: float)
     with pytest.raises(ConfigError, match=r"train.ema_decay: must be in \[0, 1\) \(0 = off\)"):
         parse_run_config({"data": {"source": "x.npz"}, "model": {"family": "beta_vae"},
                           "train": {"ema_decay": value}})
+
+
+# --- early stopping keeps the best evaluation's weights --------------------------------------------
+
+@pytest.mark.parametrize("ema_decay", [0.0, 0.9])
+def test_with_early_stopping_the_folder_holds_the_best_evaluations_weights(tmp_path, ema_decay: float) -> None:
+    from demospace.models import build_model
+    from demospace.training.trainer import TrainConfig, Trainer
+
+    torch.manual_seed(0)
+    model = build_model("beta_vae", {"latent_dim": 2, "n_steps": 200, "n_channels": 2})
+    x = torch.randn(16, 200, 2, generator=torch.Generator().manual_seed(1))
+    scripted, seen = iter([3.0, 1.0, 2.0, 2.0]), []  # evaluations at steps 5, 10, 15, 20: the best is step 10
+
+    def evaluate(m) -> dict[str, float]:
+        seen.append({k: v.detach().clone() for k, v in m.state_dict().items()})
+        return {"val": next(scripted)}
+
+    cfg = TrainConfig(steps=20, batch_size=8, lr=1e-2, eval_every=5, early_stopping=3, ema_decay=ema_decay,
+                      checkpoint_every=100, progress=False, tensorboard=False)
+    summary = Trainer(model, x, cfg, tmp_path, evaluate=evaluate).fit()
+    assert summary["status"] == "finished" and summary["saved_weights"] == "best validation, step 10"
+    saved = load_file(tmp_path / ckpt.WEIGHTS)
+    assert all(torch.equal(saved[k], seen[1][k]) for k in saved)  # the weights that scored 1.0
+    assert not all(torch.equal(seen[1][k], seen[3][k]) for k in saved)  # and they differ from the last ones
+    assert all(torch.equal(model.state_dict()[k], seen[1][k]) for k in saved)  # the model in memory too
+    assert json.loads((tmp_path / ckpt.CHECKPOINT / "state.json").read_text())["best_step"] == 10

@@ -33,6 +33,8 @@ CHECKPOINT = "checkpoint"
 AUX_PREFIX = "aux."
 #: the weight average's tensors in a checkpoint (`demospace.training.averaging`, train.ema_decay)
 AVERAGE = "ema.safetensors"
+#: the weights of the best validation so far, with early stopping on (train.early_stopping)
+BEST = "best.safetensors"
 
 
 def save_tensors(path: Path, tensors: Mapping[str, torch.Tensor], meta: Mapping[str, str] | None = None) -> None:
@@ -121,17 +123,20 @@ def optimizer_from_tensors(opt: torch.optim.Optimizer, tensors: Mapping[str, tor
 
 def save_checkpoint(folder: Path, model: torch.nn.Module, opt: torch.optim.Optimizer | None,
                     state: Mapping[str, Any], aux_opt: torch.optim.Optimizer | None = None,
-                    average: WeightAverage | None = None) -> None:
+                    average: WeightAverage | None = None, best: Mapping[str, torch.Tensor] | None = None) -> None:
     """Write weights + optimiser + RNG + trainer state as one unit: into a fresh
     temporary folder, then swapped in by renames. `aux_opt` (a model's auxiliary optimiser,
     e.g. FactorVAE's discriminator) is stored beside the main one under the prefix "aux.".
-    With a weight `average`, the checkpoint keeps it too and the folder's weights are the average."""
+    With a weight `average`, the checkpoint keeps it too and the folder's weights are the average;
+    with `best` (the best validation's weights) the checkpoint keeps those and the folder gets them."""
     folder = Path(folder)
     with replace_folder(folder / CHECKPOINT) as tmp:  # a crash mid-swap leaves the old one in .checkpoint.old
         save_tensors(tmp / WEIGHTS, model.state_dict())
         if average is not None:
             save_tensors(tmp / AVERAGE, average.state_dict())
             state = {**state, "ema_updates": average.updates}
+        if best is not None:
+            save_tensors(tmp / BEST, best)
         extra: dict[str, Any] = {}
         tensors = {"rng.torch": torch.get_rng_state()}
         if torch.cuda.is_available() and torch.cuda.is_initialized():  # the sampling noise of a CUDA run
@@ -146,7 +151,7 @@ def save_checkpoint(folder: Path, model: torch.nn.Module, opt: torch.optim.Optim
             aux_extra = {"aux_optimizer": aux_rest}
         save_tensors(tmp / "optimizer.safetensors", tensors)
         atomic_write_json(tmp / "state.json", {**state, "optimizer": extra, **aux_extra})
-    save_tensors(folder / WEIGHTS, (model if average is None else average).state_dict())
+    save_tensors(folder / WEIGHTS, best if best is not None else (model if average is None else average).state_dict())
 
 
 def find_checkpoint(folder: Path) -> Path | None:

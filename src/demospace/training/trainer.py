@@ -91,7 +91,8 @@ class TrainConfig:
     warmup_steps: int = 0
     min_lr_ratio: float = 0.0
     #: stop when the validation score (the first value `evaluate` returns, lower is better) has not
-    #: improved for this many evaluations (every eval_every steps); 0 = off
+    #: improved for this many evaluations (every eval_every steps); 0 = off. When on, the folder's
+    #: weights are those of the best evaluation so far (the checkpoint keeps the current ones)
     early_stopping: int = 0
     #: decay of an exponential moving average of the weights (0 = off; e.g. 0.99): when on, the
     #: validation score, early stopping and the saved model use the average (`averaging.WeightAverage`)
@@ -245,20 +246,25 @@ class Trainer:
         #: early stopping: the best validation score so far and evaluations since it (checkpointed)
         self.best: float | None = None
         self.since_best = 0
+        #: with early stopping on: the saved weights at the best evaluation, and its step (checkpointed)
+        self.best_weights: dict[str, torch.Tensor] | None = None
+        self.best_step: int | None = None
         self.loss_fn = torch.compile(model.loss) if config.compile else model.loss
 
     def _save(self, step: int, last_terms: dict[str, float], status: str) -> None:
         ckpt.save_checkpoint(self.folder, self.model, self.opt,
                              {"step": step, "total_steps": self.total, "status": status,
                               "elapsed": self.elapsed, "last_terms": last_terms,
-                              "best_val": self.best, "evals_since_best": self.since_best}, aux_opt=self.aux_opt,
-                             average=self.average)
+                              "best_val": self.best, "best_step": self.best_step,
+                              "evals_since_best": self.since_best}, aux_opt=self.aux_opt,
+                             average=self.average, best=self.best_weights)
         if self.on_checkpoint is not None:
             self.on_checkpoint()
 
     def fit(self, resume: bool = False) -> dict[str, Any]:
         """Train to `total` steps (or the time budget); return a summary dict. Afterwards the model
-        holds the weights the folder saved (the weight average, with train.ema_decay).
+        holds the weights the folder saved: the best evaluation's with early stopping on, else the
+        last step's (the weight average's, with train.ema_decay).
 
         SIGINT / SIGTERM stop at the next step boundary with a checkpoint and a `TrainingError`;
         a second one raises KeyboardInterrupt at once, keeping the last checkpoint."""
@@ -274,6 +280,9 @@ class Trainer:
             best = state.get("best_val")
             self.best = None if best is None else float(best)
             self.since_best = int(state.get("evals_since_best") or 0)
+            if cfg.early_stopping > 0 and (found / ckpt.BEST).is_file():
+                self.best_weights = ckpt.load_tensors(found / ckpt.BEST)
+                self.best_step = state.get("best_step")
         else:
             torch.manual_seed(cfg.seed)
         log = JsonlLog(self.folder / ckpt.LOG, resume_step=start if found else None)
@@ -300,7 +309,7 @@ class Trainer:
                     if self.evaluate is not None and cfg.eval_every and step % cfg.eval_every == 0:
                         scores = self._evaluate(self.evaluate)
                         record.update(scores)
-                        stop_early = self._no_better(scores)
+                        stop_early = self._no_better(scores, step)
                     if step % cfg.log_every == 0 or step == self.total:
                         log.write(record)
                         tb.write(record)
@@ -321,24 +330,34 @@ class Trainer:
                     tb.close()
             self.elapsed = time.perf_counter() - t0 + resumed_time
             self._save(step, last, status)
-        if self.average is not None:  # the model the folder saved (the checkpoint keeps the raw weights)
+        # the model the folder saved (the checkpoint keeps the raw weights)
+        if self.best_weights is not None:
+            self.model.load_state_dict(self.best_weights)
+        elif self.average is not None:
             self.model.load_state_dict(self.average.state_dict())
         self.model.eval()
         summary = {"steps": step, "total_steps": self.total, "status": status,
                    "seconds": self.elapsed, "final_terms": last}
+        if self.best_weights is not None:
+            summary["saved_weights"] = f"best validation, step {self.best_step}"
         if status == "interrupted":
             raise TrainingError(f"training stopped by {stop.received} at step {step}/{self.total}; checkpoint "
                                 f"saved in {self.folder}. Resume with --resume.")
         return summary
 
-    def _no_better(self, scores: Mapping[str, float]) -> bool:
-        """Track the validation score (the first one `evaluate` returns, lower is better); True when
-        early stopping is on and it has not improved for `early_stopping` evaluations."""
+    def _no_better(self, scores: Mapping[str, float], step: int) -> bool:
+        """Track the validation score (the first one `evaluate` returns, lower is better), keeping the
+        best evaluation's weights when early stopping is on; True when it is on and the score has not
+        improved for `early_stopping` evaluations."""
         if not scores:
             return False
         value = float(next(iter(scores.values())))
         if self.best is None or value < self.best:
             self.best, self.since_best = value, 0
+            if self.cfg.early_stopping > 0:
+                saved = self.model if self.average is None else self.average.module
+                self.best_weights = {k: v.detach().clone() for k, v in saved.state_dict().items()}
+                self.best_step = step
         else:
             self.since_best += 1
         return self.cfg.early_stopping > 0 and self.since_best >= self.cfg.early_stopping
