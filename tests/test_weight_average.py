@@ -125,3 +125,13 @@ def test_with_early_stopping_the_folder_holds_the_best_evaluations_weights(tmp_p
     assert not all(torch.equal(seen[1][k], seen[3][k]) for k in saved)  # and they differ from the last ones
     assert all(torch.equal(model.state_dict()[k], seen[1][k]) for k in saved)  # the model in memory too
     assert json.loads((tmp_path / ckpt.CHECKPOINT / "state.json").read_text())["best_step"] == 10
+
+
+def test_the_report_says_which_evaluations_weights_the_folder_holds(tmp_path, wavy_npz) -> None:
+    from demospace.model_report import write_reports
+
+    folder = train(_config(wavy_npz, tmp_path / "m", eval_every=5, early_stopping=50))
+    training = json.loads((folder / ckpt.METRICS).read_text())["training"]
+    assert training["saved_weights"].startswith("best validation, step ")
+    page = write_reports([folder], tmp_path / "report").read_text()  # one model: its page
+    assert "saved weights" in page and training["saved_weights"] in page

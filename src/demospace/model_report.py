@@ -196,6 +196,7 @@ def _training_table(training: dict[str, Any]) -> str:
              if training.get("steps") else None,
              "status": training.get("status"),
              "seconds": f"{float(training['seconds']):.1f}" if "seconds" in training else None,
+             "saved weights": training.get("saved_weights"),
              **{f"final {k}": f"{float(v):.4g}" for k, v in (training.get("final_terms") or {}).items()}}
     cells = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v))}</td></tr>"
                     for k, v in facts.items() if v is not None)
