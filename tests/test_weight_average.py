@@ -135,3 +135,25 @@ def test_the_report_says_which_evaluations_weights_the_folder_holds(tmp_path, wa
     assert training["saved_weights"].startswith("best validation, step ")
     page = write_reports([folder], tmp_path / "report").read_text()  # one model: its page
     assert "saved weights" in page and training["saved_weights"] in page
+
+
+def test_a_nan_validation_score_is_never_the_best(tmp_path) -> None:
+    from demospace.models import build_model
+    from demospace.training.trainer import TrainConfig, Trainer
+
+    torch.manual_seed(0)
+    model = build_model("beta_vae", {"latent_dim": 2, "n_steps": 200, "n_channels": 2})
+    x = torch.randn(16, 200, 2, generator=torch.Generator().manual_seed(1))
+    scripted, seen = iter([float("nan"), 2.0, float("nan"), 3.0]), []
+
+    def evaluate(m) -> dict[str, float]:
+        seen.append({k: v.detach().clone() for k, v in m.state_dict().items()})
+        return {"val": next(scripted)}
+
+    cfg = TrainConfig(steps=20, batch_size=8, lr=1e-2, eval_every=5, early_stopping=3, checkpoint_every=100,
+                      progress=False, tensorboard=False)
+    summary = Trainer(model, x, cfg, tmp_path, evaluate=evaluate).fit()
+    assert summary["saved_weights"] == "best validation, step 10"  # the first finite score, not the NaN before it
+    saved = load_file(tmp_path / ckpt.WEIGHTS)
+    assert all(torch.equal(saved[k], seen[1][k]) for k in saved)
+    assert json.loads((tmp_path / ckpt.CHECKPOINT / "state.json").read_text())["best_val"] == 2.0

@@ -352,7 +352,7 @@ class Trainer:
         if not scores:
             return False
         value = float(next(iter(scores.values())))
-        if self.best is None or value < self.best:
+        if math.isfinite(value) and (self.best is None or value < self.best):  # a NaN score is never the best
             self.best, self.since_best = value, 0
             if self.cfg.early_stopping > 0:
                 saved = self.model if self.average is None else self.average.module
