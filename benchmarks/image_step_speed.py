@@ -1,5 +1,6 @@
-"""Table A.2 image-VAE training step on the CPU: the NCHW layout (the code before channels-last)
-against the channels-last default, and the JL1 penalty's cost over a beta-VAE batch.
+"""Table A.2 image-VAE training step on the CPU: the code before (NCHW layout, ReLUs out of place)
+against today's defaults (channels-last, ReLUs in place), and the JL1 penalty's cost over a beta-VAE
+batch.
 
 One step = 64 three-dots-like binary images, loss, backward, Adam, 1 torch thread, exactly as the
 trainer does it. Every variant is built once and timed in interleaved rounds (median of the
@@ -11,7 +12,11 @@ rounds' means after warm-up), so all ratios come from the same minutes of the sa
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 
@@ -67,54 +72,88 @@ def interleaved_ms(variants: dict[str, Callable[[], None]], rounds: int, steps: 
     return {k: statistics.median(v) for k, v in times.items()}
 
 
-def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compile_: bool = False) -> Callable:
+#: variant -> (memory layout, ReLUs in place): the code before, one change, today's defaults
+LAYOUTS: dict[str, tuple[torch.memory_format, bool]] = {
+    "before": (torch.contiguous_format, False),
+    "channels-last only": (torch.channels_last, False),
+    "now": (torch.channels_last, True),
+}
+
+
+def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compile_: bool = False,
+              relu_in_place: bool = True) -> Callable:
     torch.manual_seed(0)
     model = set_memory_format(build_model("image_vae", {"latent_dim": 10, **options}), layout)
+    for module in model.modules():
+        if isinstance(module, torch.nn.ReLU):
+            module.inplace = relu_in_place
     return training_step(model, x, compile_)
+
+
+def measure(penalty: int, rounds: int, steps: int, compile_: bool) -> dict[str, float]:
+    """ms per step of PENALTIES[penalty] in every layout of LAYOUTS, interleaved in this process."""
+    torch.set_num_threads(1)
+    gen = torch.Generator().manual_seed(0)
+    x = (torch.rand(64, 1, 64, 64, generator=gen) > 0.9).float()
+    opts = PENALTIES[penalty][1]
+    variants = {label: make_step(opts, layout, x, relu_in_place=in_place)
+                for label, (layout, in_place) in LAYOUTS.items()}
+    if compile_:
+        variants["now + torch.compile"] = make_step(opts, torch.channels_last, x, True)
+    return interleaved_ms(variants, rounds, steps)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--steps", type=int, default=5, help="timed steps per variant per round")
-    ap.add_argument("--compile", action="store_true", help="also time torch.compile of the loss")
+    ap.add_argument("--compile", action="store_true", help="also time torch.compile of the beta-VAE loss")
+    ap.add_argument("--one", type=int, help=argparse.SUPPRESS)  # internal: measure one penalty, print JSON
     args = ap.parse_args()
-    torch.set_num_threads(1)
-    gen = torch.Generator().manual_seed(0)
-    x = (torch.rand(64, 1, 64, 64, generator=gen) > 0.9).float()
-    variants: dict[str, Callable] = {}
-    for name, opts in PENALTIES:
-        variants[f"{name} | NCHW"] = make_step(opts, torch.contiguous_format, x)
-        variants[f"{name} | channels-last"] = make_step(opts, torch.channels_last, x)
-    if args.compile:
-        variants["beta-VAE (no penalty) | channels-last + torch.compile"] = make_step({}, torch.channels_last, x, True)
+    if args.one is not None:
+        print(json.dumps(measure(args.one, args.rounds, args.steps, args.compile and args.one == 0)))
+        return
     t0 = time.perf_counter()
-    ms = interleaved_ms(variants, args.rounds, args.steps)
-    base_nchw, base_cl = ms["beta-VAE (no penalty) | NCHW"], ms["beta-VAE (no penalty) | channels-last"]
+    # one fresh process per penalty, as a training run is: the large decoder batches of the fd rows
+    # change the allocator's state (glibc's mmap threshold), which would otherwise leak into the
+    # small rows' timings
+    ms: dict[str, float] = {}
+    for i, (name, _) in enumerate(PENALTIES):
+        cmd = [sys.executable, __file__, "--one", str(i), "--rounds", str(args.rounds), "--steps", str(args.steps)]
+        if args.compile:
+            cmd.append("--compile")
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True,
+                             env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout
+        ms.update({f"{name} | {label}": v for label, v in json.loads(out.splitlines()[-1]).items()})
+        print(f"{name}: done", file=sys.stderr)
+    base_before, base_now = ms["beta-VAE (no penalty) | before"], ms["beta-VAE (no penalty) | now"]
     lines = [
-        "## Image-VAE step on the CPU: channels-last, and the JL1 penalty's cost",
+        "## Image-VAE step on the CPU: channels-last, in-place ReLUs, and the JL1 penalty's cost",
         "",
         "Table A.2 architecture, 10 latents, batch of 64 binary 64 x 64 images, one training step (loss, "
         f"backward, Adam), 1 torch thread; median over {args.rounds} interleaved rounds of {args.steps} steps "
-        "after 2 warm-up steps, all variants in this one run. NCHW is the layout the code used before "
-        "channels-last became the default (`demospace.nn.image.MEMORY_FORMAT`).",
+        "after 2 warm-up steps; the three columns of a row are interleaved in one process of their own. "
+        "\"before\" is the code before these changes "
+        "(NCHW layout, ReLUs out of place); \"now\" is today's default (channels-last weights and "
+        "activations, `demospace.nn.image.MEMORY_FORMAT`, and ReLUs in place); the middle column is "
+        "channels-last alone.",
         "",
-        "| step | NCHW | channels-last | speed-up | vs beta-VAE (NCHW) | vs beta-VAE (channels-last) |",
-        "| --- | ---: | ---: | ---: | ---: | ---: |",
+        "| step | before | channels-last only | now | speed-up (before / now) | vs beta-VAE (before) "
+        "| vs beta-VAE (now) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for name, _ in PENALTIES:
-        a, b = ms[f"{name} | NCHW"], ms[f"{name} | channels-last"]
-        lines.append(f"| {name} | {a:.0f} ms | {b:.0f} ms | {a / b:.2f}x | {a / base_nchw:.2f}x | "
-                     f"{b / base_cl:.2f}x |")
+        a, m, b = (ms[f"{name} | {label}"] for label in LAYOUTS)
+        lines.append(f"| {name} | {a:.0f} ms | {m:.0f} ms | {b:.0f} ms | **{a / b:.2f}x** | {a / base_before:.2f}x | "
+                     f"{b / base_now:.2f}x |")
     if args.compile:
-        c = ms["beta-VAE (no penalty) | channels-last + torch.compile"]
-        lines += ["", f"- torch.compile of the loss on top of channels-last: {c:.0f} ms "
-                      f"({base_nchw / c:.2f}x the NCHW eager step)."]
+        c = ms["beta-VAE (no penalty) | now + torch.compile"]
+        lines += ["", f"- torch.compile of the loss on top of today's defaults: {c:.0f} ms "
+                      f"({base_before / c:.2f}x the step before)."]
     lines += [
         "",
-        f"- Machine: {machine()}; the other core was busy with other work during the run, so absolute "
-        "times are noisy; the ratios come from interleaved rounds. "
-        f"Run time {(time.perf_counter() - t0) / 60:.1f} min.",
+        f"- Machine: {machine()}; absolute times are noisy on these shared cores; the ratios come from "
+        f"interleaved rounds. Run time {(time.perf_counter() - t0) / 60:.1f} min.",
         f"- Command: `.venv/bin/python benchmarks/image_step_speed.py --rounds {args.rounds} --steps {args.steps}"
         f"{' --compile' if args.compile else ''}`; date: {time.strftime('%Y-%m-%d')}.",
     ]

@@ -308,6 +308,38 @@ def test_a_cuda_run_resumes_on_the_cpu(tmp_path: Path) -> None:
 
 # --- the image convs' channels-last layout ------------------------------------------------------------
 
+@pytest.mark.parametrize("method", ["fd", "sampled", "jvp"])
+def test_in_place_relus_give_the_same_gradients_as_out_of_place_ones(method: str) -> None:
+    """The image networks' ReLUs work in place (a speed-up); every JL1 estimator, forward mode
+    included, must see exactly the gradients of the out-of-place network."""
+    torch.manual_seed(0)
+    options = {"latent_dim": 4, "jacobian_gamma": 0.1, "jacobian": method}
+    fast = build_model("image_vae", options)
+    plain = build_model("image_vae", options)
+    plain.load_state_dict(fast.state_dict())
+    relus = [m for m in plain.modules() if isinstance(m, torch.nn.ReLU)]
+    assert relus and all(m.inplace for m in relus)
+    for m in relus:
+        m.inplace = False
+    x = (torch.rand(5, 1, 64, 64) > 0.8).float()
+    for model in (fast, plain):
+        torch.manual_seed(3)
+        model.loss({"x": x})["loss"].backward()
+    for (name, a), b in zip(fast.named_parameters(), plain.parameters(), strict=True):
+        assert a.grad is not None and torch.equal(a.grad, b.grad), name
+
+
+def test_a_one_channel_image_gives_a_channels_last_first_activation() -> None:
+    """A (B, 1, H, W) batch is contiguous in both layouts; the encoder re-strides it (and the
+    one-input-channel weight) so the first conv's output is channels-last, as the next layer's
+    weights are: a mixed layout cost a copy and a slow ReLU backward per step."""
+    model = build_model("image_vae", {"latent_dim": 4})
+    seen: list[torch.Tensor] = []
+    model.encoder.trunk[0].register_forward_hook(lambda _m, _i, out: seen.append(out))
+    model.encode(torch.rand(3, 1, 64, 64))
+    assert seen[0].is_contiguous(memory_format=torch.channels_last) and not seen[0].is_contiguous()
+
+
 def test_channels_last_image_vae_matches_the_nchw_layout_and_saves_plain_weights(tmp_path: Path) -> None:
     from demospace.nn.image import set_memory_format
     from demospace.training import checkpoint as ckpt

@@ -12,10 +12,12 @@ sigmoid, and the Bernoulli loss uses the logits directly (numerically stable).
 Images are (B, C, H, W), channels first, values in [0, 1].
 
 Speed: both networks keep their conv weights and activations channels-last in memory
-(`MEMORY_FORMAT`; the shapes are unchanged). On the CPU that takes oneDNN's fast path for the
-transposed convolutions: 0-30 % faster for a batch-64 training step here and 1.4-1.5x for the JL1
-penalty's large decoder batches (docs/BENCHMARKS.md, "Image-VAE step");
-on a GPU it is the layout tensor cores want. Saved weights are ordinary contiguous tensors.
+(`MEMORY_FORMAT`; the shapes are unchanged; one-channel images and weights are re-strided too, so
+that the first conv's output is channels-last), and the ReLUs work in place (no conv or linear
+layer needs its own output for its backward pass). On the CPU that takes oneDNN's fast path for the
+convolutions and saves one large allocation and copy per activation (docs/BENCHMARKS.md,
+"Image-VAE step"); on a GPU channels-last is the layout tensor cores want. Saved weights are
+ordinary contiguous tensors.
 """
 
 from __future__ import annotations
@@ -79,9 +81,9 @@ class ImageEncoder(nn.Module):
         layers: list[nn.Module] = []
         c_in, side = channels, image_size
         for c in arch.enc_channels:
-            layers += [nn.Conv2d(c_in, c, arch.kernel, stride=2, padding=pad), nn.ReLU()]
+            layers += [nn.Conv2d(c_in, c, arch.kernel, stride=2, padding=pad), nn.ReLU(inplace=True)]
             c_in, side = c, side // 2
-        layers += [nn.Flatten(), nn.Linear(c_in * side * side, arch.fc), nn.ReLU()]
+        layers += [nn.Flatten(), nn.Linear(c_in * side * side, arch.fc), nn.ReLU(inplace=True)]
         self.trunk = nn.Sequential(*layers)
         self.mu = nn.Linear(arch.fc, latent_dim)
         self.logvar = nn.Linear(arch.fc, latent_dim)
@@ -104,7 +106,8 @@ class ImageDecoder(nn.Module):
         pad, out_pad = _padding(arch.kernel)
         c0, h0, w0 = arch.dec_start
         self.start = arch.dec_start
-        self.fc = nn.Sequential(nn.Linear(latent_dim, arch.fc), nn.ReLU(), nn.Linear(arch.fc, c0 * h0 * w0), nn.ReLU())
+        self.fc = nn.Sequential(nn.Linear(latent_dim, arch.fc), nn.ReLU(inplace=True),
+                                nn.Linear(arch.fc, c0 * h0 * w0), nn.ReLU(inplace=True))
         layers: list[nn.Module] = []
         c_in = c0
         outs = (*arch.dec_channels, channels)
@@ -114,7 +117,7 @@ class ImageDecoder(nn.Module):
             else:
                 layers.append(nn.ConvTranspose2d(c_in, c, arch.kernel, stride=1, padding=arch.kernel // 2))
             if i < len(outs) - 1:
-                layers.append(nn.ReLU())
+                layers.append(nn.ReLU(inplace=True))
             c_in = c
         self.deconv = nn.Sequential(*layers)
         self.memory_format = MEMORY_FORMAT
@@ -131,16 +134,14 @@ def _relayout(module: nn.Module, memory_format: torch.memory_format) -> None:
     with torch.no_grad():
         for param in module.parameters():
             if param.dim() == 4:
-                param.data = param.data.contiguous(memory_format=memory_format)
+                param.data = param.data.to(memory_format=memory_format)
 
 
 def _in_format(x: torch.Tensor, memory_format: torch.memory_format) -> torch.Tensor:
     """`x` laid out in `memory_format`; unchanged inside torch.func.vmap (the jvp Jacobian
     estimator), which cannot choose a channels-last layout."""
-    if x.is_contiguous(memory_format=memory_format):
-        return x
     try:
-        return x.contiguous(memory_format=memory_format)
+        return x.to(memory_format=memory_format)
     except RuntimeError:
         return x
 
