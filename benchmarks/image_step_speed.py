@@ -1,6 +1,6 @@
-"""Table A.2 image-VAE training step on the CPU: the code before (NCHW layout, ReLUs out of place)
-against today's defaults (channels-last, ReLUs in place), and the JL1 penalty's cost over a beta-VAE
-batch.
+"""Table A.2 image-VAE training step on the CPU: the code before (NCHW layout, ReLUs out of place,
+multi-tensor Adam) against today's defaults (channels-last, ReLUs in place, fused Adam), and the JL1
+penalty's cost over a beta-VAE batch.
 
 One step = 64 three-dots-like binary images, loss, backward, Adam, 1 torch thread, exactly as the
 trainer does it. Every variant is built once and timed in interleaved rounds (median of the
@@ -25,6 +25,7 @@ from _doc import machine, write_section  # noqa: E402
 
 from demospace.models import build_model
 from demospace.nn.image import set_memory_format
+from demospace.training.trainer import adam
 
 #: (name, image-VAE options) of the JL1 rows
 PENALTIES = [
@@ -40,10 +41,12 @@ PENALTIES = [
 
 
 def training_step(model: torch.nn.Module, x: torch.Tensor, compile_: bool = False,
-                  bf16: bool = False) -> Callable[[], None]:
-    """One trainer-like step of `model` on batch `x` (Adam 1e-4), optionally compiled or under bf16
-    autocast; shared with benchmarks/precision_speed.py."""
-    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+                  bf16: bool = False, fused_adam: bool = True) -> Callable[[], None]:
+    """One trainer-like step of `model` on batch `x` (Adam 1e-4: the trainer's fused one, or with
+    `fused_adam=False` torch's multi-tensor default, which the trainer used before), optionally
+    compiled or under bf16 autocast; shared with benchmarks/precision_speed.py."""
+    params = list(model.parameters())
+    opt = adam(params, lr=1e-4) if fused_adam else torch.optim.Adam(params, lr=1e-4)
     loss = torch.compile(model.loss) if compile_ else model.loss
 
     def step() -> None:
@@ -72,22 +75,22 @@ def interleaved_ms(variants: dict[str, Callable[[], None]], rounds: int, steps: 
     return {k: statistics.median(v) for k, v in times.items()}
 
 
-#: variant -> (memory layout, ReLUs in place): the code before, one change, today's defaults
-LAYOUTS: dict[str, tuple[torch.memory_format, bool]] = {
-    "before": (torch.contiguous_format, False),
-    "channels-last only": (torch.channels_last, False),
-    "now": (torch.channels_last, True),
+#: variant -> (memory layout, ReLUs in place, fused Adam): the code before, one change, today's defaults
+LAYOUTS: dict[str, tuple[torch.memory_format, bool, bool]] = {
+    "before": (torch.contiguous_format, False, False),
+    "channels-last only": (torch.channels_last, False, False),
+    "now": (torch.channels_last, True, True),
 }
 
 
 def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compile_: bool = False,
-              relu_in_place: bool = True) -> Callable:
+              relu_in_place: bool = True, fused_adam: bool = True) -> Callable:
     torch.manual_seed(0)
     model = set_memory_format(build_model("image_vae", {"latent_dim": 10, **options}), layout)
     for module in model.modules():
         if isinstance(module, torch.nn.ReLU):
             module.inplace = relu_in_place
-    return training_step(model, x, compile_)
+    return training_step(model, x, compile_, fused_adam=fused_adam)
 
 
 def measure(penalty: int, rounds: int, steps: int, compile_: bool) -> dict[str, float]:
@@ -96,8 +99,8 @@ def measure(penalty: int, rounds: int, steps: int, compile_: bool) -> dict[str, 
     gen = torch.Generator().manual_seed(0)
     x = (torch.rand(64, 1, 64, 64, generator=gen) > 0.9).float()
     opts = PENALTIES[penalty][1]
-    variants = {label: make_step(opts, layout, x, relu_in_place=in_place)
-                for label, (layout, in_place) in LAYOUTS.items()}
+    variants = {label: make_step(opts, layout, x, relu_in_place=in_place, fused_adam=fused)
+                for label, (layout, in_place, fused) in LAYOUTS.items()}
     if compile_:
         variants["now + torch.compile"] = make_step(opts, torch.channels_last, x, True)
     return interleaved_ms(variants, rounds, steps)
@@ -134,9 +137,10 @@ def main() -> None:
         f"backward, Adam), 1 torch thread; median over {args.rounds} interleaved rounds of {args.steps} steps "
         "after 2 warm-up steps; the three columns of a row are interleaved in one process of their own. "
         "\"before\" is the code before these changes "
-        "(NCHW layout, ReLUs out of place); \"now\" is today's default (channels-last weights and "
-        "activations, `demospace.nn.image.MEMORY_FORMAT`, and ReLUs in place); the middle column is "
-        "channels-last alone.",
+        "(NCHW layout, ReLUs out of place, torch's multi-tensor Adam); \"now\" is today's default "
+        "(channels-last weights and activations, `demospace.nn.image.MEMORY_FORMAT`, ReLUs in place, and "
+        "the trainer's fused Adam, `demospace.training.trainer.adam`); the middle column is channels-last "
+        "alone.",
         "",
         "| step | before | channels-last only | now | speed-up (before / now) | vs beta-VAE (before) "
         "| vs beta-VAE (now) |",

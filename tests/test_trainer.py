@@ -316,3 +316,55 @@ def test_resume_of_a_run_trained_without_timing_noise_names_the_key_to_set(tmp_p
     cfg["train"]["steps"] = 6
     with pytest.raises(ConfigError, match=r"train.timing_noise differ.*set train.timing_noise: 0.0 to continue"):
         train(cfg, resume=True)
+
+
+# --- the optimiser: torch's fused Adam where the device has one -----------------------------------
+
+def test_the_trainer_uses_fused_adam_on_the_cpu_and_multi_tensor_adam_elsewhere() -> None:
+    from demospace.training.trainer import adam
+
+    cpu = [torch.nn.Parameter(torch.randn(4, 3))]
+    assert adam(cpu, lr=1e-3).defaults["fused"] is True
+    meta = [torch.nn.Parameter(torch.empty(4, 3, device="meta"))]
+    opt = adam(meta, lr=1e-3)  # the device tests' meta tensors have no fused kernel
+    assert not opt.defaults["fused"]
+    meta[0].grad = torch.zeros_like(meta[0])
+    opt.step()
+
+
+def test_fused_adam_follows_the_multi_tensor_update_to_float_rounding() -> None:
+    from demospace.training.trainer import adam
+
+    gen = torch.Generator().manual_seed(0)
+    start = [torch.randn(30, 20, generator=gen), torch.randn(20, generator=gen)]
+    fused = [torch.nn.Parameter(t.clone()) for t in start]
+    plain = [torch.nn.Parameter(t.clone()) for t in start]
+    a, b = adam(fused, lr=1e-2), torch.optim.Adam(plain, lr=1e-2)
+    for _ in range(50):
+        for p, q in zip(fused, plain, strict=True):
+            g = torch.randn(p.shape, generator=gen)
+            p.grad, q.grad = g.clone(), g.clone()
+        a.step()
+        b.step()
+    for p, q in zip(fused, plain, strict=True):
+        assert not torch.equal(p, start[0] if p.dim() == 2 else start[1])  # it moved
+        torch.testing.assert_close(p, q, rtol=0, atol=1e-5)
+
+
+def test_a_checkpoint_of_the_multi_tensor_adam_resumes_into_the_trainer_s_optimiser() -> None:
+    """Checkpoints written before the trainer used the fused Adam still load (their param groups
+    say fused=None, so the resumed run keeps the update it started with)."""
+    from demospace.training.trainer import adam
+
+    params = [torch.nn.Parameter(torch.randn(5, 2))]
+    old = torch.optim.Adam(params, lr=1e-3)
+    params[0].grad = torch.ones_like(params[0])
+    old.step()
+    tensors, rest = ckpt.optimizer_to_tensors(old)
+    rest = json.loads(json.dumps(rest))  # through JSON, as state.json stores it
+    new = adam(params, lr=1e-3)
+    ckpt.optimizer_from_tensors(new, tensors, rest)
+    assert not new.param_groups[0]["fused"]
+    assert int(new.state[params[0]]["step"]) == 1
+    new.step()
+    assert int(new.state[params[0]]["step"]) == 2

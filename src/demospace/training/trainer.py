@@ -202,6 +202,21 @@ class Batches(Protocol):
     def __getitem__(self, index: torch.Tensor) -> torch.Tensor: ...
 
 
+#: device types with torch's fused (single-kernel) Adam
+FUSED_ADAM_DEVICES = frozenset({"cpu", "cuda", "mps", "xpu"})
+
+
+def adam(params: list[torch.nn.Parameter], **kwargs: Any) -> torch.optim.Adam:
+    """Adam, fused into one kernel where the device has one (3-4x faster steps than the
+    multi-tensor version on this CPU, docs/BENCHMARKS.md; fewer launches on a GPU). Elsewhere
+    (the `meta` device of the device tests) the multi-tensor default. Same update rule, so results
+    agree to float rounding (about 1e-7 after 50 steps), not bit for bit."""
+    fused = bool(params) and all(p.device.type in FUSED_ADAM_DEVICES and p.is_floating_point() for p in params)
+    if fused:
+        kwargs = {**kwargs, "fused": True}
+    return torch.optim.Adam(params, **kwargs)
+
+
 def on_device(x: torch.Tensor | Batches, device: torch.device) -> torch.Tensor | Batches:
     """`x` moved to `device` when it can move (a tensor, or batches with ``to``), else `x`."""
     mover = getattr(x, "to", None)
@@ -235,11 +250,11 @@ class Trainer:
             aux_params, aux_kwargs = aux
             aux_ids = {id(p) for p in aux_params}
             self.main_params = [p for p in model.parameters() if id(p) not in aux_ids]
-            self.aux_opt: torch.optim.Optimizer | None = torch.optim.Adam(aux_params, **aux_kwargs)
+            self.aux_opt: torch.optim.Optimizer | None = adam(list(aux_params), **aux_kwargs)
         else:
             self.main_params = list(model.parameters())
             self.aux_opt = None
-        self.opt = torch.optim.Adam(self.main_params, lr=config.lr)
+        self.opt = adam(self.main_params, lr=config.lr)
         self.average = WeightAverage(self.model, config.ema_decay) if config.ema_decay > 0 else None
         self.targets = {k: float(getattr(model.config, k)) for k in config.anneal}
         self.elapsed = 0.0
