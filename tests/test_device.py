@@ -308,12 +308,13 @@ def test_a_cuda_run_resumes_on_the_cpu(tmp_path: Path) -> None:
 
 # --- the image convs' channels-last layout ------------------------------------------------------------
 
-@pytest.mark.parametrize("method", ["fd", "sampled", "jvp"])
-def test_in_place_relus_give_the_same_gradients_as_out_of_place_ones(method: str) -> None:
+@pytest.mark.parametrize(("method", "detach"), [("fd", True), ("sampled", True), ("sampled", False),
+                                               ("jvp", True), ("jvp", False)])
+def test_in_place_relus_give_the_same_gradients_as_out_of_place_ones(method: str, detach: bool) -> None:
     """The image networks' ReLUs work in place (a speed-up); every JL1 estimator, forward mode
     included, must see exactly the gradients of the out-of-place network."""
     torch.manual_seed(0)
-    options = {"latent_dim": 4, "jacobian_gamma": 0.1, "jacobian": method}
+    options = {"latent_dim": 4, "jacobian_gamma": 0.1, "jacobian": method, "jacobian_detach": detach}
     fast = build_model("image_vae", options)
     plain = build_model("image_vae", options)
     plain.load_state_dict(fast.state_dict())

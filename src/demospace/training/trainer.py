@@ -207,10 +207,11 @@ FUSED_ADAM_DEVICES = frozenset({"cpu", "cuda", "mps", "xpu"})
 
 
 def adam(params: list[torch.nn.Parameter], **kwargs: Any) -> torch.optim.Adam:
-    """Adam, fused into one kernel where the device has one (3-4x faster steps than the
-    multi-tensor version on this CPU, docs/BENCHMARKS.md; fewer launches on a GPU). Elsewhere
-    (the `meta` device of the device tests) the multi-tensor default. Same update rule, so results
-    agree to float rounding (about 1e-7 after 50 steps), not bit for bit."""
+    """Adam, fused into one kernel where the device has one: on this CPU its update is 3-4x faster
+    than the multi-tensor version's, 3-8 % of a training step (docs/BENCHMARKS.md, "fused Adam");
+    on a GPU it also saves kernel launches. Elsewhere (the `meta` device of the device tests) it is
+    the multi-tensor default. The update rule is the same, so results agree to float rounding
+    (about 1e-7 after 50 steps), not bit for bit."""
     fused = bool(params) and all(p.device.type in FUSED_ADAM_DEVICES and p.is_floating_point() for p in params)
     if fused:
         kwargs = {**kwargs, "fused": True}
