@@ -14,15 +14,21 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md"
 
 
 def machine() -> str:
-    """CPU, core count, OS, Python and torch versions, for the record."""
+    """CPU, core count, OS, Python, torch and MuJoCo versions, for the record."""
     try:
         import torch
 
         torch_version = torch.__version__
     except ImportError:
         torch_version = "not installed"
+    try:
+        import mujoco
+
+        sim = f", mujoco {mujoco.__version__}"
+    except ImportError:
+        sim = ""
     return (f"{platform.machine()}, {os.cpu_count()} CPUs ({platform.system()} {platform.release()}), "
-            f"Python {platform.python_version()}, torch {torch_version}")
+            f"Python {platform.python_version()}, torch {torch_version}{sim}")
 
 
 def write_section(name: str, text: str, doc: Path = DOC, script: str | None = None) -> None:
