@@ -125,7 +125,7 @@ def main() -> None:
         cmd = [sys.executable, __file__, "--one", str(i), "--rounds", str(args.rounds), "--steps", str(args.steps)]
         if args.compile:
             cmd.append("--compile")
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True,
+        out = subprocess.run(cmd, check=True, stdout=subprocess.PIPE, text=True,  # stderr: shown
                              env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout
         ms.update({f"{name} | {label}": v for label, v in json.loads(out.splitlines()[-1]).items()})
         print(f"{name}: done", file=sys.stderr)

@@ -246,3 +246,25 @@ def test_folders_written_before_the_jacobian_rename_still_load(tmp_path) -> None
     assert old.config.jacobian_gamma == 0.05 and old.config.jacobian_eps == 0.002
     z = torch.randn(4, 3)
     assert torch.equal(old.decode(z), new.decode(z))
+
+
+def _fit_image_vae(folder, steps: int, resume: bool = False) -> torch.nn.Module:
+    folder.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(0)
+    model = build_model("image_vae", {"latent_dim": 4})
+    x = (torch.rand(12, 1, 64, 64, generator=torch.Generator().manual_seed(1)) > 0.8).float()
+    cfg = TrainConfig(steps=steps, batch_size=4, lr=1e-3, checkpoint_every=3, sampling="independent", **QUIET)
+    Trainer(model, x, cfg, folder).fit(resume=resume)
+    return model
+
+
+def test_an_image_vae_run_resumes_exactly_with_channels_last_weights(tmp_path) -> None:
+    """Adam's moments are saved contiguous but the conv weights are channels-last; the resumed
+    optimiser must hold them in the weights' layout, or the fused Adam pairs the wrong elements."""
+    full = _fit_image_vae(tmp_path / "full", 6)
+    _fit_image_vae(tmp_path / "part", 3)
+    resumed = _fit_image_vae(tmp_path / "part", 6, resume=True)
+    conv = resumed.encoder.trunk[2].weight
+    assert conv.is_contiguous(memory_format=torch.channels_last) and not conv.is_contiguous()
+    for (k, a), b in zip(full.state_dict().items(), resumed.state_dict().values(), strict=True):
+        assert torch.equal(a, b), k

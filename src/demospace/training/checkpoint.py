@@ -119,6 +119,20 @@ def optimizer_from_tensors(opt: torch.optim.Optimizer, tensors: Mapping[str, tor
         opt.load_state_dict({"state": state, "param_groups": rest["param_groups"]})
     except (KeyError, ValueError, RuntimeError) as exc:
         raise CheckpointError(f"optimiser state does not match this model ({exc}).") from None
+    _match_param_layouts(opt)
+
+
+def _match_param_layouts(opt: torch.optim.Optimizer) -> None:
+    """Lay every per-parameter state tensor (Adam's moments) out like its parameter. safetensors
+    stores them contiguous, while the image convs' weights are channels-last; torch's fused Adam
+    walks parameter, gradient and state in memory order, so a mismatch would pair the wrong
+    elements and silently corrupt the resumed run."""
+    for group in opt.param_groups:
+        for param in group["params"]:
+            st = opt.state.get(param, {})
+            for name, value in st.items():
+                if torch.is_tensor(value) and value.shape == param.shape and value.stride() != param.stride():
+                    st[name] = torch.empty_like(param, dtype=value.dtype).copy_(value)
 
 
 def save_checkpoint(folder: Path, model: torch.nn.Module, opt: torch.optim.Optimizer | None,

@@ -207,7 +207,7 @@ FUSED_ADAM_DEVICES = frozenset({"cpu", "cuda", "mps", "xpu"})
 
 
 def adam(params: list[torch.nn.Parameter], **kwargs: Any) -> torch.optim.Adam:
-    """Adam, fused into one kernel where the device has one: on this CPU its update is 3-4x faster
+    """Adam, fused into one kernel where the device has one: on this CPU its update is 3-4.5x faster
     than the multi-tensor version's, 3-8 % of a training step (docs/BENCHMARKS.md, "fused Adam");
     on a GPU it also saves kernel launches. Elsewhere (the `meta` device of the device tests) it is
     the multi-tensor default. The update rule is the same, so results agree to float rounding
