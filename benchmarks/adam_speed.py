@@ -12,7 +12,6 @@ the mean of `--steps` steps.
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
 import time
 from collections.abc import Callable
@@ -20,7 +19,7 @@ from pathlib import Path
 
 import torch
 from _doc import machine, write_section  # noqa: E402
-from image_step_speed import make_step  # noqa: E402
+from image_step_speed import interleaved_ms, make_step  # noqa: E402
 
 from demospace.models import build_model
 from demospace.training.adapter import adapter_class
@@ -57,20 +56,6 @@ def image_steps() -> dict[str, Callable[[], None]]:
             for kind in ("multi-tensor", "fused")}
 
 
-def interleaved(steps: dict[str, Callable[[], None]], rounds: int, n: int) -> dict[str, float]:
-    for step in steps.values():
-        for _ in range(3):
-            step()
-    times: dict[str, list[float]] = {k: [] for k in steps}
-    for _ in range(rounds):
-        for k, step in steps.items():
-            t0 = time.perf_counter()
-            for _ in range(n):
-                step()
-            times[k].append((time.perf_counter() - t0) / n * 1000)
-    return {k: statistics.median(v) for k, v in times.items()}
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rounds", type=int, default=9)
@@ -79,8 +64,8 @@ def main() -> None:
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        rows = {"fork TimewarpVAE (g_grid 512)": interleaved(fork_steps(Path(tmp)), args.rounds, args.steps),
-                "Table A.2 image VAE (beta-VAE)": interleaved(image_steps(), args.rounds, max(1, args.steps // 5))}
+        rows = {"fork TimewarpVAE (g_grid 512)": interleaved_ms(fork_steps(Path(tmp)), args.rounds, args.steps),
+                "Table A.2 image VAE (beta-VAE)": interleaved_ms(image_steps(), args.rounds, max(1, args.steps // 5))}
     lines = [
         "## Training step: fused Adam against multi-tensor Adam",
         "",
