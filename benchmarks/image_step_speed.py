@@ -76,7 +76,7 @@ def interleaved_ms(variants: dict[str, Callable[[], None]], rounds: int, steps: 
 
 
 #: variant -> (memory layout, ReLUs in place, fused Adam): the code before, one change, today's defaults
-LAYOUTS: dict[str, tuple[torch.memory_format, bool, bool]] = {
+VERSIONS: dict[str, tuple[torch.memory_format, bool, bool]] = {
     "before": (torch.contiguous_format, False, False),
     "channels-last only": (torch.channels_last, False, False),
     "now": (torch.channels_last, True, True),
@@ -85,6 +85,7 @@ LAYOUTS: dict[str, tuple[torch.memory_format, bool, bool]] = {
 
 def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compile_: bool = False,
               relu_in_place: bool = True, fused_adam: bool = True) -> Callable:
+    """A training step of a fresh seeded image VAE with `options`, in one version of the code."""
     torch.manual_seed(0)
     model = set_memory_format(build_model("image_vae", {"latent_dim": 10, **options}), layout)
     for module in model.modules():
@@ -94,13 +95,13 @@ def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compi
 
 
 def measure(penalty: int, rounds: int, steps: int, compile_: bool) -> dict[str, float]:
-    """ms per step of PENALTIES[penalty] in every layout of LAYOUTS, interleaved in this process."""
+    """ms per step of PENALTIES[penalty] in every version of VERSIONS, interleaved in this process."""
     torch.set_num_threads(1)
     gen = torch.Generator().manual_seed(0)
     x = (torch.rand(64, 1, 64, 64, generator=gen) > 0.9).float()
     opts = PENALTIES[penalty][1]
     variants = {label: make_step(opts, layout, x, relu_in_place=in_place, fused_adam=fused)
-                for label, (layout, in_place, fused) in LAYOUTS.items()}
+                for label, (layout, in_place, fused) in VERSIONS.items()}
     if compile_:
         variants["now + torch.compile"] = make_step(opts, torch.channels_last, x, True)
     return interleaved_ms(variants, rounds, steps)
@@ -147,7 +148,7 @@ def main() -> None:
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for name, _ in PENALTIES:
-        a, m, b = (ms[f"{name} | {label}"] for label in LAYOUTS)
+        a, m, b = (ms[f"{name} | {label}"] for label in VERSIONS)
         lines.append(f"| {name} | {a:.0f} ms | {m:.0f} ms | {b:.0f} ms | **{a / b:.2f}x** | {a / base_before:.2f}x | "
                      f"{b / base_now:.2f}x |")
     if args.compile:
