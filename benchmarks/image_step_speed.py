@@ -1,6 +1,7 @@
 """Table A.2 image-VAE training step on the CPU: the code before (NCHW layout, ReLUs out of place,
-multi-tensor Adam) against today's defaults (channels-last, ReLUs in place, fused Adam), and the JL1
-penalty's cost over a beta-VAE batch.
+multi-tensor Adam, the detached JL1 penalty's base point in a decoder call of its own) against today's
+defaults (channels-last, ReLUs in place, fused Adam, one decoder call for the output and the base point),
+and the JL1 penalty's cost over a beta-VAE batch.
 
 One step = 64 three-dots-like binary images, loss, backward, Adam, 1 torch thread, exactly as the
 trainer does it. Every variant is built once and timed in interleaved rounds (median of the
@@ -23,6 +24,7 @@ from collections.abc import Callable
 import torch
 from _doc import machine, write_section  # noqa: E402
 
+from demospace import regularizers
 from demospace.models import build_model
 from demospace.nn.image import set_memory_format
 from demospace.training.trainer import adam
@@ -75,23 +77,34 @@ def interleaved_ms(variants: dict[str, Callable[[], None]], rounds: int, steps: 
     return {k: statistics.median(v) for k, v in times.items()}
 
 
-#: variant -> (memory layout, ReLUs in place, fused Adam): the code before, one change, today's defaults
-VERSIONS: dict[str, tuple[torch.memory_format, bool, bool]] = {
-    "before": (torch.contiguous_format, False, False),
-    "channels-last only": (torch.channels_last, False, False),
-    "now": (torch.channels_last, True, True),
+#: variant -> (memory layout, ReLUs in place, fused Adam, the detached penalty's base point shares the
+#: output's decoder call): the code before, the changes added one group at a time, today's defaults
+VERSIONS: dict[str, tuple[torch.memory_format, bool, bool, bool]] = {
+    "before": (torch.contiguous_format, False, False, False),
+    "channels-last only": (torch.channels_last, False, False, False),
+    "+ in-place ReLUs, fused Adam": (torch.channels_last, True, True, False),
+    "now": (torch.channels_last, True, True, True),
 }
 
 
 def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compile_: bool = False,
-              relu_in_place: bool = True, fused_adam: bool = True) -> Callable:
+              relu_in_place: bool = True, fused_adam: bool = True, share_base: bool = True) -> Callable:
     """A training step of a fresh seeded image VAE with `options`, in one version of the code."""
     torch.manual_seed(0)
     model = set_memory_format(build_model("image_vae", {"latent_dim": 10, **options}), layout)
     for module in model.modules():
         if isinstance(module, torch.nn.ReLU):
             module.inplace = relu_in_place
-    return training_step(model, x, compile_, fused_adam=fused_adam)
+    step = training_step(model, x, compile_, fused_adam=fused_adam)
+
+    def in_version() -> None:
+        regularizers.SHARE_BASE_CALL = share_base
+        try:
+            step()
+        finally:
+            regularizers.SHARE_BASE_CALL = True
+
+    return in_version
 
 
 def measure(penalty: int, rounds: int, steps: int, compile_: bool) -> dict[str, float]:
@@ -100,8 +113,8 @@ def measure(penalty: int, rounds: int, steps: int, compile_: bool) -> dict[str, 
     gen = torch.Generator().manual_seed(0)
     x = (torch.rand(64, 1, 64, 64, generator=gen) > 0.9).float()
     opts = PENALTIES[penalty][1]
-    variants = {label: make_step(opts, layout, x, relu_in_place=in_place, fused_adam=fused)
-                for label, (layout, in_place, fused) in VERSIONS.items()}
+    variants = {label: make_step(opts, layout, x, relu_in_place=in_place, fused_adam=fused, share_base=share)
+                for label, (layout, in_place, fused, share) in VERSIONS.items()}
     if compile_:
         variants["now + torch.compile"] = make_step(opts, torch.channels_last, x, True)
     return interleaved_ms(variants, rounds, steps)
@@ -136,21 +149,24 @@ def main() -> None:
         "",
         "Table A.2 architecture, 10 latents, batch of 64 binary 64 x 64 images, one training step (loss, "
         f"backward, Adam), 1 torch thread; median over {args.rounds} interleaved rounds of {args.steps} steps "
-        "after 2 warm-up steps; the three columns of a row are interleaved in one process of their own. "
+        "after 2 warm-up steps; the four columns of a row are interleaved in one process of their own. "
         "\"before\" is the code before these changes "
-        "(NCHW layout, ReLUs out of place, torch's multi-tensor Adam); \"now\" is today's default "
-        "(channels-last weights and activations, `demospace.nn.image.MEMORY_FORMAT`, ReLUs in place, and "
-        "the trainer's fused Adam, `demospace.training.trainer.adam`); the middle column is channels-last "
-        "alone.",
+        "(NCHW layout, ReLUs out of place, torch's multi-tensor Adam, the detached penalty's base point "
+        "g(z.detach()) in a decoder call of its own); \"now\" is today's default "
+        "(channels-last weights and activations, `demospace.nn.image.MEMORY_FORMAT`, ReLUs in place, "
+        "the trainer's fused Adam, `demospace.training.trainer.adam`, and one decoder call for the "
+        "reconstruction and the penalty's base point, `demospace.regularizers.SHARE_BASE_CALL`); the middle "
+        "columns add the changes one group at a time.",
         "",
-        "| step | before | channels-last only | now | speed-up (before / now) | vs beta-VAE (before) "
+        "| step | " + " | ".join(VERSIONS) + " | speed-up (before / now) | vs beta-VAE (before) "
         "| vs beta-VAE (now) |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| --- | " + "---: | " * len(VERSIONS) + "---: | ---: | ---: |",
     ]
     for name, _ in PENALTIES:
-        a, m, b = (ms[f"{name} | {label}"] for label in VERSIONS)
-        lines.append(f"| {name} | {a:.0f} ms | {m:.0f} ms | {b:.0f} ms | **{a / b:.2f}x** | {a / base_before:.2f}x | "
-                     f"{b / base_now:.2f}x |")
+        row = [ms[f"{name} | {label}"] for label in VERSIONS]
+        a, b = row[0], row[-1]
+        lines.append(f"| {name} | " + " | ".join(f"{v:.0f} ms" for v in row) + f" | **{a / b:.2f}x** | "
+                     f"{a / base_before:.2f}x | {b / base_now:.2f}x |")
     if args.compile:
         c = ms["beta-VAE (no penalty) | now + torch.compile"]
         lines += ["", f"- torch.compile of the loss on top of today's defaults: {c:.0f} ms "

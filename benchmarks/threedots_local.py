@@ -320,9 +320,10 @@ thread, median of {args.cost_repeats} interleaved repeats after 2 warm-ups, meas
 | --- | ---: | ---: |
 {rows_cost}
 
-- "at z.detach()" is the reference's choice (the penalty trains the decoder only) and needs its own decoder
-  call; "shared" differentiates eq. 4.2 literally (the penalty's gradient also reaches the encoder through
-  z) and evaluates z and z + ε e in the reconstruction's decoder call. Forward-mode JVP gives exact columns
+- "at z.detach()" is the reference's choice (the penalty trains the decoder only); the reconstruction's
+  g(z) doubles as the penalty's base point, with the penalty's gradient kept out of the encoder, so the
+  moved points z + ε e are the only extra decoder rows; "shared" differentiates eq. 4.2 literally (the
+  penalty's gradient also reaches the encoder through z). Forward-mode JVP gives exact columns
   but costs as much as finite differences here (one tangent pass per column).
 """ if costs else ""
     text = f"""## Three-dots local disentanglement: JL1-VAE vs beta-VAE (dissertation Fig. 4.5, 4.3)

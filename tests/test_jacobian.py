@@ -184,3 +184,70 @@ def test_jacobian_option_trains_trajectory_models(tmp_path, family: str, extra: 
         _, pen = decode_with_jacobian(model.decode, z, method="fd")
         norms[gamma] = float(pen.mean().detach())
     assert norms[1.0] < 0.5 * norms[0.0]
+
+
+def separate_calls_loss(dec, encoder, x: torch.Tensor, directions: torch.Tensor, eps: float,
+                        scale: float) -> torch.Tensor:
+    """The reference's detached JL1 loss written out with three decoder calls: g(z) for the
+    reconstruction, g(z.detach()) and g(z.detach() + eps v) for the penalty (the oracle)."""
+    z = encoder(x)
+    recon = (dec(z) - x.sum(1, keepdim=True)).pow(2).sum()
+    at = z.detach()
+    cols = (torch.sigmoid(dec(at.unsqueeze(1) + eps * directions)) - torch.sigmoid(dec(at)).unsqueeze(1)) / eps
+    return recon + 0.3 * scale * cols.abs().sum((1, 2)).sum()
+
+
+@pytest.mark.parametrize("method, columns", [("fd", None), ("sampled", 1), ("sampled", 3)])
+def test_the_detached_penalty_sharing_the_base_call_gives_the_separate_calls_gradients(method: str, columns) -> None:
+    """decode_with_jacobian(detach=True) runs the decoder once for g(z) and the penalty's base point;
+    every gradient (decoder weights and, through z, the encoder's) equals the three-call oracle's."""
+    torch.manual_seed(3)
+    dec = small_decoder()
+    encoder = nn.Linear(5, 4).double()
+    x = torch.randn(7, 5, dtype=torch.float64)
+    grads = []
+    for shared in (True, False):
+        dec.zero_grad(), encoder.zero_grad()
+        gen = torch.Generator().manual_seed(0)
+        if shared:
+            z = encoder(x)
+            out, pen = decode_with_jacobian(dec, z, method=method, columns=columns, mean=torch.sigmoid,
+                                            generator=gen)
+            loss = (out - x.sum(1, keepdim=True)).pow(2).sum() + 0.3 * pen.sum()
+        else:
+            dirs = (sampled_directions(7, 4, columns, gen, torch.float64) if method == "sampled"
+                    else unit_directions(7, 4, torch.float64))
+            loss = separate_calls_loss(dec, encoder, x, dirs, 1e-3, 4 / columns if columns else 1.0)
+        loss.backward()
+        grads.append([p.grad.clone() for p in [*dec.parameters(), *encoder.parameters()]])
+    for got, want in zip(*grads, strict=True):
+        assert torch.allclose(got, want, rtol=1e-10, atol=1e-12)
+
+
+def test_the_shared_base_call_of_an_image_vae_matches_separate_calls(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same for the Table A.2 image VAE (channels-last, ReLUs in place), in float64: in float32 the
+    two differ by up to 1e-3 relative, since the kernels round differently at another batch size and
+    the finite difference divides that by eps = 1e-3."""
+    import demospace.regularizers as regularizers
+    from demospace.models import build_model
+
+    x = (torch.rand(6, 1, 64, 64, generator=torch.Generator().manual_seed(0)) > 0.9).double()
+    grads = []
+    for share in (True, False):
+        monkeypatch.setattr(regularizers, "SHARE_BASE_CALL", share)
+        torch.manual_seed(0)
+        model = build_model("image_vae", {"latent_dim": 4, "jacobian_gamma": 0.1, "jacobian": "fd"}).double()
+        model.loss({"x": x})["loss"].backward()
+        grads.append([p.grad for p in model.parameters()])
+    for got, want in zip(*grads, strict=True):
+        assert torch.allclose(got, want, rtol=1e-10, atol=1e-12 * float(want.abs().max()))
+
+
+def test_the_shared_base_call_without_gradients_gives_the_same_values() -> None:
+    dec = small_decoder()
+    z = torch.randn(5, 4, dtype=torch.float64)
+    with_grad = decode_with_jacobian(dec, z.requires_grad_(), method="fd", mean=torch.sigmoid)
+    with torch.no_grad():
+        without = decode_with_jacobian(dec, z, method="fd", mean=torch.sigmoid)
+    for a, b in zip(with_grad, without, strict=True):
+        assert torch.equal(a.detach(), b)

@@ -155,6 +155,9 @@ JACOBIAN_METHODS = ("fd", "jvp", "sampled")
 JACOBIAN_NORMS = ("l1", "l2")
 #: epsilon of the A.12 finite differences (the reference implementation's value)
 JACOBIAN_FD_EPS = 1e-3
+#: the detached "fd" / "sampled" penalty reuses the output's decoder call for its base point (False:
+#: a call of its own, as before 2026-12-20; the same gradients, kept for benchmarks/image_step_speed.py)
+SHARE_BASE_CALL = True
 
 
 def unit_directions(batch: int, dim: int, dtype: torch.dtype = torch.float32,
@@ -229,10 +232,11 @@ def decode_with_jacobian(decoder: Callable[[torch.Tensor], torch.Tensor], z: tor
       AD (exact, no eps); "sampled": `columns` (k) random columns per sample by forward
       differences, scaled by latent_dim / k, an unbiased estimate of the "fd" value.
     - norm "l1": sum of |J_ij| (JL1-VAE); "l2": sum of J_ij^2 (JL2-VAE).
-    - detach (default, as the reference implementation): the penalty is measured at z.detach()
-      in its own decoder call, so it trains the decoder only. detach=False differentiates eq. 4.2
-      literally (its gradient also reaches the encoder through z) and shares one decoder call
-      between the reconstruction and the penalty, which is what makes "sampled" cheap.
+    - detach (default, as the reference implementation): the penalty is measured at z.detach(),
+      so it trains the decoder only; "fd" and "sampled" still evaluate g(z) once for both the output
+      and the penalty's base point (`_fd_sharing_the_base`), so only the moved points are extra
+      decoder rows. detach=False differentiates eq. 4.2 literally (its gradient also reaches the
+      encoder through z).
     """
     out, pen = _jacobian(decoder, z, method, norm, eps, columns, detach, mean, generator, want_output=True)
     assert out is not None
@@ -287,8 +291,60 @@ def _jacobian(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, 
             cols, out = vmap(column, in_dims=1, out_dims=(1, None))(directions)  # type: ignore[arg-type]
         return out, scale * _norm(cols, norm)
     if detach and want_output:
-        out = decoder(z)
+        penalty = _fd_sharing_the_base if SHARE_BASE_CALL else _fd_separate_base
+        return penalty(decoder, z, directions, eps, scale, norm, mean)
     raw = fd_evaluate(decoder, at, directions, eps)  # z (or z.detach()) is the first of the m + 1 points
     if not detach:
         out = raw[:, 0]
     return out, scale * _norm(fd_columns(mean(raw), eps), norm)
+
+
+def _fd_sharing_the_base(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, directions: torch.Tensor,
+                         eps: float, scale: float, norm: str, mean: Callable[[torch.Tensor], torch.Tensor]
+                         ) -> tuple[torch.Tensor, torch.Tensor]:
+    """decoder(z) and the detached penalty with one decoder call for both g(z) and the penalty's base point.
+
+    g(z) and g(z.detach()) have the same value; they differ only in where their gradients go. The decoder
+    runs once at a detached copy of z; the penalty reads that output, so its gradient trains the decoder
+    only, and the reconstruction's copy (`_EncoderGradient`) also sends its own gradient on to z. This
+    saves the base point's forward and weight-gradient passes (B of the B (m + 2) decoder rows); the same
+    gradients as a separate call, to float rounding (tests/test_jacobian.py)."""
+    b, m, k = directions.shape
+    at = z.detach()
+    if torch.is_grad_enabled() and z.requires_grad:
+        at = at.requires_grad_()
+        base = decoder(at)
+        out = _EncoderGradient.apply(base, at, z)
+    else:
+        out = base = decoder(at)
+    moved = decoder((at.detach().unsqueeze(1) + eps * directions).reshape(b * m, k))
+    moved = moved.reshape(b, m, *moved.shape[1:])
+    cols = (mean(moved) - mean(base).unsqueeze(1)) / eps
+    return out, scale * _norm(cols, norm)
+
+
+def _fd_separate_base(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, directions: torch.Tensor,
+                      eps: float, scale: float, norm: str, mean: Callable[[torch.Tensor], torch.Tensor]
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The same as `_fd_sharing_the_base` written out: decoder(z), then g(z.detach()) and the moved
+    points in a call of their own (B more decoder rows); the reference for tests and benchmarks."""
+    raw = fd_evaluate(decoder, z.detach(), directions, eps)
+    return decoder(z), scale * _norm(fd_columns(mean(raw), eps), norm)
+
+
+class _EncoderGradient(torch.autograd.Function):
+    """Identity on `base` = decoder(at), `at` a detached copy of `z`: the gradient reaching the output
+    flows into the decoder's graph as usual, and its vector-Jacobian product with that graph (a
+    re-entrant, input-only backward pass) goes to `z`. Other users of `base` (the detached penalty)
+    send nothing to `z`."""
+
+    @staticmethod
+    def forward(ctx: Any, base: torch.Tensor, at: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(base, at)
+        return base.view_as(base)
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None, torch.Tensor]:
+        base, at = ctx.saved_tensors
+        (grad_z,) = torch.autograd.grad(base, at, grad, retain_graph=True)
+        return grad, None, grad_z
