@@ -115,6 +115,8 @@ def measure(penalty: int, rounds: int, steps: int, compile_: bool) -> dict[str, 
     opts = PENALTIES[penalty][1]
     variants = {label: make_step(opts, layout, x, relu_in_place=in_place, fused_adam=fused, share_base=share)
                 for label, (layout, in_place, fused, share) in VERSIONS.items()}
+    if penalty:  # the penalty's cost over a beta-VAE batch, measured in the same rounds
+        variants["beta-VAE now"] = make_step({}, torch.channels_last, x)
     if compile_:
         variants["now + torch.compile"] = make_step(opts, torch.channels_last, x, True)
     return interleaved_ms(variants, rounds, steps)
@@ -156,17 +158,19 @@ def main() -> None:
         "(channels-last weights and activations, `demospace.nn.image.MEMORY_FORMAT`, ReLUs in place, "
         "the trainer's fused Adam, `demospace.training.trainer.adam`, and one decoder call for the "
         "reconstruction and the penalty's base point, `demospace.regularizers.SHARE_BASE_CALL`); the middle "
-        "columns add the changes one group at a time.",
+        "columns add the changes one group at a time. \"vs beta-VAE (now)\" divides by the beta-VAE row, "
+        "timed in another process; the last column by a beta-VAE step interleaved in the row's own rounds.",
         "",
         "| step | " + " | ".join(VERSIONS) + " | speed-up (before / now) | vs beta-VAE (before) "
-        "| vs beta-VAE (now) |",
-        "| --- | " + "---: | " * len(VERSIONS) + "---: | ---: | ---: |",
+        "| vs beta-VAE (now) | vs beta-VAE (now, same process) |",
+        "| --- | " + "---: | " * len(VERSIONS) + "---: | ---: | ---: | ---: |",
     ]
-    for name, _ in PENALTIES:
+    for i, (name, _) in enumerate(PENALTIES):
         row = [ms[f"{name} | {label}"] for label in VERSIONS]
         a, b = row[0], row[-1]
+        same = f"{b / ms[f'{name} | beta-VAE now']:.2f}x" if i else "1.00x"
         lines.append(f"| {name} | " + " | ".join(f"{v:.0f} ms" for v in row) + f" | **{a / b:.2f}x** | "
-                     f"{a / base_before:.2f}x | {b / base_now:.2f}x |")
+                     f"{a / base_before:.2f}x | {b / base_now:.2f}x | {same} |")
     if args.compile:
         c = ms["beta-VAE (no penalty) | now + torch.compile"]
         lines += ["", f"- torch.compile of the loss on top of today's defaults: {c:.0f} ms "
