@@ -76,7 +76,7 @@ class RateInvariantVAE(LatentModel):
         self.dec_convs = nn.Sequential(*layers)
 
     def _features(self, x: torch.Tensor) -> torch.Tensor:
-        return self.convs(x.transpose(1, 2)).flatten(1)
+        return self.convs(x)
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self._features(x)

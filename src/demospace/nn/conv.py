@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
 from demospace.errors import ConfigError
@@ -20,9 +21,35 @@ def conv_out_length(length: int, strides: Sequence[int], kernel: int = 3) -> int
     return length
 
 
+class TimeConvStack(nn.Sequential):
+    """Unpadded conv1d layers over time on (B, T, D) trajectories, returning the flattened
+    features (B, C * L) in Conv1d's (channel, time) order.
+
+    The Conv1d layers (their weights and state_dict keys as usual) run as 2-D convolutions over
+    (B, D, 1, T) views. Those views are channels-last in memory, as the trajectories already are
+    (time-major), so oneDNN takes its NHWC kernels with no layout copy: 1.1-1.4x faster on the CPU
+    than Conv1d's own path (docs/BENCHMARKS.md, "Trajectory encoders"). `NATIVE_CONV1D = True` runs
+    Conv1d's own path (the same values to float rounding), kept for that benchmark."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if NATIVE_CONV1D:
+            return super().forward(x.transpose(1, 2)).flatten(1)
+        h = x.contiguous().transpose(1, 2).unsqueeze(2)
+        for layer in self:
+            if isinstance(layer, nn.Conv1d):
+                h = F.conv2d(h, layer.weight.unsqueeze(2), layer.bias, stride=(1, layer.stride[0]))
+            else:
+                h = layer(h)
+        return h.flatten(1)
+
+
+#: run TimeConvStack's layers as Conv1d does (NCW) instead of as channels-last 2-D convolutions
+NATIVE_CONV1D = False
+
+
 def conv_stack(n_channels: int, channels: Sequence[int], strides: Sequence[int], kernel: int = 3,
-               activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
-    """Unpadded conv1d layers over time, each followed by `activation`."""
+               activation: type[nn.Module] = nn.ReLU) -> TimeConvStack:
+    """Unpadded conv1d layers over time, each followed by `activation`, as a `TimeConvStack`."""
     if len(channels) != len(strides):
         raise ConfigError(f"conv channels {list(channels)} and strides {list(strides)} need the same length.")
     layers: list[nn.Module] = []
@@ -30,7 +57,7 @@ def conv_stack(n_channels: int, channels: Sequence[int], strides: Sequence[int],
     for c, s in zip(channels, strides, strict=True):
         layers += [nn.Conv1d(c_in, c, kernel, stride=s), activation()]
         c_in = c
-    return nn.Sequential(*layers)
+    return TimeConvStack(*layers)
 
 
 class ConvEncoder(nn.Module):
@@ -49,7 +76,7 @@ class ConvEncoder(nn.Module):
         self.logvar = nn.Linear(flat, latent_dim)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.convs(x.transpose(1, 2)).flatten(1)
+        h = self.convs(x)
         return self.mu(h), self.logvar(h)
 
 

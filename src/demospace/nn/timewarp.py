@@ -56,5 +56,5 @@ class TemporalEncoder(nn.Module):
         self.logits = nn.Linear(channels[-1] * self.out_length, k)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.convs(x.transpose(1, 2)).flatten(1)
+        h = self.convs(x)
         return self.k * torch.softmax(self.logits(h), dim=1)
