@@ -35,9 +35,12 @@ class TimeConvStack(nn.Sequential):
         if NATIVE_CONV1D:
             return super().forward(x.transpose(1, 2)).flatten(1)
         h = x.contiguous().transpose(1, 2).unsqueeze(2)
-        for layer in self:
+        last = max(i for i, layer in enumerate(self) if isinstance(layer, nn.Conv1d))
+        for i, layer in enumerate(self):
             if isinstance(layer, nn.Conv1d):
                 h = F.conv2d(h, layer.weight.unsqueeze(2), layer.bias, stride=(1, layer.stride[0]))
+                if i == last:  # to (channel, time) order here, so the last activation's backward
+                    h = h.contiguous()  # sees its gradient in its own layout
             else:
                 h = layer(h)
         return h.flatten(1)
