@@ -12,8 +12,9 @@ with train.device cuda (--steps) and cpu (--cpu-steps), same seed and data; the 
 difference of the logged loss over the last half of the steps both ran, and the mean step time of the
 second half of each run (batch 64; Table A.2 images for the image VAE, the fork demonstrations
 otherwise). The issue's targets: TimewarpVAE fork step <= 5 ms and image-VAE step <= 3 ms on an
-H100-class GPU. `--smoke` runs the same code with the CPU in the GPU's place and a few steps, writes
-nothing, and exits 0: a check of the script itself (tests/test_gpu_check.py).
+H100-class GPU. `--smoke` runs the same code with the CPU in the GPU's place and a few steps, prints the section
+instead of writing docs/BENCHMARKS.md (only --also-write's copy is written), and exits 0: a check of
+the script itself (tests/test_gpu_check.py).
 Part 2 (--long-fork N): the fork TimewarpVAE (configs/fork_timewarpvae.yaml) for N steps on CUDA.
 Part 3 (--long-threedots N): JL1-VAE (A.12 estimator) vs beta-VAE on three-dots, N batches per seed
 (benchmarks/threedots_local.py with --device cuda).
@@ -33,7 +34,7 @@ import time
 from pathlib import Path
 
 import torch
-from _doc import machine, write_section  # noqa: E402
+from _doc import DOC, machine, write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 FORK = ROOT.parent / "shared" / "data" / "fork_yarn" / "train.npz"
@@ -86,24 +87,47 @@ def main() -> None:
     ap.add_argument("--cpu-steps", type=int, default=100,
                     help="steps of each part-1 run on the CPU (the A.12 JL1-VAE takes ~1.2 s a step there)")
     ap.add_argument("--smoke", action="store_true", help="the CPU in the GPU's place, 3 steps, part 1 only, "
-                                                         "nothing written: checks this script")
+                                                         "docs/BENCHMARKS.md untouched: checks this script")
     ap.add_argument("--long-fork", type=int, default=0, help="steps of the long fork TimewarpVAE run (0 = skip)")
     ap.add_argument("--long-threedots", type=int, default=0, help="batches per three-dots model (0 = skip)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--also-write", type=Path, default=None,
+                    help="also write the section to DIR/gpu_check_section.md each time it is updated")
     args = ap.parse_args()
-    if args.smoke:
-        part1(3, 3, gpu="cpu")
-        print("gpu_check --smoke: every family ran; nothing was written.")
-        return
-    if not torch.cuda.is_available():
+    if args.smoke:  # the same path with the CPU in the GPU's place, writing to a throw-away document
+        scratch = tempfile.TemporaryDirectory()  # removed when main returns
+        gpu, name, doc = "cpu", "none (--smoke: the CPU in the GPU's place)", Path(scratch.name) / "BENCHMARKS.md"
+        args.steps = args.cpu_steps = 3
+        args.long_fork = args.long_threedots = 0
+    elif not torch.cuda.is_available():
         print("gpu_check: torch sees no CUDA GPU on this machine; nothing was run or written.", file=sys.stderr)
         raise SystemExit(2)
+    else:
+        gpu, name, doc = "cuda", torch.cuda.get_device_name(0), DOC
     t0 = time.perf_counter()
-    name = torch.cuda.get_device_name(0)
     lines = ["## GPU check: every family on CUDA against the CPU", "",
              f"GPU: {name}; {args.steps} steps per GPU run and {args.cpu_steps} per CPU run, batch 64, seed 0, "
              "CPU at 1 torch thread.", ""]
-    lines += part1(args.steps, args.cpu_steps)
+    command = (f".venv/bin/python benchmarks/gpu_check.py --steps {args.steps} --cpu-steps {args.cpu_steps}"
+               f"{f' --long-fork {args.long_fork}' if args.long_fork else ''}"
+               f"{f' --long-threedots {args.long_threedots}' if args.long_threedots else ''}")
+
+    def publish(pending: str = "") -> None:
+        """Write the section as it stands, so a run stopped by a time limit keeps what it measured."""
+        text = "\n".join([*lines, *(["", f"- Still running when this was written: {pending}."] if pending else []),
+                          "", f"- Machine: {machine()}; total {(time.perf_counter() - t0) / 60:.1f} min.",
+                          f"- Command: `{command}`; date: {time.strftime('%Y-%m-%d')}."])
+        write_section("gpu_check", text, doc=doc)
+        if args.also_write:
+            args.also_write.mkdir(parents=True, exist_ok=True)
+            (args.also_write / "gpu_check_section.md").write_text(text + "\n")
+        if args.smoke:
+            print(text)
+
+    lines += part1(args.steps, args.cpu_steps, gpu)
+    long_parts = [p for p, n in (("the long fork run", args.long_fork), ("the three-dots runs", args.long_threedots))
+                  if n]
+    publish(", ".join(long_parts))
     if args.long_fork:
         out = ROOT / "runs" / "gpu_fork_timewarpvae"
         subprocess.run([sys.executable, "-m", "demospace", "train", str(ROOT / "configs" / "fork_timewarpvae.yaml"),
@@ -114,18 +138,13 @@ def main() -> None:
         val = metrics["splits"].get("val", {})
         lines += ["", f"- Fork TimewarpVAE, {args.long_fork:,} steps on CUDA: validation A-RMSE "
                       f"{val.get('armse', float('nan')):.4f}, {metrics['training']['seconds'] / 60:.1f} min ({out})."]
+        publish(", ".join(long_parts[1:]))
     if args.long_threedots:
         subprocess.run([sys.executable, str(ROOT / "benchmarks" / "threedots_local.py"), "--device", "cuda",
                         "--steps", str(args.long_threedots), "--seeds", *map(str, args.seeds)], check=True, cwd=ROOT)
         lines += ["", f"- Three-dots JL1-VAE vs beta-VAE at {args.long_threedots:,} batches: see the "
                       "threedots_local section (written by that run)."]
-    lines += ["", f"- Machine: {machine()}; total {(time.perf_counter() - t0) / 60:.1f} min.",
-              f"- Command: `.venv/bin/python benchmarks/gpu_check.py --steps {args.steps} --cpu-steps {args.cpu_steps}"
-              f"{f' --long-fork {args.long_fork}' if args.long_fork else ''}"
-              f"{f' --long-threedots {args.long_threedots}' if args.long_threedots else ''}`; "
-              f"date: {time.strftime('%Y-%m-%d')}."]
-    write_section("gpu_check", "\n".join(lines))
-
+        publish()
 
 if __name__ == "__main__":
     main()

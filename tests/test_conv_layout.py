@@ -72,3 +72,10 @@ def test_the_stack_keeps_conv1d_weights_and_keys() -> None:
     plain = nn.Sequential(*[nn.Conv1d(m.in_channels, m.out_channels, m.kernel_size, m.stride)
                             if isinstance(m, nn.Conv1d) else nn.ReLU() for m in model.encoder.convs])
     plain.load_state_dict(model.encoder.convs.state_dict())  # the same keys and shapes as before
+
+
+def test_the_stack_refuses_conv1d_options_it_would_ignore() -> None:
+    with pytest.raises(ValueError, match="unpadded"):
+        conv.TimeConvStack(nn.Conv1d(2, 4, 3, padding=1), nn.ReLU())
+    with pytest.raises(ValueError, match="ungrouped"):
+        conv.TimeConvStack(nn.Conv1d(2, 4, 3, groups=2))

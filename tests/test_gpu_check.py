@@ -16,17 +16,21 @@ FORK = ROOT.parent / "shared" / "data" / "fork_yarn" / "train.npz"
 
 
 @pytest.mark.skipif(not FORK.exists(), reason="needs the fork demonstrations in ../shared")
-def test_the_gpu_check_runs_every_family_with_the_cpu_in_the_gpus_place() -> None:
+def test_the_gpu_check_runs_every_family_with_the_cpu_in_the_gpus_place(tmp_path: Path) -> None:
     before = (ROOT / "docs" / "BENCHMARKS.md").read_bytes()
-    res = subprocess.run([sys.executable, str(SCRIPT), "--smoke"], capture_output=True, text=True, cwd=ROOT,
-                         timeout=600)
+    res = subprocess.run([sys.executable, str(SCRIPT), "--smoke", "--also-write", str(tmp_path)], capture_output=True,
+                         text=True, cwd=ROOT, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
-    rows = [line for line in res.stdout.splitlines() if line.startswith("| ")]
+    section = (tmp_path / "gpu_check_section.md").read_text()
+    assert section.startswith("## GPU check") and section in res.stdout + "\n"
+    rows = [line for line in section.splitlines()
+            if line.startswith("| ") and not line.startswith(("| family", "| ---"))]
     families = [row.split("|")[1].strip() for row in rows]
     assert families == ["beta_vae", "timewarp_vae", "rate_invariant_vae", "pose_vae", "curv_vae", "image_vae",
                         "image_vae_jl1"]
     # the same seed, data and device on both sides: the loss curves agree exactly
     assert all(row.split("|")[2].strip() == "0.00%" for row in rows)
+    assert "- Command: `" in section and "Still running" not in section
     assert (ROOT / "docs" / "BENCHMARKS.md").read_bytes() == before
 
 

@@ -251,3 +251,43 @@ def test_the_shared_base_call_without_gradients_gives_the_same_values() -> None:
         without = decode_with_jacobian(dec, z, method="fd", mean=torch.sigmoid)
     for a, b in zip(with_grad, without, strict=True):
         assert torch.equal(a.detach(), b)
+
+
+def _encoder_decoder_loss(share: bool, monkeypatch: pytest.MonkeyPatch):
+    import demospace.regularizers as regularizers
+
+    monkeypatch.setattr(regularizers, "SHARE_BASE_CALL", share)
+    torch.manual_seed(0)
+    dec, encoder = small_decoder(), nn.Linear(5, 4).double()
+    x = torch.randn(6, 5, dtype=torch.float64)
+
+    def loss(weight: torch.Tensor) -> torch.Tensor:
+        z = torch.nn.functional.linear(x, weight, encoder.bias)
+        out, pen = decode_with_jacobian(dec, z, method="fd", mean=torch.sigmoid)
+        return (out - 1).pow(2).sum() + 0.3 * pen.sum()
+
+    return loss, encoder.weight.detach().clone()
+
+
+def test_the_shared_base_call_under_torch_func_matches_separate_calls(monkeypatch: pytest.MonkeyPatch) -> None:
+    """torch.func.grad and forward-mode jvp of a loss that uses the detached penalty: the shared call
+    steps aside (a wrapped or dual z), so both agree with the three-call version."""
+    from torch.func import grad, jvp
+
+    results = []
+    for share in (True, False):
+        loss, w = _encoder_decoder_loss(share, monkeypatch)
+        results.append((grad(loss)(w), jvp(loss, (w,), (torch.ones_like(w),))[1]))
+    for a, b in zip(*results, strict=True):
+        assert torch.allclose(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_the_shared_base_call_refuses_a_second_derivative(monkeypatch: pytest.MonkeyPatch) -> None:
+    loss, w = _encoder_decoder_loss(True, monkeypatch)
+    w.requires_grad_()
+    with pytest.raises(RuntimeError, match="SHARE_BASE_CALL = False"):
+        torch.autograd.grad(loss(w), w, create_graph=True)
+    loss, w = _encoder_decoder_loss(False, monkeypatch)
+    w.requires_grad_()
+    (g,) = torch.autograd.grad(loss(w), w, create_graph=True)
+    assert g.pow(2).sum().requires_grad  # the separate calls differentiate twice

@@ -291,7 +291,7 @@ def _jacobian(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, 
             cols, out = vmap(column, in_dims=1, out_dims=(1, None))(directions)  # type: ignore[arg-type]
         return out, scale * _norm(cols, norm)
     if detach and want_output:
-        penalty = _fd_sharing_the_base if SHARE_BASE_CALL else _fd_separate_base
+        penalty = _fd_sharing_the_base if SHARE_BASE_CALL and _plain_autograd(z) else _fd_separate_base
         return penalty(decoder, z, directions, eps, scale, norm, mean)
     raw = fd_evaluate(decoder, at, directions, eps)  # z (or z.detach()) is the first of the m + 1 points
     if not detach:
@@ -323,6 +323,18 @@ def _fd_sharing_the_base(decoder: Callable[[torch.Tensor], torch.Tensor], z: tor
     return out, scale * _norm(cols, norm)
 
 
+def _plain_autograd(z: torch.Tensor) -> bool:
+    """Whether z is an ordinary tensor of eager reverse-mode autograd, where `_EncoderGradient` works:
+    not traced by torch.compile (its re-entrant backward would break the graph into pieces), not
+    wrapped by a torch.func transform (grad, vmap) and not carrying a forward-mode tangent (the
+    detached copy would drop both)."""
+    if torch.compiler.is_compiling():
+        return False
+    from torch._C._functorch import is_functorch_wrapped_tensor
+
+    return not is_functorch_wrapped_tensor(z) and torch.autograd.forward_ad.unpack_dual(z).tangent is None
+
+
 def _fd_separate_base(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, directions: torch.Tensor,
                       eps: float, scale: float, norm: str, mean: Callable[[torch.Tensor], torch.Tensor]
                       ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -345,6 +357,9 @@ class _EncoderGradient(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None, torch.Tensor]:
+        if torch.is_grad_enabled():  # create_graph=True: the detached copy has cut z's second-order terms
+            raise RuntimeError("the JL1 penalty's shared decoder call has no higher-order gradients; set "
+                               "demospace.regularizers.SHARE_BASE_CALL = False to differentiate this loss twice.")
         base, at = ctx.saved_tensors
         (grad_z,) = torch.autograd.grad(base, at, grad, retain_graph=True)
         return grad, None, grad_z

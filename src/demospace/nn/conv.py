@@ -31,6 +31,13 @@ class TimeConvStack(nn.Sequential):
     than Conv1d's own path (docs/BENCHMARKS.md, "Trajectory encoders"). `NATIVE_CONV1D = True` runs
     Conv1d's own path (the same values to float rounding), kept for that benchmark."""
 
+    def __init__(self, *layers: nn.Module) -> None:
+        super().__init__(*layers)
+        for layer in layers:  # F.conv2d below passes the stride alone
+            if isinstance(layer, nn.Conv1d) and (layer.padding != (0,) or layer.dilation != (1,) or layer.groups != 1
+                                                 or layer.padding_mode != "zeros"):
+                raise ValueError(f"TimeConvStack takes unpadded, undilated, ungrouped Conv1d layers, got {layer}.")
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if NATIVE_CONV1D:
             return super().forward(x.transpose(1, 2)).flatten(1)
