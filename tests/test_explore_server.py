@@ -12,6 +12,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
@@ -295,3 +296,57 @@ def test_explore_command_prints_the_url_and_refuses_remote_hosts(model: Path, tm
             _, err = proc.communicate(timeout=10)
             raise AssertionError(f"explore did not stop on Ctrl-C; its stderr ends:\n{err[-3000:]}") from None
     assert proc.returncode == 0, proc.stderr.read()[-3000:]
+
+
+def _hammer(url: str, stop: threading.Event, failures: list[str]) -> None:
+    """Decode and export over one keep-alive connection until `stop` (a browser dragging a slider)."""
+    host, port = url.split("//")[1].strip("/").split(":")
+    conn = http.client.HTTPConnection(host, int(port), timeout=10)
+    i = 0
+    try:
+        conn.request("GET", "/api/info")
+        box = json.loads(conn.getresponse().read())["box"]
+        lower, upper = np.asarray(box["lower"]), np.asarray(box["upper"])
+        while not stop.is_set():
+            path = "/api/export" if i % 7 == 3 else "/api/decode"
+            z = lower + (upper - lower) * (0.2 + 0.6 * ((i * 0.37) % 1.0))  # inside the validated box
+            conn.request("POST", path, json.dumps({"z": z.tolist()}), {"Content-Type": "application/json"})
+            status = conn.getresponse()
+            status.read()
+            if status.status != 200:
+                failures.append(f"{path}: {status.status}")
+            i += 1
+    except (OSError, http.client.HTTPException):
+        pass  # the server went away mid-request: expected once it is stopped
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_traffic_exits_cleanly_every_time(model: Path, tmp_path: Path) -> None:
+    """Ctrl-C while requests are being decoded: every run exits 0 through the interpreter's normal
+    teardown. With daemon request threads, 12 runs of 20 aborted there (exit -6, "terminate called
+    without an active exception"); the request threads are now joined first."""
+    for run in range(4):
+        proc = subprocess.Popen([sys.executable, "-c", CLI, "explore", str(model), "--port", "0", "--export-dir",
+                                 str(tmp_path / f"ex{run}")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        stop, failures = threading.Event(), []
+        try:
+            lines = [proc.stdout.readline(), proc.stdout.readline()]
+            url = re.search(r"http://127\.0\.0\.1:\d+/", lines[1])
+            assert url, lines
+            clients = [threading.Thread(target=_hammer, args=(url.group(0), stop, failures), daemon=True)
+                       for _ in range(2)]
+            for c in clients:
+                c.start()
+            deadline = time.monotonic() + 20
+            while not list((tmp_path / f"ex{run}").glob("*.json")) and time.monotonic() < deadline:
+                time.sleep(0.05)  # requests are flowing: at least one export is on disk
+            proc.send_signal(signal.SIGINT)
+            _, err = proc.communicate(timeout=60)
+        finally:
+            stop.set()
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.returncode == 0, f"run {run}: exit {proc.returncode}; stderr ends:\n{err[-3000:]}"
+        assert not failures, failures[:5]
+        assert list((tmp_path / f"ex{run}").glob("*.json"))

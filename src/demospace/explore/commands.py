@@ -5,8 +5,6 @@ Registered by `demospace.cli` through `register(app)`.
 
 from __future__ import annotations
 
-import os
-import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -51,11 +49,5 @@ def register(app: typer.Typer) -> None:
         with user_errors():
             serve(source, host=host, port=port, allow_remote=allow_remote, library=library,
                   export_dir=export_dir, duration=duration, on_ready=ready, device=device)
-        # Stopped by Ctrl-C, with every export already written (each one atomically, in its request). In about
-        # 1 run in 13 here (4 of 52, always after a request had been served), the interpreter's teardown then
-        # aborted in native code ("terminate called without an active exception": C++ std::terminate, exit
-        # -6; 0 of 30 with this exit), so this process leaves without that teardown. `serve` itself returns
-        # normally (notebooks, tests).
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(0)
+        # Stopped by Ctrl-C: `serve` has joined every request thread, so every export is written and the
+        # interpreter's teardown finds no thread still inside torch (server.ExplorerServer).

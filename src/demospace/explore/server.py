@@ -74,14 +74,22 @@ def host_allowed(netloc: str, bound: str) -> bool:
 
 
 class ExplorerServer(ThreadingHTTPServer):
-    """ThreadingHTTPServer holding the `Explorer` and the page's files (read once)."""
+    """ThreadingHTTPServer holding the `Explorer` and the page's files (read once).
 
-    daemon_threads = True
+    Request threads are not daemons: `server_close` wakes the idle keep-alive ones and joins them all,
+    so an in-flight request finishes (its export is written) and none is left running at interpreter
+    exit. CPython 3.11 ends a daemon thread that wants the GIL back during finalisation with
+    pthread_exit; when that thread was inside torch's C++ code the forced unwind aborted the whole
+    process ("terminate called without an active exception", exit -6)."""
+
+    daemon_threads = False
     request_queue_size = 128
     allow_reuse_address = True
 
     def __init__(self, explorer: Explorer, host: str, port: int) -> None:
         self.explorer = explorer
+        self._connections: set[socket.socket] = set()
+        self._connections_lock = threading.Lock()
         self.assets = {"index.html": _asset("index.html"), **{n: _asset(n) for n in STATIC}}
         self.info_body = json.dumps(explorer.info()).encode()
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
@@ -91,6 +99,28 @@ class ExplorerServer(ThreadingHTTPServer):
         except OSError as exc:
             raise ExplorerError(f"cannot listen on {host}:{port} ({exc.strerror or exc}); choose another --port "
                                 "(0 picks a free one).") from None
+
+    def process_request(self, request: Any, client_address: Any) -> None:
+        with self._connections_lock:
+            self._connections.add(request)
+        super().process_request(request, client_address)
+
+    def shutdown_request(self, request: Any) -> None:
+        with self._connections_lock:
+            self._connections.discard(request)
+        super().shutdown_request(request)
+
+    def server_close(self) -> None:
+        """Stop listening, end idle keep-alive connections (their next read sees end-of-file), and
+        join every request thread: requests in flight finish and are answered."""
+        with self._connections_lock:
+            open_connections = list(self._connections)
+        for conn in open_connections:
+            try:
+                conn.shutdown(socket.SHUT_RD)
+            except OSError:  # already closed by its handler
+                pass
+        super().server_close()
 
     @property
     def url(self) -> str:
@@ -282,7 +312,8 @@ def make_server(explorer: Explorer, host: str = "127.0.0.1", port: int = 0,
 
 
 def start_in_thread(server: ExplorerServer) -> threading.Thread:
-    """Serve in a daemon thread (tests, notebooks); stop with ``server.shutdown()``."""
+    """Serve in a daemon thread (tests, notebooks); stop with ``server.shutdown()``, then
+    ``server.server_close()`` to join the request threads."""
     th = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True,
                           name="demospace-explorer")
     th.start()
@@ -301,9 +332,14 @@ def serve(source: str | Path, host: str = "127.0.0.1", port: int = 8765, allow_r
         signal.signal(signal.SIGINT, signal.default_int_handler)
     if on_ready is not None:
         on_ready(server)
+    # the accept loop runs in a thread of its own, so Ctrl-C lands in this wait and never inside
+    # ThreadingMixIn.process_request (between registering a request thread and starting it)
+    loop = start_in_thread(server)
     try:
-        server.serve_forever(poll_interval=0.25)
+        while loop.is_alive():
+            loop.join(0.25)
     except KeyboardInterrupt:
         pass
     finally:
+        server.shutdown()
         server.server_close()
