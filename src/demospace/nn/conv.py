@@ -27,8 +27,9 @@ class TimeConvStack(nn.Sequential):
 
     The Conv1d layers (their weights and state_dict keys as usual) run as 2-D convolutions over
     (B, D, 1, T) views. Those views are channels-last in memory, as the trajectories already are
-    (time-major), so oneDNN takes its NHWC kernels with no layout copy: 1.1-1.4x faster on the CPU
-    than Conv1d's own path (docs/BENCHMARKS.md, "Trajectory encoders"). `NATIVE_CONV1D = True` runs
+    (time-major), so oneDNN takes its NHWC kernels with no layout copy: the stacks alone run 1.1-1.4x
+    faster on the CPU than Conv1d's own path, a whole TimewarpVAE step about 7 % faster
+    (docs/BENCHMARKS.md, "Trajectory encoders"). `NATIVE_CONV1D = True` runs
     Conv1d's own path (the same values to float rounding), kept for that benchmark."""
 
     def __init__(self, *layers: nn.Module) -> None:
@@ -42,7 +43,7 @@ class TimeConvStack(nn.Sequential):
         if NATIVE_CONV1D:
             return super().forward(x.transpose(1, 2)).flatten(1)
         h = x.contiguous().transpose(1, 2).unsqueeze(2)
-        last = max(i for i, layer in enumerate(self) if isinstance(layer, nn.Conv1d))
+        last = max((i for i, layer in enumerate(self) if isinstance(layer, nn.Conv1d)), default=-1)
         for i, layer in enumerate(self):
             if isinstance(layer, nn.Conv1d):
                 h = F.conv2d(h, layer.weight.unsqueeze(2), layer.bias, stride=(1, layer.stride[0]))
