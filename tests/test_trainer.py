@@ -289,6 +289,44 @@ def test_recipe_fast_replaces_the_schedule_and_dissertation_keeps_it() -> None:
     assert fast.timing_noise == 0.1 and fast.batch_size == 64  # the model and its data pipeline are unchanged
 
 
+def test_overrides_come_after_the_recipe(tmp_path) -> None:
+    """A flag or --set names what the user wants: it beats the recipe's key, and the recipe still
+    beats the config file's (the file's lr 1e-4 is the dissertation's)."""
+    from demospace.training.recipes import RECIPES
+    from demospace.training.run_config import load_run_config
+
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text("data: {source: x.npz}\nmodel: {family: timewarp_vae}\ntrain: {epochs: 5000, lr: 1.0e-4}\n")
+    fast = RECIPES["fast"]
+    run = load_run_config(cfg, ["train.recipe=fast", "train.steps=8000"]).train
+    assert (run.recipe, run.steps, run.lr, run.ema_decay) == ("fast", 8000, fast["lr"], fast["ema_decay"])
+    run = load_run_config(cfg, ["train.lr=2e-3", "train.recipe=fast"]).train  # the order of the flags is free
+    assert (run.lr, run.steps) == (2e-3, fast["steps"])
+    in_file = tmp_path / "fast.yaml"
+    in_file.write_text("data: {source: x.npz}\nmodel: {family: timewarp_vae}\n"
+                       "train: {recipe: fast, steps: 8000}\n")
+    assert load_run_config(in_file).train.steps == fast["steps"]  # a recipe replaces what the file says
+    assert load_run_config(in_file, ["train.steps=6000"]).train.steps == 6000
+    run = parse_run_config({"data": {"source": "x.npz"}, "model": {"family": "timewarp_vae"}},
+                           overrides=["train.recipe=fast", "train.warmup_steps=100"]).train
+    assert (run.warmup_steps, run.lr) == (100, fast["lr"])
+    run = load_run_config(cfg, ["train.recipe=dissertation", "train.steps=10"]).train
+    assert (run.lr, run.steps, run.lr_schedule) == (1e-4, 10, "constant")
+
+
+def test_a_bad_recipe_is_refused_by_name(tmp_path) -> None:
+    from demospace.errors import ConfigError
+    from demospace.training.run_config import load_run_config
+
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text("data: {source: x.npz}\nmodel: {family: timewarp_vae}\n")
+    with pytest.raises(ConfigError, match="train.recipe"):
+        load_run_config(cfg, ["train.recipe=fastest"])
+    cfg.write_text("data: {source: x.npz}\nmodel: {family: timewarp_vae}\ntrain: [1, 2]\n")
+    with pytest.raises(ConfigError, match="train.recipe: 'train' is a value, not a section"):
+        load_run_config(cfg, ["train.recipe=fast"])
+
+
 @pytest.mark.slow
 def test_sigkill_and_resume_with_a_schedule_and_early_stopping_is_exact(tmp_path, wavy_npz) -> None:
     extra = {"lr_schedule": "onecycle", "warmup_steps": 6, "min_lr_ratio": 0.05, "eval_every": 5,

@@ -11,7 +11,7 @@ from demospace.errors import ConfigError
 from demospace.scoring import evaluate_trained
 from demospace.trained import TrainedModel, load_model
 from demospace.training.run import train_run
-from demospace.training.run_config import RunConfig, apply_overrides, load_run_config, parse_run_config
+from demospace.training.run_config import RunConfig, load_run_config, parse_run_config
 
 
 def train(config: RunConfig | Mapping[str, Any] | str | Path, resume: bool = False,
@@ -23,7 +23,7 @@ def train(config: RunConfig | Mapping[str, Any] | str | Path, resume: bool = Fal
             raise ConfigError("overrides apply to a config mapping or file, not to a parsed RunConfig.")
         run = config
     elif isinstance(config, Mapping):
-        run = parse_run_config(apply_overrides(config, overrides))
+        run = parse_run_config(config, overrides=overrides)
     else:
         run = load_run_config(config, overrides)
     return train_run(run, resume=resume, out=out, fresh=fresh)

@@ -6,10 +6,11 @@ validation split (docs/BENCHMARKS.md, "Time to accuracy"): a higher peak rate wi
 cosine decay, a shorter budget, early stopping on the validation score, and a moving average of the
 weights (`train.ema_decay`) as the model that is validated and saved. The model is unchanged.
 
-A recipe other than "dissertation" *replaces* the keys it lists, also ones the config sets (so
-``--set train.recipe=fast`` works on a config written for the dissertation's schedule); to change
-one of them, use recipe "dissertation" and set the keys yourself. ``demospace train --print-config``
-shows the result.
+A recipe other than "dissertation" *replaces* the keys it lists in the config file or mapping
+(so ``--set train.recipe=fast`` works on a config written for the dissertation's schedule, whose
+lr 1e-4 it replaces). Command-line flags and ``--set`` overrides come after the recipe and win:
+``--set train.recipe=fast --steps 8000`` is the fast schedule over 8,000 steps.
+``demospace train --print-config`` shows the result.
 """
 
 from __future__ import annotations

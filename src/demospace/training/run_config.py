@@ -17,7 +17,7 @@ from typing import Any, Literal
 from demospace.config import from_mapping, parse_override, read_yaml, require, set_dotted, to_dict
 from demospace.errors import ConfigError
 from demospace.models import model_class
-from demospace.training.recipes import recipe_keys
+from demospace.training.recipes import RECIPES, recipe_keys
 from demospace.training.trainer import TrainConfig
 
 
@@ -83,8 +83,11 @@ def check_seed(value: int, key: str) -> None:
         raise ConfigError(f"{key}: {value} is out of range; use a seed between 0 and 2**63-1 ({SEED_MAX}).")
 
 
-def parse_run_config(raw: Mapping[str, Any], where: str = "config") -> RunConfig:
-    """Validate a whole run config; errors name the key, e.g. `model.beta`."""
+def parse_run_config(raw: Mapping[str, Any], where: str = "config", overrides: Sequence[str] = ()) -> RunConfig:
+    """Validate a whole run config with `key.path=value` overrides applied; errors name the key, e.g.
+    `model.beta`. A `train.recipe` replaces the schedule keys it lists in `raw`; the overrides come
+    after it, so ``--set train.recipe=fast --steps 8000`` trains 8,000 steps (`demospace.training.recipes`)."""
+    raw = _with_recipe(raw, overrides)
     if not isinstance(raw, Mapping):
         raise ConfigError(f"{where}: expected a mapping with sections data, model, train, out at the top level, "
                           f"got {type(raw).__name__} {raw!r:.60}.")
@@ -109,9 +112,6 @@ def parse_run_config(raw: Mapping[str, Any], where: str = "config") -> RunConfig
     train = from_mapping(TrainConfig, sections["train"], "train")
     if "timing_noise" not in sections["train"]:  # the family's own default, not the trainer's 0
         train = replace(train, timing_noise=cls.default_timing_noise)
-    preset = recipe_keys(train.recipe)
-    if preset:  # the recipe's schedule replaces the configured one (demospace.training.recipes)
-        train = replace(train, **preset)
     check_seed(data.split_seed, "data.split_seed")
     check_seed(train.seed, "train.seed")
     out = raw.get("out", "runs/model")
@@ -128,7 +128,26 @@ def load_run_config(path: str | Path | None, overrides: Sequence[str] = ()) -> R
         raw = {}
     if not isinstance(raw, Mapping):
         parse_run_config(raw, where)  # refuses it, naming the file
-    return parse_run_config(apply_overrides(raw, overrides), where)
+    return parse_run_config(raw, where, overrides)
+
+
+def _with_recipe(raw: Any, overrides: Sequence[str]) -> Any:
+    """`raw` with the chosen recipe's keys written over its train section, then `overrides` applied.
+    The recipe is the one the overrides choose, else the file's; an invalid one is left for
+    `parse_run_config` to refuse by name."""
+    if not isinstance(raw, Mapping):
+        return raw
+    merged = apply_overrides(raw, overrides)
+    if raw.get("train") is not None and not isinstance(raw.get("train"), Mapping):
+        return merged  # parse_run_config refuses the section
+    train = merged.get("train")
+    recipe = train.get("recipe") if isinstance(train, Mapping) else None
+    preset = recipe_keys(recipe) if isinstance(recipe, str) and recipe in RECIPES else {}
+    if not preset:
+        return merged
+    base = dict(raw)
+    base["train"] = {**(raw.get("train") or {}), **preset}
+    return apply_overrides(base, overrides)
 
 
 def apply_overrides(raw: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
