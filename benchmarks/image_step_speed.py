@@ -26,6 +26,7 @@ from _doc import machine, write_section  # noqa: E402
 
 from demospace import regularizers
 from demospace.models import build_model
+from demospace.nn import image
 from demospace.nn.image import set_memory_format
 from demospace.training.trainer import adam
 
@@ -78,17 +79,20 @@ def interleaved_ms(variants: dict[str, Callable[[], None]], rounds: int, steps: 
 
 
 #: variant -> (memory layout, ReLUs in place, fused Adam, the detached penalty's base point shares the
-#: output's decoder call): the code before, the changes added one group at a time, today's defaults
-VERSIONS: dict[str, tuple[torch.memory_format, bool, bool, bool]] = {
-    "before": (torch.contiguous_format, False, False, False),
-    "channels-last only": (torch.channels_last, False, False, False),
-    "+ in-place ReLUs, fused Adam": (torch.channels_last, True, True, False),
-    "now": (torch.channels_last, True, True, True),
+#: output's decoder call, the image layer's GEMM kernel): the code before, the changes added one group
+#: at a time, today's defaults
+VERSIONS: dict[str, tuple[torch.memory_format, bool, bool, bool, bool]] = {
+    "before": (torch.contiguous_format, False, False, False, False),
+    "channels-last only": (torch.channels_last, False, False, False, False),
+    "+ in-place ReLUs, fused Adam": (torch.channels_last, True, True, False, False),
+    "+ shared decoder call": (torch.channels_last, True, True, True, False),
+    "now": (torch.channels_last, True, True, True, True),
 }
 
 
 def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compile_: bool = False,
-              relu_in_place: bool = True, fused_adam: bool = True, share_base: bool = True) -> Callable:
+              relu_in_place: bool = True, fused_adam: bool = True, share_base: bool = True,
+              gemm_image_layer: bool = True) -> Callable:
     """A training step of a fresh seeded image VAE with `options`, in one version of the code."""
     torch.manual_seed(0)
     model = set_memory_format(build_model("image_vae", {"latent_dim": 10, **options}), layout)
@@ -98,11 +102,11 @@ def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compi
     step = training_step(model, x, compile_, fused_adam=fused_adam)
 
     def in_version() -> None:
-        regularizers.SHARE_BASE_CALL = share_base
+        regularizers.SHARE_BASE_CALL, image.GEMM_IMAGE_LAYER = share_base, gemm_image_layer
         try:
             step()
         finally:
-            regularizers.SHARE_BASE_CALL = True
+            regularizers.SHARE_BASE_CALL = image.GEMM_IMAGE_LAYER = True
 
     return in_version
 
@@ -113,8 +117,9 @@ def measure(penalty: int, rounds: int, steps: int, compile_: bool) -> dict[str, 
     gen = torch.Generator().manual_seed(0)
     x = (torch.rand(64, 1, 64, 64, generator=gen) > 0.9).float()
     opts = PENALTIES[penalty][1]
-    variants = {label: make_step(opts, layout, x, relu_in_place=in_place, fused_adam=fused, share_base=share)
-                for label, (layout, in_place, fused, share) in VERSIONS.items()}
+    variants = {label: make_step(opts, layout, x, relu_in_place=in_place, fused_adam=fused, share_base=share,
+                                 gemm_image_layer=gemm)
+                for label, (layout, in_place, fused, share, gemm) in VERSIONS.items()}
     if penalty:  # the penalty's cost over a beta-VAE batch, measured in the same rounds
         variants["beta-VAE now"] = make_step({}, torch.channels_last, x)
     if compile_:
@@ -151,13 +156,14 @@ def main() -> None:
         "",
         "Table A.2 architecture, 10 latents, batch of 64 binary 64 x 64 images, one training step (loss, "
         f"backward, Adam), 1 torch thread; median over {args.rounds} interleaved rounds of {args.steps} steps "
-        "after 2 warm-up steps; the four columns of a row are interleaved in one process of their own. "
+        "after 2 warm-up steps; the five columns of a row are interleaved in one process of their own. "
         "\"before\" is the code before these changes "
         "(NCHW layout, ReLUs out of place, torch's multi-tensor Adam, the detached penalty's base point "
-        "g(z.detach()) in a decoder call of its own); \"now\" is today's default "
+        "g(z.detach()) in a decoder call of its own, oneDNN's kernel for every conv); \"now\" is today's default "
         "(channels-last weights and activations, `demospace.nn.image.MEMORY_FORMAT`, ReLUs in place, "
         "the trainer's fused Adam, `demospace.training.trainer.adam`, and one decoder call for the "
-        "reconstruction and the penalty's base point, `demospace.regularizers.SHARE_BASE_CALL`); the middle "
+        "reconstruction and the penalty's base point, `demospace.regularizers.SHARE_BASE_CALL`, and torch's "
+        "im2col + GEMM kernel for the decoder's image layer, `demospace.nn.image.GEMM_IMAGE_LAYER`); the middle "
         "columns add the changes one group at a time. \"vs beta-VAE (now)\" divides by the beta-VAE row, "
         "timed in another process; the last column by a beta-VAE step interleaved in the row's own rounds.",
         "",

@@ -33,9 +33,10 @@ CONFIG = ROOT / "configs" / "fork_timewarpvae.yaml"
 FIGURE = ROOT / "docs" / "figures" / "time_to_accuracy.png"
 
 
-def train(recipe: str, seed: int, out: Path, baseline_steps: int, device: str) -> Path:
-    """Train (or resume, or reuse) one run through the CLI, as a user would."""
-    folder = out / f"{recipe}_s{seed}"
+def train(recipe: str, seed: int, out: Path, baseline_steps: int, device: str, fast_steps: int | None = None) -> Path:
+    """Train (or resume, or reuse) one run through the CLI, as a user would. `fast_steps` runs the fast
+    recipe over another budget (`--steps`, which the CLI applies after the recipe)."""
+    folder = out / (f"fast{fast_steps}_s{seed}" if fast_steps else f"{recipe}_s{seed}")
     metrics = folder / "metrics.json"
     if metrics.exists():
         return folder
@@ -44,6 +45,8 @@ def train(recipe: str, seed: int, out: Path, baseline_steps: int, device: str) -
            "--set", "train.tensorboard=false", "--set", "train.threads=1"]
     if recipe == "dissertation":
         cmd += ["--steps", str(baseline_steps)]
+    elif fast_steps:
+        cmd += ["--steps", str(fast_steps)]
     if (folder / "config.json").exists():
         cmd.append("--resume")
     # one thread for numba's DTW and OpenMP too, as for torch (train.threads=1)
@@ -71,6 +74,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--baseline-steps", type=int, default=20000)
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--fast-steps", type=int, nargs="*", default=[],
+                    help="also run the fast recipe over these budgets (a table of accuracy against budget)")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "time_to_accuracy")
     ap.add_argument("--report", action="store_true", help="train nothing: report the runs as they stand, "
                     "unfinished ones marked (seeds without both runs' logs are left out)")
@@ -79,15 +84,23 @@ def main() -> None:
     t0 = time.perf_counter()
     # the long runs first: with 2 workers the fast runs then share the cores with a dissertation run, as the
     # dissertation runs share them with each other
+    from demospace.training.recipes import RECIPES
+
+    budgets = [b for b in args.fast_steps if b != RECIPES["fast"]["steps"]]
     jobs = [(r, s) for r in ("dissertation", "fast") for s in args.seeds]
+    extra = [(b, s) for b in budgets for s in args.seeds]
     if args.report:
         folders = {j: args.out / f"{j[0]}_s{j[1]}" for j in jobs}
         args.seeds = [s for s in args.seeds if all((folders[r, s] / "log.jsonl").exists() and curve(folders[r, s])
                                                    for r in ("dissertation", "fast"))]
+        budget_folders = {j: args.out / f"fast{j[0]}_s{j[1]}" for j in extra}
     else:
         with ThreadPoolExecutor(args.workers) as pool:
-            folders = dict(zip(jobs, pool.map(lambda j: train(j[0], j[1], args.out, args.baseline_steps,
-                                                              args.device), jobs), strict=True))
+            runs = list(pool.map(lambda j: train(j[0], j[1], args.out, args.baseline_steps, args.device), jobs))
+            folders = dict(zip(jobs, runs, strict=True))
+            runs = list(pool.map(lambda j: train("fast", j[1], args.out, args.baseline_steps, args.device, j[0]),
+                                 extra))
+            budget_folders = dict(zip(extra, runs, strict=True))
     rows, curves = [], {}
     for seed in args.seeds:
         base, fast = curve(folders["dissertation", seed]), curve(folders["fast", seed])
@@ -102,8 +115,6 @@ def main() -> None:
                      "reach": reach, "base_reach": first_reaching(base, fast_best[2]), "fast_status": status, "fast_steps": fast[-1][0] if fast else 0,
                      "base_status": base_status, "base_steps": base[-1][0]})
     _plot(curves)
-    from demospace.training.recipes import RECIPES
-
     fast_cfg = RECIPES["fast"]
     lines = [
         "## Time to accuracy on a laptop CPU: `train.recipe: fast` vs the dissertation's schedule",
@@ -153,6 +164,8 @@ def main() -> None:
                   f"{br[0] / max(r['fast_best_step'], 1):.1f}x"])
         lines.append(f"| {r['seed']} | {r['fast_best']:.4f} | {r['fast_best_step']:,} | {r['fast_best_s'] / 60:.1f} min | "
                      + " | ".join(cells) + " |")
+    if budgets:
+        lines += _budget_table(rows, budget_folders, fast_cfg["steps"])
     met_all = all(r["reach"] is not None and r["reach"][1] <= r["base_s"] / 4 for r in rows)
     med_base = statistics.median(r["target"] for r in rows)
     med_fast = statistics.median(r["fast_best"] for r in rows)
@@ -167,10 +180,48 @@ def main() -> None:
         f"- Curves: `docs/figures/time_to_accuracy.png`. Machine: {machine()}. Total wall time of this run "
         f"{(time.perf_counter() - t0) / 60:.1f} min (reused runs count 0).",
         f"- Command: `.venv/bin/python benchmarks/time_to_accuracy.py --seeds {' '.join(map(str, args.seeds))} "
-        f"--workers {args.workers} --baseline-steps {args.baseline_steps}{' --report' if args.report else ''}`; date: {time.strftime('%Y-%m-%d')}.",
+        f"--workers {args.workers} --baseline-steps {args.baseline_steps}"
+        f"{' --fast-steps ' + ' '.join(map(str, args.fast_steps)) if args.fast_steps else ''}"
+        f"{' --report' if args.report else ''}`; date: {time.strftime('%Y-%m-%d')}.",
     ]
     write_section("time_to_accuracy", "\n".join(lines))
     print("\n".join(lines))
+
+
+def _budget_table(rows: list[dict], budget_folders: dict[tuple[int, int], Path], recipe_steps: int) -> list[str]:
+    """Lines of the table: the fast recipe over each budget, against each seed's dissertation best."""
+    lines = [
+        "",
+        "The fast recipe over longer budgets (`--set train.recipe=fast --steps N`: the same schedule, its "
+        "cosine stretched over N steps). \"Time ratio\" is the dissertation schedule's wall time to its best over "
+        "this run's wall time to the same value (the target asks for 4x or more); \"step ratio\" is the same in "
+        "steps, which does not depend on how loaded the cores were when each run ran:",
+        "",
+        "| budget (steps) | seed | best val A-RMSE (step) | wall time | dissertation's best | reaches it at | "
+        "time ratio | step ratio | within 1/4 |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | :---: |",
+    ]
+    by_seed = {r["seed"]: r for r in rows}
+    budgets = sorted({recipe_steps} | {b for b, _ in budget_folders})
+    for budget in budgets:
+        for seed, r in by_seed.items():
+            label = f"{budget:,}"
+            if budget == recipe_steps:
+                best, reach = (r["fast_best_step"], r["fast_best_s"], r["fast_best"]), r["reach"]
+            else:
+                folder = budget_folders.get((budget, seed))
+                points = curve(folder) if folder is not None and (folder / "log.jsonl").exists() else []
+                if not points:
+                    continue
+                best, reach = min(points, key=lambda p: p[2]), first_reaching(points, r["target"])
+                if _status(folder) == "still running":
+                    label += f" (still running at step {points[-1][0]:,})"
+            cells = (["never", "-", "-", "no"] if reach is None else
+                     [f"{reach[0]:,} ({reach[1] / 60:.1f} min)", f"{r['base_s'] / max(reach[1], 1e-9):.1f}x",
+                      f"{r['base_step'] / max(reach[0], 1):.1f}x", "yes" if reach[1] <= r["base_s"] / 4 else "no"])
+            lines.append(f"| {label} | {seed} | {best[2]:.4f} ({best[0]:,}) | {best[1] / 60:.1f} min | "
+                         f"{r['target']:.4f} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _status(folder: Path) -> str:

@@ -363,3 +363,51 @@ def test_channels_last_image_vae_matches_the_nchw_layout_and_saves_plain_weights
     ckpt.save_tensors(tmp_path / "w.safetensors", model.state_dict())
     saved = load_file(str(tmp_path / "w.safetensors"))
     assert all(t.is_contiguous() for t in saved.values())
+
+
+@pytest.mark.parametrize("layout", [torch.channels_last, torch.contiguous_format])
+def test_the_gemm_image_layer_matches_conv_transpose2d(layout: torch.memory_format) -> None:
+    """The A.2 decoder's image layer takes torch's im2col + GEMM kernel on the CPU (faster there);
+    its output and all three gradients must be those of nn.ConvTranspose2d (float64)."""
+    from demospace.nn.image import ImageLayer
+
+    torch.manual_seed(0)
+    layer = ImageLayer(32, 1, 4, stride=2, padding=1).double()
+    ref = torch.nn.ConvTranspose2d(32, 1, 4, stride=2, padding=1).double()
+    ref.load_state_dict(layer.state_dict())
+    x = torch.randn(3, 32, 8, 8, dtype=torch.float64).to(memory_format=layout)
+    xa, xb = x.clone().requires_grad_(), x.clone().requires_grad_()
+    out, expected = layer(xa), ref(xb)
+    assert out.grad_fn is not None and "SlowConvTranspose2D" in out.grad_fn.name()
+    assert torch.allclose(out, expected, atol=1e-12)
+    g = torch.randn_like(expected)
+    out.backward(g)
+    expected.backward(g)
+    assert torch.allclose(xa.grad, xb.grad, atol=1e-12)
+    for (name, a), b in zip(layer.named_parameters(), ref.parameters(), strict=True):
+        assert torch.allclose(a.grad, b.grad, atol=1e-10), name
+
+
+def test_the_image_layer_takes_the_ordinary_path_where_the_gemm_kernel_cannot_go() -> None:
+    """No forward-mode formula: under jvp (the JL1 jvp estimator) and vmap it falls back, with the
+    same values; the 16 x 16 table's stride-1 image layer and the switch-off keep oneDNN's path."""
+    from torch.func import jvp, vmap
+
+    import demospace.nn.image as image
+
+    torch.manual_seed(0)
+    layer = image.ImageLayer(32, 1, 4, stride=2, padding=1).double()
+    x, v = torch.randn(2, 32, 8, 8, dtype=torch.float64), torch.randn(2, 32, 8, 8, dtype=torch.float64)
+    value, tangent = jvp(layer, (x,), (v,))
+    assert torch.allclose(value, layer(x)) and torch.allclose(tangent, layer(v) - layer.bias.view(1, -1, 1, 1))
+    batched = vmap(layer, in_dims=1, out_dims=1)(torch.stack([x, v], 1))
+    assert torch.allclose(batched[:, 1], layer(v))
+    small = build_model("image_vae", {"latent_dim": 4, "image_size": 16})
+    assert "SlowConvTranspose2D" not in small.decode_logits(torch.zeros(1, 4)).grad_fn.name()
+    big = build_model("image_vae", {"latent_dim": 4})
+    assert "SlowConvTranspose2D" in big.decode_logits(torch.zeros(1, 4)).grad_fn.name()
+    image.GEMM_IMAGE_LAYER = False
+    try:
+        assert "SlowConvTranspose2D" not in big.decode_logits(torch.zeros(1, 4)).grad_fn.name()
+    finally:
+        image.GEMM_IMAGE_LAYER = True

@@ -8,6 +8,7 @@ from typing import Any, cast
 import torch
 
 from demospace.device import wide_float
+from demospace.nn.eager import plain_autograd
 
 
 def kl_divergence(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
@@ -291,7 +292,9 @@ def _jacobian(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, 
             cols, out = vmap(column, in_dims=1, out_dims=(1, None))(directions)  # type: ignore[arg-type]
         return out, scale * _norm(cols, norm)
     if detach and want_output:
-        penalty = _fd_sharing_the_base if SHARE_BASE_CALL and _plain_autograd(z) else _fd_separate_base
+        # under compile, torch.func or forward AD the sharing does not hold: its re-entrant backward would
+        # break a compiled graph into pieces, and the detached copy would drop a transform's tangents
+        penalty = _fd_sharing_the_base if SHARE_BASE_CALL and plain_autograd(z) else _fd_separate_base
         return penalty(decoder, z, directions, eps, scale, norm, mean)
     raw = fd_evaluate(decoder, at, directions, eps)  # z (or z.detach()) is the first of the m + 1 points
     if not detach:
@@ -321,18 +324,6 @@ def _fd_sharing_the_base(decoder: Callable[[torch.Tensor], torch.Tensor], z: tor
     moved = moved.reshape(b, m, *moved.shape[1:])
     cols = (mean(moved) - mean(base).unsqueeze(1)) / eps
     return out, scale * _norm(cols, norm)
-
-
-def _plain_autograd(z: torch.Tensor) -> bool:
-    """Whether z is an ordinary tensor of eager reverse-mode autograd, where `_EncoderGradient` works:
-    not traced by torch.compile (its re-entrant backward would break the graph into pieces), not
-    wrapped by a torch.func transform (grad, vmap) and not carrying a forward-mode tangent (the
-    detached copy would drop both)."""
-    if torch.compiler.is_compiling():
-        return False
-    from torch._C._functorch import is_functorch_wrapped_tensor
-
-    return not is_functorch_wrapped_tensor(z) and torch.autograd.forward_ad.unpack_dual(z).tangent is None
 
 
 def _fd_separate_base(decoder: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, directions: torch.Tensor,

@@ -28,9 +28,14 @@ import torch
 from torch import nn
 
 from demospace.errors import ConfigError
+from demospace.nn.eager import plain_autograd
 
 #: the memory layout of the conv stacks' weights and activations (`set_memory_format` changes it)
 MEMORY_FORMAT = torch.channels_last
+
+#: on the CPU, the decoder's image layer (stride 2, one output channel) runs as torch's im2col + GEMM
+#: transposed conv rather than oneDNN's (`ImageLayer`); False restores oneDNN's
+GEMM_IMAGE_LAYER = True
 
 
 @dataclass(frozen=True)
@@ -113,7 +118,8 @@ class ImageDecoder(nn.Module):
         outs = (*arch.dec_channels, channels)
         for i, (c, s) in enumerate(zip(outs, arch.dec_strides, strict=True)):
             if s == 2:
-                layers.append(nn.ConvTranspose2d(c_in, c, arch.kernel, stride=2, padding=pad, output_padding=out_pad))
+                conv = ImageLayer if i == len(outs) - 1 else nn.ConvTranspose2d
+                layers.append(conv(c_in, c, arch.kernel, stride=2, padding=pad, output_padding=out_pad))
             else:
                 layers.append(nn.ConvTranspose2d(c_in, c, arch.kernel, stride=1, padding=arch.kernel // 2))
             if i < len(outs) - 1:
@@ -126,6 +132,24 @@ class ImageDecoder(nn.Module):
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         h = self.fc(z).reshape(z.shape[0], *self.start)
         return self.deconv(_in_format(h, self.memory_format))
+
+
+class ImageLayer(nn.ConvTranspose2d):
+    """The decoder's last, image-producing transposed conv; the same parameters and results as
+    nn.ConvTranspose2d. On the CPU, with one output channel, it calls torch's im2col + GEMM kernel
+    (`aten.slow_conv_transpose2d`): for the Table A.2 layer (32 -> 1 channels, 32 x 32 -> 64 x 64) its
+    forward and backward take 11-12 ms against oneDNN's 17-19 ms (1 thread, batch 64; with 3 output
+    channels or stride 1 oneDNN is as fast or faster, docs/BENCHMARKS.md, "Image-VAE step"). That kernel
+    has no forward-mode formula, so under torch.func transforms, forward AD and torch.compile the layer
+    takes the ordinary path."""
+
+    def forward(self, x: torch.Tensor, output_size: list[int] | None = None) -> torch.Tensor:
+        if (GEMM_IMAGE_LAYER and output_size is None and x.device.type == "cpu" and self.out_channels == 1
+                and self.stride == (2, 2) and self.groups == 1 and plain_autograd(x, self.weight)):
+            return torch.ops.aten.slow_conv_transpose2d(x, self.weight, list(self.kernel_size), self.bias,
+                                                        list(self.stride), list(self.padding),
+                                                        list(self.output_padding), list(self.dilation))
+        return super().forward(x, output_size)
 
 
 def _relayout(module: nn.Module, memory_format: torch.memory_format) -> None:
