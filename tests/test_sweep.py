@@ -118,6 +118,21 @@ def test_bad_sweep_files_name_the_key(tmp_path, data, change, message) -> None:
         plan_sweep(load_sweep({**sweep_dict(data, tmp_path / "s"), **change}))
 
 
+def test_a_key_the_recipe_replaces_is_refused_not_dropped(tmp_path, data) -> None:
+    """A trial's config is parsed as one mapping, where train.recipe replaces its schedule keys: a
+    swept or `set` lr would be trained at the recipe's lr without a word, so it is refused."""
+    raw = sweep_dict(data, tmp_path / "s")
+    raw["base"]["train"]["recipe"] = "fast"
+    with pytest.raises(ConfigError, match=r"train\.lr is swept, but train\.recipe 'fast' replaces it"):
+        load_sweep({**raw, "grid": {"train.lr": [1e-3, 2e-3]}}).trials()
+    with pytest.raises(ConfigError, match=r"train\.steps is set, but train\.recipe 'fast' replaces it"):
+        load_sweep({**raw, "set": {"train.steps": 10}})
+    swept_recipe = sweep_dict(data, tmp_path / "r") | {"grid": {"train.recipe": ["dissertation", "fast"]}}
+    assert len(load_sweep(swept_recipe).trials()) == 2 * swept_recipe["seeds"]  # recipes may be swept
+    ok = load_sweep({**raw, "grid": {"model.beta": [0.1]}}).trials()  # keys the recipe leaves alone
+    assert ok[0].config["train"]["recipe"] == "fast"
+
+
 def test_example_sweeps_parse(monkeypatch) -> None:
     repo = Path(__file__).resolve().parents[1]
     monkeypatch.chdir(repo)  # their paths are relative to the repository root, as in the README

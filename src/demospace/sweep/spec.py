@@ -29,6 +29,7 @@ from typing import Any, Literal
 from demospace.config import from_mapping, parse_override, read_yaml, require, set_dotted
 from demospace.errors import ConfigError
 from demospace.sweep.spaces import check_distribution, grid_points, random_points
+from demospace.training.recipes import RECIPES, recipe_keys
 
 SECTIONS = ("data", "model", "train")
 #: keys that do not change what a trial computes (ignored when checking a re-run against a trial)
@@ -145,6 +146,7 @@ class SweepSpec:
                     set_dotted(cfg, key, copy.deepcopy(value))  # whole sections first, then keys in them
                 for key in self.seed_keys:
                     set_dotted(cfg, key, seed)
+                _refuse_keys_the_recipe_replaces(cfg, params, "swept")
                 _absolute_source(cfg)
                 tid = trial_id(params, seed)
                 if tid in seen:
@@ -260,9 +262,11 @@ def load_sweep(source: str | Path | Mapping[str, Any], out: str | Path | None = 
             raise ConfigError(f"base {sf.base if isinstance(sf.base, str) else ''} must be a run "
                               f"config with sections {', '.join(SECTIONS)}.")
         base.pop("out", None)
-        for key, value in {**sf.set, **parse_overrides(overrides)}.items():
+        set_keys = {**sf.set, **parse_overrides(overrides)}
+        for key, value in set_keys.items():
             _check_key(key, "set")
             set_dotted(base, key, value)
+        _refuse_keys_the_recipe_replaces(base, set_keys, "set")
         seed_keys = [sf.seed_keys] if isinstance(sf.seed_keys, str) else list(sf.seed_keys)
         for key in seed_keys:
             _check_key(key, "seed_keys")
@@ -287,6 +291,20 @@ def load_sweep(source: str | Path | Mapping[str, Any], out: str | Path | None = 
     return SweepSpec(name=name, source=where, base=base, grid=dict(sf.grid), random=search,
                      seeds=seeds, seed_keys=seed_keys, out=folder, backend=sf.backend,
                      workers=sf.workers, address=sf.address, resources=sf.resources)
+
+
+def _refuse_keys_the_recipe_replaces(cfg: Mapping[str, Any], keys: Mapping[str, Any], how: str) -> None:
+    """A trial's config is parsed as one mapping, where `train.recipe` replaces the schedule keys it
+    lists; a swept or `set` key among them would be dropped without a word, so refuse it."""
+    recipe = get_dotted(cfg, "train.recipe")
+    replaced = recipe_keys(recipe) if isinstance(recipe, str) and recipe in RECIPES else {}
+    for key in sorted(keys):
+        section, _, name = key.partition(".")
+        if section == "train" and name in replaced:
+            raise ConfigError(f"{key} is {how}, but train.recipe {recipe!r} replaces it (with {replaced[name]!r}); "
+                              f"to {'sweep' if how == 'swept' else 'set'} it, use train.recipe: dissertation and "
+                              f"give the recipe's other keys yourself (`demospace train CONFIG --set "
+                              f"train.recipe={recipe} --print-config` lists them).")
 
 
 def changed_keys(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str = "") -> list[str]:
