@@ -1,6 +1,7 @@
 """Table A.2 image-VAE training step on the CPU: the code before (NCHW layout, ReLUs out of place,
 multi-tensor Adam, the detached JL1 penalty's base point in a decoder call of its own) against today's
-defaults (channels-last, ReLUs in place, fused Adam, one decoder call for the output and the base point),
+defaults (channels-last, ReLUs in place, fused Adam, one decoder call for the output and the base point, the image
+layer's GEMM kernel),
 and the JL1 penalty's cost over a beta-VAE batch.
 
 One step = 64 three-dots-like binary images, loss, backward, Adam, 1 torch thread, exactly as the
