@@ -48,6 +48,26 @@ def test_print_config_is_the_resolved_config(tmp_path: Path, wavy_npz: Path) -> 
     assert resolved["data"]["val_fraction"] == 0.25 and not (tmp_path / "never").exists()
 
 
+def test_print_config_with_a_recipe_says_how_to_reuse_it(tmp_path: Path, wavy_npz: Path) -> None:
+    """The flags beat the recipe; the printed config, with train.recipe set to dissertation as its last
+    line advises, trains exactly that schedule again."""
+    from demospace.training.run_config import load_run_config
+
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(f"data: {{source: {wavy_npz}}}\nmodel: {{family: beta_vae, latent_dim: 2}}\n"
+                   "train: {lr: 1.0e-4}\n")
+    out = run("train", str(cfg), "--print-config", "--set", "train.recipe=fast", "--steps", "8000").stdout
+    assert "set train.recipe: dissertation" in out.splitlines()[-1]
+    printed = yaml.safe_load(out)
+    assert printed["train"]["steps"] == 8000 and printed["train"]["lr"] == 1e-3
+    printed["train"]["recipe"] = "dissertation"
+    again = tmp_path / "again.yaml"
+    again.write_text(yaml.safe_dump(printed))
+    a = load_run_config(cfg, ["train.recipe=fast", "train.steps=8000"]).train
+    b = load_run_config(again).train
+    assert {k: v for k, v in vars(a).items() if k != "recipe"} == {k: v for k, v in vars(b).items() if k != "recipe"}
+
+
 def test_json_prints_and_out_writes(pca_wavy: Path, tmp_path: Path) -> None:
     data = json.loads((pca_wavy / "config.json").read_text())["data"]["source"]
     printed = json.loads(run("evaluate", str(pca_wavy), data, "--json").stdout)  # JSON only on stdout

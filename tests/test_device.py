@@ -411,3 +411,22 @@ def test_the_image_layer_takes_the_ordinary_path_where_the_gemm_kernel_cannot_go
         assert "SlowConvTranspose2D" not in big.decode_logits(torch.zeros(1, 4)).grad_fn.name()
     finally:
         image.GEMM_IMAGE_LAYER = True
+
+
+def test_the_image_layer_under_cpu_bf16_autocast_is_the_ordinary_layer() -> None:
+    """train.precision: bf16 runs the loss under autocast; the GEMM kernel has no autocast rule (it
+    would get a bf16 input with fp32 weights), so the layer must take the ordinary path there."""
+    import demospace.nn.image as image
+
+    torch.manual_seed(0)
+    model = build_model("image_vae", {"latent_dim": 4})
+    z = torch.randn(2, 4)
+    outs = []
+    for flag in (True, False):
+        image.GEMM_IMAGE_LAYER = flag
+        try:
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                outs.append(model.decode_logits(z))
+        finally:
+            image.GEMM_IMAGE_LAYER = True
+    assert outs[0].dtype == outs[1].dtype == torch.bfloat16 and torch.equal(outs[0], outs[1])

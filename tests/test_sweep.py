@@ -125,10 +125,14 @@ def test_a_key_the_recipe_replaces_is_refused_not_dropped(tmp_path, data) -> Non
     raw["base"]["train"]["recipe"] = "fast"
     with pytest.raises(ConfigError, match=r"train\.lr is swept, but train\.recipe 'fast' replaces it"):
         load_sweep({**raw, "grid": {"train.lr": [1e-3, 2e-3]}}).trials()
-    with pytest.raises(ConfigError, match=r"train\.steps is set, but train\.recipe 'fast' replaces it"):
-        load_sweep({**raw, "set": {"train.steps": 10}})
+    with pytest.raises(ConfigError, match=r"trial .*: train\.steps is set, but train\.recipe 'fast' replaces it"):
+        load_sweep({**raw, "set": {"train.steps": 10}}).trials()
+    with pytest.raises(ConfigError, match=r"train\.lr is swept, but train\.recipe 'fast'"):  # a whole section
+        load_sweep({**raw, "grid": {"train": [{"recipe": "fast", "lr": 1e-3}]}}).trials()
     swept_recipe = sweep_dict(data, tmp_path / "r") | {"grid": {"train.recipe": ["dissertation", "fast"]}}
     assert len(load_sweep(swept_recipe).trials()) == 2 * swept_recipe["seeds"]  # recipes may be swept
+    with pytest.raises(ConfigError, match=r"recipe=fast.*train\.lr is set, but train\.recipe 'fast'"):
+        load_sweep(swept_recipe | {"set": {"train.lr": 3e-4}}).trials()  # the fast trials would drop it
     ok = load_sweep({**raw, "grid": {"model.beta": [0.1]}}).trials()  # keys the recipe leaves alone
     assert ok[0].config["train"]["recipe"] == "fast"
 

@@ -312,6 +312,10 @@ def test_overrides_come_after_the_recipe(tmp_path) -> None:
     assert (run.warmup_steps, run.lr) == (100, fast["lr"])
     run = load_run_config(cfg, ["train.recipe=dissertation", "train.steps=10"]).train
     assert (run.lr, run.steps, run.lr_schedule) == (1e-4, 10, "constant")
+    run = load_run_config(cfg, ["train={recipe: fast, warmup_steps: 50}"]).train  # a whole section
+    assert (run.recipe, run.lr, run.warmup_steps, run.steps) == ("fast", fast["lr"], 50, fast["steps"])
+    run = load_run_config(cfg, ["train.recipe=fast", "train.epochs=50"]).train  # --epochs beats the recipe's steps
+    assert (run.epochs, run.steps, run.lr) == (50, None, fast["lr"])
 
 
 def test_a_bad_recipe_is_refused_by_name(tmp_path) -> None:

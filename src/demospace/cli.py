@@ -156,8 +156,12 @@ def train(
         if print_config:
             import yaml
 
-            typer.echo(yaml.safe_dump(_resolved_config(config, overrides, out), sort_keys=False).rstrip())
+            resolved = _resolved_config(config, overrides, out)
+            typer.echo(yaml.safe_dump(resolved, sort_keys=False).rstrip())
             typer.echo(f"# model sizes the data fixes ({', '.join(DATA_SIZED)}) are filled in when training")
+            if resolved["train"]["recipe"] != "dissertation":
+                typer.echo(f"# read back as a config file, train.recipe {resolved['train']['recipe']} would write its "
+                           "own keys over these; to reuse this output, set train.recipe: dissertation")
             return
         folder = api_train(config, resume=resume, out=out, overrides=tuple(overrides), fresh=new_run)
         metrics = json.loads((folder / "metrics.json").read_text())

@@ -140,12 +140,14 @@ class ImageLayer(nn.ConvTranspose2d):
     (`aten.slow_conv_transpose2d`): for the Table A.2 layer (32 -> 1 channels, 32 x 32 -> 64 x 64) its
     forward and backward take 11-12 ms against oneDNN's 17-19 ms (1 thread, batch 64; with 3 output
     channels or stride 1 oneDNN is as fast or faster, docs/BENCHMARKS.md, "Image-VAE step"). That kernel
-    has no forward-mode formula, so under torch.func transforms, forward AD and torch.compile the layer
-    takes the ordinary path."""
+    has no forward-mode formula and no autocast rule, so under torch.func transforms, forward AD,
+    torch.compile and autocast (and for an unbatched input) the layer takes the ordinary path."""
 
     def forward(self, x: torch.Tensor, output_size: list[int] | None = None) -> torch.Tensor:
-        if (GEMM_IMAGE_LAYER and output_size is None and x.device.type == "cpu" and self.out_channels == 1
-                and self.stride == (2, 2) and self.groups == 1 and plain_autograd(x, self.weight)):
+        if (GEMM_IMAGE_LAYER and output_size is None and x.device.type == "cpu" and x.dim() == 4
+                and x.dtype == self.weight.dtype and not torch.is_autocast_enabled("cpu")
+                and self.out_channels == 1 and self.stride == (2, 2) and self.groups == 1
+                and plain_autograd(x, self.weight, *([] if self.bias is None else [self.bias]))):
             return torch.ops.aten.slow_conv_transpose2d(x, self.weight, list(self.kernel_size), self.bias,
                                                         list(self.stride), list(self.padding),
                                                         list(self.output_padding), list(self.dilation))

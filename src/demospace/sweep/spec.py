@@ -119,6 +119,8 @@ class SweepSpec:
     seeds: list[int]
     seed_keys: list[str]
     out: Path
+    #: the `set` keys and command-line overrides already applied to `base`
+    set_keys: dict[str, Any] = field(default_factory=dict)
     backend: str = "local"
     workers: int | None = None
     address: str | None = None
@@ -146,7 +148,10 @@ class SweepSpec:
                     set_dotted(cfg, key, copy.deepcopy(value))  # whole sections first, then keys in them
                 for key in self.seed_keys:
                     set_dotted(cfg, key, seed)
-                _refuse_keys_the_recipe_replaces(cfg, params, "swept")
+                try:
+                    _refuse_keys_the_recipe_replaces(cfg, self.set_keys, params)
+                except ConfigError as exc:
+                    raise ConfigError(f"{self.source}: trial {trial_id(params, seed)}: {exc}") from None
                 _absolute_source(cfg)
                 tid = trial_id(params, seed)
                 if tid in seen:
@@ -266,7 +271,6 @@ def load_sweep(source: str | Path | Mapping[str, Any], out: str | Path | None = 
         for key, value in set_keys.items():
             _check_key(key, "set")
             set_dotted(base, key, value)
-        _refuse_keys_the_recipe_replaces(base, set_keys, "set")
         seed_keys = [sf.seed_keys] if isinstance(sf.seed_keys, str) else list(sf.seed_keys)
         for key in seed_keys:
             _check_key(key, "seed_keys")
@@ -289,22 +293,25 @@ def load_sweep(source: str | Path | Mapping[str, Any], out: str | Path | None = 
     folder = Path(out or sf.out or Path("runs") / "sweeps" / name).resolve()
     seeds = list(range(sf.seeds)) if isinstance(sf.seeds, int) else list(sf.seeds)
     return SweepSpec(name=name, source=where, base=base, grid=dict(sf.grid), random=search,
-                     seeds=seeds, seed_keys=seed_keys, out=folder, backend=sf.backend,
+                     seeds=seeds, seed_keys=seed_keys, out=folder, set_keys=set_keys, backend=sf.backend,
                      workers=sf.workers, address=sf.address, resources=sf.resources)
 
 
-def _refuse_keys_the_recipe_replaces(cfg: Mapping[str, Any], keys: Mapping[str, Any], how: str) -> None:
+def _refuse_keys_the_recipe_replaces(cfg: Mapping[str, Any], set_keys: Mapping[str, Any],
+                                     params: Mapping[str, Any]) -> None:
     """A trial's config is parsed as one mapping, where `train.recipe` replaces the schedule keys it
-    lists; a swept or `set` key among them would be dropped without a word, so refuse it."""
+    lists; a `set` or swept key among them would be dropped without a word, so refuse it."""
     recipe = get_dotted(cfg, "train.recipe")
     replaced = recipe_keys(recipe) if isinstance(recipe, str) and recipe in RECIPES else {}
-    for key in sorted(keys):
-        section, _, name = key.partition(".")
-        if section == "train" and name in replaced:
-            raise ConfigError(f"{key} is {how}, but train.recipe {recipe!r} replaces it (with {replaced[name]!r}); "
-                              f"to {'sweep' if how == 'swept' else 'set'} it, use train.recipe: dissertation and "
-                              f"give the recipe's other keys yourself (`demospace train CONFIG --set "
-                              f"train.recipe={recipe} --print-config` lists them).")
+    for how, keys in (("set", set_keys), ("swept", params)):
+        for key, value in sorted(keys.items()):
+            section, _, name = key.partition(".")
+            names = [name.split(".")[0]] if name else list(value) if isinstance(value, Mapping) else []
+            for clash in (n for n in names if section == "train" and n in replaced):
+                raise ConfigError(
+                    f"train.{clash} is {how}, but train.recipe {recipe!r} replaces it (with {replaced[clash]!r}); "
+                    f"to {'sweep' if how == 'swept' else 'set'} it, use train.recipe: dissertation and give the "
+                    f"recipe's other keys yourself (`demospace.training.recipes.RECIPES[{recipe!r}]` lists them).")
 
 
 def changed_keys(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str = "") -> list[str]:

@@ -132,22 +132,38 @@ def load_run_config(path: str | Path | None, overrides: Sequence[str] = ()) -> R
 
 
 def _with_recipe(raw: Any, overrides: Sequence[str]) -> Any:
-    """`raw` with the chosen recipe's keys written over its train section, then `overrides` applied.
-    The recipe is the one the overrides choose, else the file's; an invalid one is left for
-    `parse_run_config` to refuse by name."""
+    """`raw` with `overrides` applied, then the chosen recipe's keys written over its train section,
+    except the keys the overrides set themselves. The recipe is the one the overrides choose, else the
+    file's; an invalid one is left for `parse_run_config` to refuse by name."""
     if not isinstance(raw, Mapping):
         return raw
     merged = apply_overrides(raw, overrides)
-    if raw.get("train") is not None and not isinstance(raw.get("train"), Mapping):
-        return merged  # parse_run_config refuses the section
     train = merged.get("train")
-    recipe = train.get("recipe") if isinstance(train, Mapping) else None
+    if not isinstance(train, Mapping):
+        return merged  # parse_run_config refuses a section that is not a mapping
+    recipe = train.get("recipe")
     preset = recipe_keys(recipe) if isinstance(recipe, str) and recipe in RECIPES else {}
     if not preset:
         return merged
-    base = dict(raw)
-    base["train"] = {**(raw.get("train") or {}), **preset}
-    return apply_overrides(base, overrides)
+    explicit = _train_keys_set_by(overrides)
+    preset = {k: v for k, v in preset.items() if k not in explicit}
+    if "epochs" in explicit and "steps" not in explicit:
+        preset["steps"] = None  # --epochs N asks for N epochs; the recipe's step budget would beat it
+    merged["train"] = {**train, **preset}
+    return merged
+
+
+def _train_keys_set_by(overrides: Sequence[str]) -> set[str]:
+    """The train keys `overrides` set: `train.lr=...` sets lr; `train={...}` sets the keys it lists."""
+    keys: set[str] = set()
+    for item in overrides:
+        key, value = parse_override(item)
+        section, _, name = key.partition(".")
+        if section == "train" and name:
+            keys.add(name.split(".")[0])
+        elif section == "train" and isinstance(value, Mapping):
+            keys |= {str(k) for k in value}
+    return keys
 
 
 def apply_overrides(raw: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:

@@ -83,7 +83,7 @@ class TrainConfig:
     precision: Literal["fp32", "bf16"] = "fp32"
     #: compile the model's loss with torch.compile (the first steps are slow while it compiles)
     compile: bool = False
-    #: a named preset of the keys below (and lr, steps, eval_every) for keys a run config leaves out:
+    #: a named preset of the schedule keys (lr, steps, the ones below...), written over the config file's:
     #: "dissertation" (A.10.1's schedule, the default, for reproductions) or "fast" (`recipes.RECIPES`)
     recipe: Literal["dissertation", "fast"] = "dissertation"
     #: "constant" (train.lr throughout) or "onecycle" (warm-up to train.lr, cosine decay to lr * min_lr_ratio)
