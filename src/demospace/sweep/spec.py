@@ -29,7 +29,7 @@ from typing import Any, Literal
 from demospace.config import from_mapping, parse_override, read_yaml, require, set_dotted
 from demospace.errors import ConfigError
 from demospace.sweep.spaces import check_distribution, grid_points, random_points
-from demospace.training.recipes import RECIPES, recipe_keys
+from demospace.training.recipes import recipe_keys, train_keys_set
 
 SECTIONS = ("data", "model", "train")
 #: keys that do not change what a trial computes (ignored when checking a re-run against a trial)
@@ -148,12 +148,12 @@ class SweepSpec:
                     set_dotted(cfg, key, copy.deepcopy(value))  # whole sections first, then keys in them
                 for key in self.seed_keys:
                     set_dotted(cfg, key, seed)
+                _absolute_source(cfg)
+                tid = trial_id(params, seed)
                 try:
                     _refuse_keys_the_recipe_replaces(cfg, self.set_keys, params)
                 except ConfigError as exc:
-                    raise ConfigError(f"{self.source}: trial {trial_id(params, seed)}: {exc}") from None
-                _absolute_source(cfg)
-                tid = trial_id(params, seed)
+                    raise ConfigError(f"{self.source}: trial {tid}: {exc}") from None
                 if tid in seen:
                     raise ConfigError(f"{self.source}: two trials have the same values {params} and seed "
                                       f"{seed}; remove the repeated value from grid/random.")
@@ -302,16 +302,16 @@ def _refuse_keys_the_recipe_replaces(cfg: Mapping[str, Any], set_keys: Mapping[s
     """A trial's config is parsed as one mapping, where `train.recipe` replaces the schedule keys it
     lists; a `set` or swept key among them would be dropped without a word, so refuse it."""
     recipe = get_dotted(cfg, "train.recipe")
-    replaced = recipe_keys(recipe) if isinstance(recipe, str) and recipe in RECIPES else {}
+    replaced = recipe_keys(recipe)
     for how, keys in (("set", set_keys), ("swept", params)):
         for key, value in sorted(keys.items()):
-            section, _, name = key.partition(".")
-            names = [name.split(".")[0]] if name else list(value) if isinstance(value, Mapping) else []
-            for clash in (n for n in names if section == "train" and n in replaced):
+            clashes = sorted(train_keys_set(key, value) & set(replaced))
+            if clashes:
                 raise ConfigError(
-                    f"train.{clash} is {how}, but train.recipe {recipe!r} replaces it (with {replaced[clash]!r}); "
-                    f"to {'sweep' if how == 'swept' else 'set'} it, use train.recipe: dissertation and give the "
-                    f"recipe's other keys yourself (`demospace.training.recipes.RECIPES[{recipe!r}]` lists them).")
+                    f"train.{clashes[0]} is {how}, but train.recipe {recipe!r} replaces it (with "
+                    f"{replaced[clashes[0]]!r}); to {'sweep' if how == 'swept' else 'set'} it, use train.recipe: "
+                    f"dissertation and give the recipe's other keys yourself "
+                    f"(`demospace.training.recipes.RECIPES[{recipe!r}]` lists them).")
 
 
 def changed_keys(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str = "") -> list[str]:

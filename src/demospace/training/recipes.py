@@ -15,6 +15,7 @@ lr 1e-4 it replaces). Command-line flags and ``--set`` overrides come after the 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 RECIPES: dict[str, dict[str, Any]] = {
@@ -24,6 +25,18 @@ RECIPES: dict[str, dict[str, Any]] = {
 }
 
 
-def recipe_keys(name: str) -> dict[str, Any]:
-    """The train keys recipe `name` sets (empty for "dissertation")."""
-    return dict(RECIPES[name])
+def recipe_keys(name: object) -> dict[str, Any]:
+    """The train keys recipe `name` sets (empty for "dissertation" and for a name that is no recipe,
+    which `TrainConfig` refuses by name)."""
+    return dict(RECIPES[name]) if isinstance(name, str) and name in RECIPES else {}
+
+
+def train_keys_set(key: str, value: object) -> set[str]:
+    """The train keys an assignment of `value` to dotted `key` sets: `train.lr` sets lr, a whole
+    `train` mapping the keys it lists, any other key none."""
+    section, _, name = key.partition(".")
+    if section != "train":
+        return set()
+    if name:
+        return {name.split(".")[0]}
+    return {str(k) for k in value} if isinstance(value, Mapping) else set()

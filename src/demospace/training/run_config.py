@@ -17,7 +17,7 @@ from typing import Any, Literal
 from demospace.config import from_mapping, parse_override, read_yaml, require, set_dotted, to_dict
 from demospace.errors import ConfigError
 from demospace.models import model_class
-from demospace.training.recipes import RECIPES, recipe_keys
+from demospace.training.recipes import recipe_keys, train_keys_set
 from demospace.training.trainer import TrainConfig
 
 
@@ -141,29 +141,15 @@ def _with_recipe(raw: Any, overrides: Sequence[str]) -> Any:
     train = merged.get("train")
     if not isinstance(train, Mapping):
         return merged  # parse_run_config refuses a section that is not a mapping
-    recipe = train.get("recipe")
-    preset = recipe_keys(recipe) if isinstance(recipe, str) and recipe in RECIPES else {}
+    preset = recipe_keys(train.get("recipe"))
     if not preset:
         return merged
-    explicit = _train_keys_set_by(overrides)
+    explicit = set().union(*(train_keys_set(*parse_override(item)) for item in overrides))
     preset = {k: v for k, v in preset.items() if k not in explicit}
     if "epochs" in explicit and "steps" not in explicit:
         preset["steps"] = None  # --epochs N asks for N epochs; the recipe's step budget would beat it
     merged["train"] = {**train, **preset}
     return merged
-
-
-def _train_keys_set_by(overrides: Sequence[str]) -> set[str]:
-    """The train keys `overrides` set: `train.lr=...` sets lr; `train={...}` sets the keys it lists."""
-    keys: set[str] = set()
-    for item in overrides:
-        key, value = parse_override(item)
-        section, _, name = key.partition(".")
-        if section == "train" and name:
-            keys.add(name.split(".")[0])
-        elif section == "train" and isinstance(value, Mapping):
-            keys |= {str(k) for k in value}
-    return keys
 
 
 def apply_overrides(raw: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
