@@ -1,12 +1,14 @@
 """Table A.2 image-VAE training step on the CPU: the code before (NCHW layout, ReLUs out of place,
-multi-tensor Adam, the detached JL1 penalty's base point in a decoder call of its own) against today's
-defaults (channels-last, ReLUs in place, fused Adam, one decoder call for the output and the base point, the image
-layer's GEMM kernel),
-and the JL1 penalty's cost over a beta-VAE batch.
+multi-tensor Adam, the detached JL1 penalty's base point in a decoder call of its own, glibc returning
+freed memory to the OS) against today's defaults (channels-last, ReLUs in place, fused Adam, one decoder
+call for the output and the base point, the image layer's GEMM kernel, freed memory kept in the process
+while training), and the JL1 penalty's cost over a beta-VAE batch.
 
 One step = 64 three-dots-like binary images, loss, backward, Adam, 1 torch thread, exactly as the
-trainer does it. Every variant is built once and timed in interleaved rounds (median of the
-rounds' means after warm-up), so all ratios come from the same minutes of the same machine.
+trainer does it. Every variant runs in a worker process of its own (the allocator setting is
+process-wide), built once; the workers are timed in interleaved rounds (one worker runs while the others
+wait; median of the rounds' means after warm-up), so all ratios come from the same minutes of the same
+machine.
 
     .venv/bin/python benchmarks/image_step_speed.py [--rounds 7] [--steps 5] [--compile]
 """
@@ -14,7 +16,6 @@ rounds' means after warm-up), so all ratios come from the same minutes of the sa
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import subprocess
@@ -29,6 +30,7 @@ from demospace import regularizers
 from demospace.models import build_model
 from demospace.nn import image
 from demospace.nn.image import set_memory_format
+from demospace.training.cpu_memory import keep_freed_memory
 from demospace.training.trainer import adam
 
 #: (name, image-VAE options) of the JL1 rows
@@ -80,15 +82,18 @@ def interleaved_ms(variants: dict[str, Callable[[], None]], rounds: int, steps: 
 
 
 #: variant -> (memory layout, ReLUs in place, fused Adam, the detached penalty's base point shares the
-#: output's decoder call, the image layer's GEMM kernel): the code before, the changes added one group
-#: at a time, today's defaults
-VERSIONS: dict[str, tuple[torch.memory_format, bool, bool, bool, bool]] = {
-    "before": (torch.contiguous_format, False, False, False, False),
-    "channels-last only": (torch.channels_last, False, False, False, False),
-    "+ in-place ReLUs, fused Adam": (torch.channels_last, True, True, False, False),
-    "+ shared decoder call": (torch.channels_last, True, True, True, False),
-    "now": (torch.channels_last, True, True, True, True),
+#: output's decoder call, the image layer's GEMM kernel, freed memory kept in the process): the code
+#: before, the changes added one group at a time, today's defaults
+VERSIONS: dict[str, tuple[torch.memory_format, bool, bool, bool, bool, bool]] = {
+    "before": (torch.contiguous_format, False, False, False, False, False),
+    "channels-last only": (torch.channels_last, False, False, False, False, False),
+    "+ in-place ReLUs, fused Adam": (torch.channels_last, True, True, False, False, False),
+    "+ shared decoder call": (torch.channels_last, True, True, True, False, False),
+    "+ GEMM image layer": (torch.channels_last, True, True, True, True, False),
+    "now": (torch.channels_last, True, True, True, True, True),
 }
+#: the worker of a penalty row's reference: a beta-VAE step in today's version, timed in the row's rounds
+REFERENCE = "beta-VAE now"
 
 
 def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compile_: bool = False,
@@ -112,20 +117,58 @@ def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compi
     return in_version
 
 
-def measure(penalty: int, rounds: int, steps: int, compile_: bool) -> dict[str, float]:
-    """ms per step of PENALTIES[penalty] in every version of VERSIONS, interleaved in this process."""
+def worker(penalty: int, version: str, compile_: bool) -> None:
+    """Serve one variant: build its step, warm up, print "ready", then for every line N on stdin run
+    N steps and print their mean ms (the coordinator, `measure`, interleaves the workers)."""
     torch.set_num_threads(1)
     gen = torch.Generator().manual_seed(0)
     x = (torch.rand(64, 1, 64, 64, generator=gen) > 0.9).float()
-    opts = PENALTIES[penalty][1]
-    variants = {label: make_step(opts, layout, x, relu_in_place=in_place, fused_adam=fused, share_base=share,
-                                 gemm_image_layer=gemm)
-                for label, (layout, in_place, fused, share, gemm) in VERSIONS.items()}
-    if penalty:  # the penalty's cost over a beta-VAE batch, measured in the same rounds
-        variants["beta-VAE now"] = make_step({}, torch.channels_last, x)
+    if version == REFERENCE:
+        penalty, version = 0, "now"
+    layout, in_place, fused, share, gemm, keep = VERSIONS[version]
+    with keep_freed_memory(keep):  # as the trainer does around its loop
+        step = make_step(PENALTIES[penalty][1], layout, x, compile_, relu_in_place=in_place, fused_adam=fused,
+                         share_base=share, gemm_image_layer=gemm)
+        for _ in range(2):
+            step()
+        print("ready", flush=True)
+        for line in sys.stdin:
+            t = time.perf_counter()
+            for _ in range(int(line)):
+                step()
+            print((time.perf_counter() - t) / int(line) * 1000, flush=True)
+
+
+def measure(penalty: int, rounds: int, steps: int, compile_: bool) -> dict[str, float]:
+    """ms per step of PENALTIES[penalty] in every version of VERSIONS (and, for a penalty row, of a
+    beta-VAE step now): one worker process each, timed in `rounds` interleaved rounds of `steps` steps."""
+    labels = [*VERSIONS, *([REFERENCE] if penalty else [])]
     if compile_:
-        variants["now + torch.compile"] = make_step(opts, torch.channels_last, x, True)
-    return interleaved_ms(variants, rounds, steps)
+        labels.append("now + torch.compile")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    workers = {label: subprocess.Popen(
+        [sys.executable, __file__, "--worker", str(penalty), label.removesuffix(" + torch.compile"),
+         *(["--compile"] if label.endswith("torch.compile") else [])],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env) for label in labels}
+    times: dict[str, list[float]] = {label: [] for label in labels}
+    try:
+        for label, w in workers.items():
+            assert w.stdout is not None
+            if w.stdout.readline().strip() != "ready":
+                raise RuntimeError(f"the worker of {label!r} failed (its error is above)")
+        for _ in range(rounds):
+            for label, w in workers.items():
+                assert w.stdin is not None and w.stdout is not None
+                w.stdin.write(f"{steps}\n")
+                w.stdin.flush()
+                times[label].append(float(w.stdout.readline()))
+    finally:
+        for w in workers.values():
+            if w.stdin is not None:
+                w.stdin.close()
+        for w in workers.values():
+            w.wait()
+    return {label: statistics.median(v) for label, v in times.items()}
 
 
 def main() -> None:
@@ -133,49 +176,47 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--steps", type=int, default=5, help="timed steps per variant per round")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile of the beta-VAE loss")
-    ap.add_argument("--one", type=int, help=argparse.SUPPRESS)  # internal: measure one penalty, print JSON
+    ap.add_argument("--worker", nargs=2, metavar=("PENALTY", "VERSION"), help=argparse.SUPPRESS)  # internal
     args = ap.parse_args()
-    if args.one is not None:
-        print(json.dumps(measure(args.one, args.rounds, args.steps, args.compile and args.one == 0)))
+    if args.worker is not None:
+        worker(int(args.worker[0]), args.worker[1], args.compile)
         return
     t0 = time.perf_counter()
-    # one fresh process per penalty, as a training run is: the large decoder batches of the fd rows
-    # change the allocator's state (glibc's mmap threshold), which would otherwise leak into the
-    # small rows' timings
+    # fresh worker processes per row, as a training run is one: the large decoder batches of the fd rows
+    # change the allocator's state, which would otherwise leak into the small rows' timings
     ms: dict[str, float] = {}
     for i, (name, _) in enumerate(PENALTIES):
-        cmd = [sys.executable, __file__, "--one", str(i), "--rounds", str(args.rounds), "--steps", str(args.steps)]
-        if args.compile:
-            cmd.append("--compile")
-        out = subprocess.run(cmd, check=True, stdout=subprocess.PIPE, text=True,  # stderr: shown
-                             env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout
-        ms.update({f"{name} | {label}": v for label, v in json.loads(out.splitlines()[-1]).items()})
+        row = measure(i, args.rounds, args.steps, args.compile and i == 0)
+        ms.update({f"{name} | {label}": v for label, v in row.items()})
         print(f"{name}: done", file=sys.stderr)
     base_before, base_now = ms["beta-VAE (no penalty) | before"], ms["beta-VAE (no penalty) | now"]
     lines = [
-        "## Image-VAE step on the CPU: channels-last, in-place ReLUs, and the JL1 penalty's cost",
+        "## Image-VAE step on the CPU: channels-last, in-place ReLUs, kept memory, and the JL1 penalty's cost",
         "",
         "Table A.2 architecture, 10 latents, batch of 64 binary 64 x 64 images, one training step (loss, "
         f"backward, Adam), 1 torch thread; median over {args.rounds} interleaved rounds of {args.steps} steps "
-        "after 2 warm-up steps; the five columns of a row are interleaved in one process of their own. "
+        "after 2 warm-up steps; each column of a row runs in a worker process of its own, and a row's workers "
+        "are timed in interleaved rounds (one runs while the others wait). "
         "\"before\" is the code before these changes "
         "(NCHW layout, ReLUs out of place, torch's multi-tensor Adam, the detached penalty's base point "
-        "g(z.detach()) in a decoder call of its own, oneDNN's kernel for every conv); \"now\" is today's default "
+        "g(z.detach()) in a decoder call of its own, oneDNN's kernel for every conv, glibc's default "
+        "malloc, which returns freed blocks to the OS); \"now\" is today's default "
         "(channels-last weights and activations, `demospace.nn.image.MEMORY_FORMAT`, ReLUs in place, "
         "the trainer's fused Adam, `demospace.training.trainer.adam`, and one decoder call for the "
         "reconstruction and the penalty's base point, `demospace.regularizers.SHARE_BASE_CALL`, and torch's "
-        "im2col + GEMM kernel for the decoder's image layer, `demospace.nn.image.GEMM_IMAGE_LAYER`); the middle "
+        "im2col + GEMM kernel for the decoder's image layer, `demospace.nn.image.GEMM_IMAGE_LAYER`, and freed "
+        "memory kept in the process, as the trainer does, `demospace.training.cpu_memory`); the middle "
         "columns add the changes one group at a time. \"vs beta-VAE (now)\" divides by the beta-VAE row, "
-        "timed in another process; the last column by a beta-VAE step interleaved in the row's own rounds.",
+        "timed in other rounds; the last column by a beta-VAE step (today's version) timed in the row's own rounds.",
         "",
         "| step | " + " | ".join(VERSIONS) + " | speed-up (before / now) | vs beta-VAE (before) "
-        "| vs beta-VAE (now) | vs beta-VAE (now, same process) |",
+        "| vs beta-VAE (now) | vs beta-VAE (now, same rounds) |",
         "| --- | " + "---: | " * len(VERSIONS) + "---: | ---: | ---: | ---: |",
     ]
     for i, (name, _) in enumerate(PENALTIES):
         row = [ms[f"{name} | {label}"] for label in VERSIONS]
         a, b = row[0], row[-1]
-        same = f"{b / ms[f'{name} | beta-VAE now']:.2f}x" if i else "1.00x"
+        same = f"{b / ms[f'{name} | {REFERENCE}']:.2f}x" if i else "1.00x"
         lines.append(f"| {name} | " + " | ".join(f"{v:.0f} ms" for v in row) + f" | **{a / b:.2f}x** | "
                      f"{a / base_before:.2f}x | {b / base_now:.2f}x | {same} |")
     if args.compile:

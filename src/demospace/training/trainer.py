@@ -42,6 +42,7 @@ from demospace.models.base import LatentModel
 from demospace.progress import progress_bar
 from demospace.training import checkpoint as ckpt
 from demospace.training.averaging import WeightAverage
+from demospace.training.cpu_memory import keep_freed_memory
 from demospace.training.schedules import annealed_weights, lr_factor
 from demospace.training.sinks import JsonlLog, Sink, open_sinks
 
@@ -97,6 +98,9 @@ class TrainConfig:
     #: decay of an exponential moving average of the weights (0 = off; e.g. 0.99): when on, the
     #: validation score, early stopping and the saved model use the average (`averaging.WeightAverage`)
     ema_decay: float = 0.0
+    #: training on a CPU, keep freed memory in the process for the next step instead of returning it to the
+    #: OS and faulting it in again (glibc only; the image VAE's step ~15% faster, `cpu_memory`)
+    keep_cpu_memory: bool = True
 
     def check(self) -> None:
         require(self.epochs >= 1, "epochs", f"must be >= 1, got {self.epochs}.")
@@ -308,7 +312,7 @@ class Trainer:
                            enabled=cfg.progress, mininterval=0.5)
         self.model.train()
         step = start
-        with StopSignals() as stop:
+        with StopSignals() as stop, keep_freed_memory(cfg.keep_cpu_memory and self.device.type == "cpu"):
             try:
                 while step < self.total:
                     if stop.received is not None:  # at a step boundary: the checkpoint below is exact
