@@ -99,7 +99,7 @@ class TrainConfig:
     #: validation score, early stopping and the saved model use the average (`averaging.WeightAverage`)
     ema_decay: float = 0.0
     #: training on a CPU, keep freed memory in the process for the next step instead of returning it to the
-    #: OS and faulting it in again (glibc only; the image VAE's step ~15% faster, `cpu_memory`)
+    #: OS and faulting it in again (glibc only; the image VAE's step 4-17% faster, `cpu_memory`)
     keep_cpu_memory: bool = True
 
     def check(self) -> None:
