@@ -2,7 +2,7 @@
 multi-tensor Adam, the detached JL1 penalty's base point in a decoder call of its own, glibc returning
 freed memory to the OS) against today's defaults (channels-last, ReLUs in place, fused Adam, one decoder
 call for the output and the base point, the image layer's GEMM kernel, freed memory kept in the process
-while training), and the JL1 penalty's cost over a beta-VAE batch.
+while training, the other transposed convs' backward as the adjoint conv2d), and the JL1 penalty's cost over a beta-VAE batch.
 
 One step = 64 three-dots-like binary images, loss, backward, Adam, 1 torch thread, exactly as the
 trainer does it. Every variant runs in a worker process of its own (the allocator setting is
@@ -22,6 +22,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from typing import NamedTuple
 
 import torch
 from _doc import machine, write_section  # noqa: E402
@@ -81,16 +82,33 @@ def interleaved_ms(variants: dict[str, Callable[[], None]], rounds: int, steps: 
     return {k: statistics.median(v) for k, v in times.items()}
 
 
-#: variant -> (memory layout, ReLUs in place, fused Adam, the detached penalty's base point shares the
-#: output's decoder call, the image layer's GEMM kernel, freed memory kept in the process): the code
-#: before, the changes added one group at a time, today's defaults
-VERSIONS: dict[str, tuple[torch.memory_format, bool, bool, bool, bool, bool]] = {
-    "before": (torch.contiguous_format, False, False, False, False, False),
-    "channels-last only": (torch.channels_last, False, False, False, False, False),
-    "+ in-place ReLUs, fused Adam": (torch.channels_last, True, True, False, False, False),
-    "+ shared decoder call": (torch.channels_last, True, True, True, False, False),
-    "+ GEMM image layer": (torch.channels_last, True, True, True, True, False),
-    "now": (torch.channels_last, True, True, True, True, True),
+class Version(NamedTuple):
+    """One version of the code: which of the changes since "before" it has."""
+
+    layout: torch.memory_format = torch.channels_last
+    relu_in_place: bool = True
+    fused_adam: bool = True
+    #: the detached penalty's base point shares the output's decoder call
+    share_base: bool = True
+    #: the image layer's GEMM kernel
+    gemm_image_layer: bool = True
+    #: freed memory kept in the process (`keep_freed_memory`)
+    keep_memory: bool = True
+    #: the decoder's other transposed convs compute their backward as the adjoint conv2d (`nn.image.UpLayer`)
+    split_up_backward: bool = True
+
+
+_OFF = dict.fromkeys(Version._fields[1:], False)
+#: the code before, the changes added one group at a time, today's defaults
+VERSIONS: dict[str, Version] = {
+    "before": Version(torch.contiguous_format, **_OFF),
+    "channels-last only": Version(**_OFF),
+    "+ in-place ReLUs, fused Adam": Version(**{**_OFF, "relu_in_place": True, "fused_adam": True}),
+    "+ shared decoder call": Version(share_base=True, gemm_image_layer=False, keep_memory=False,
+                                     split_up_backward=False),
+    "+ GEMM image layer": Version(keep_memory=False, split_up_backward=False),
+    "+ kept memory": Version(split_up_backward=False),
+    "now": Version(),
 }
 #: the worker of a penalty row's reference: a beta-VAE step in today's version, timed in the row's rounds
 REFERENCE = "beta-VAE now"
@@ -98,7 +116,7 @@ REFERENCE = "beta-VAE now"
 
 def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compile_: bool = False,
               relu_in_place: bool = True, fused_adam: bool = True, share_base: bool = True,
-              gemm_image_layer: bool = True) -> Callable:
+              gemm_image_layer: bool = True, split_up_backward: bool = True) -> Callable:
     """A training step of a fresh seeded image VAE with `options`, in one version of the code."""
     torch.manual_seed(0)
     model = set_memory_format(build_model("image_vae", {"latent_dim": 10, **options}), layout)
@@ -109,10 +127,11 @@ def make_step(options: dict, layout: torch.memory_format, x: torch.Tensor, compi
 
     def in_version() -> None:
         regularizers.SHARE_BASE_CALL, image.GEMM_IMAGE_LAYER = share_base, gemm_image_layer
+        image.SPLIT_UP_BACKWARD = split_up_backward
         try:
             step()
         finally:
-            regularizers.SHARE_BASE_CALL = image.GEMM_IMAGE_LAYER = True
+            regularizers.SHARE_BASE_CALL = image.GEMM_IMAGE_LAYER = image.SPLIT_UP_BACKWARD = True
 
     return in_version
 
@@ -125,10 +144,11 @@ def worker(penalty: int, version: str, compile_: bool) -> None:
     x = (torch.rand(64, 1, 64, 64, generator=gen) > 0.9).float()
     if version == REFERENCE:
         penalty, version = 0, "now"
-    layout, in_place, fused, share, gemm, keep = VERSIONS[version]
-    with keep_freed_memory(keep):  # as the trainer does around its loop
-        step = make_step(PENALTIES[penalty][1], layout, x, compile_, relu_in_place=in_place, fused_adam=fused,
-                         share_base=share, gemm_image_layer=gemm)
+    v = VERSIONS[version]
+    with keep_freed_memory(v.keep_memory):  # as the trainer does around its loop
+        step = make_step(PENALTIES[penalty][1], v.layout, x, compile_, relu_in_place=v.relu_in_place,
+                         fused_adam=v.fused_adam, share_base=v.share_base, gemm_image_layer=v.gemm_image_layer,
+                         split_up_backward=v.split_up_backward)
         for _ in range(2):
             step()
         print("ready", flush=True)
@@ -205,7 +225,9 @@ def main() -> None:
         "the trainer's fused Adam, `demospace.training.trainer.adam`, and one decoder call for the "
         "reconstruction and the penalty's base point, `demospace.regularizers.SHARE_BASE_CALL`, and torch's "
         "im2col + GEMM kernel for the decoder's image layer, `demospace.nn.image.GEMM_IMAGE_LAYER`, and freed "
-        "memory kept in the process, as the trainer does, `demospace.training.cpu_memory`); the middle "
+        "memory kept in the process, as the trainer does, `demospace.training.cpu_memory`, and the decoder's "
+        "other transposed convs computing their backward pass as the adjoint conv2d, `demospace.nn.image.UpLayer`); "
+        "the middle "
         "columns add the changes one group at a time. \"vs beta-VAE (now)\" divides by the beta-VAE row, "
         "timed in other rounds; the last column by a beta-VAE step (today's version) timed in the row's own rounds.",
         "",

@@ -430,3 +430,107 @@ def test_the_image_layer_under_cpu_bf16_autocast_is_the_ordinary_layer() -> None
         finally:
             image.GEMM_IMAGE_LAYER = True
     assert outs[0].dtype == outs[1].dtype == torch.bfloat16 and torch.equal(outs[0], outs[1])
+
+
+def _up_pair(cin: int = 6, cout: int = 4) -> tuple[torch.nn.Module, torch.nn.Module]:
+    from demospace.nn.image import UpLayer
+
+    torch.manual_seed(0)
+    layer = UpLayer(cin, cout, 4, stride=2, padding=1).double()
+    ref = torch.nn.ConvTranspose2d(cin, cout, 4, stride=2, padding=1).double()
+    ref.load_state_dict(layer.state_dict())
+    return layer, ref
+
+
+@pytest.mark.parametrize("layout", [torch.channels_last, torch.contiguous_format])
+def test_the_up_layer_matches_conv_transpose2d(layout: torch.memory_format) -> None:
+    """The decoder's stride-2 transposed convs compute their backward pass as the adjoint conv2d on the
+    CPU; output and all three gradients must be nn.ConvTranspose2d's (float64), the first and second
+    derivatives must pass torch's numerical checks, and the layout must be kept."""
+    layer, ref = _up_pair()
+    x = torch.randn(3, 6, 5, 5, dtype=torch.float64).to(memory_format=layout)
+    xa, xb = x.clone().requires_grad_(), x.clone().requires_grad_()
+    out, expected = layer(xa), ref(xb)
+    assert out.grad_fn is not None and "_UpConv" in out.grad_fn.name()
+    assert torch.allclose(out, expected, atol=1e-12)
+    g = torch.randn_like(expected).to(memory_format=layout)
+    out.backward(g)
+    expected.backward(g)
+    assert torch.allclose(xa.grad, xb.grad, atol=1e-12)
+    assert xa.grad.is_contiguous(memory_format=layout)
+    for (name, a), b in zip(layer.named_parameters(), ref.parameters(), strict=True):
+        assert torch.allclose(a.grad, b.grad, atol=1e-10), name
+    small = torch.randn(2, 6, 3, 3, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(layer, (small,))
+    assert torch.autograd.gradgradcheck(layer, (small,))
+
+
+def test_a_partial_backward_through_the_up_layer_computes_only_what_it_is_asked_for() -> None:
+    """Inside `input_gradients_only` (the JL1 penalty's input-only pass to z) the layer must give the
+    ordinary layer's input gradient and run no weight-gradient kernel; outside, it computes both."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    from demospace.nn.eager import input_gradients_only
+
+    layer, ref = _up_pair()
+    x = torch.randn(2, 6, 5, 5, dtype=torch.float64, requires_grad=True)
+    h = x * 1.5  # an intermediate input, as in the decoder
+    calls: list[str] = []
+
+    class Record(TorchDispatchMode):
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            calls.append(str(func))
+            return func(*args, **(kwargs or {}))
+
+    out = layer(h)
+    g = torch.randn_like(out)
+    with Record(), input_gradients_only():
+        (gx,) = torch.autograd.grad(out, x, g, retain_graph=True)
+    (expected,) = torch.autograd.grad(ref(h), x, g, retain_graph=True)
+    assert torch.allclose(gx, expected, atol=1e-12)
+    assert not any("convolution_backward" in c for c in calls), calls
+    with Record():
+        out.backward(g)
+    assert sum("convolution_backward" in c for c in calls) == 1 and layer.weight.grad is not None
+
+
+def test_the_up_layer_takes_the_ordinary_path_where_its_backward_cannot_go() -> None:
+    """jvp and vmap (the JL1 jvp estimator), no_grad, the 16 x 16 table's layers with output padding,
+    bf16 autocast and the switch-off keep torch's own transposed conv, with the same values."""
+    from torch.func import jvp, vmap
+
+    import demospace.nn.image as image
+
+    layer, ref = _up_pair()
+    x, v = torch.randn(2, 6, 5, 5, dtype=torch.float64), torch.randn(2, 6, 5, 5, dtype=torch.float64)
+    value, tangent = jvp(layer, (x,), (v,))
+    assert torch.allclose(value, ref(x)) and torch.allclose(tangent, ref(v) - ref.bias.view(1, -1, 1, 1))
+    assert torch.allclose(vmap(layer, in_dims=1, out_dims=1)(torch.stack([x, v], 1))[:, 1], ref(v))
+    big = build_model("image_vae", {"latent_dim": 4})
+    z = torch.zeros(1, 4, requires_grad=True)
+    names = [m.__class__.__name__ for m in big.modules()]
+    assert names.count("UpLayer") == 3 and names.count("ImageLayer") == 1
+
+    def up_nodes(out: torch.Tensor) -> int:
+        seen, todo, count = set(), [out.grad_fn], 0
+        while todo:
+            node = todo.pop()
+            if node is None or node in seen:
+                continue
+            seen.add(node)
+            count += "_UpConv" in node.name()
+            todo += [n for n, _ in node.next_functions]
+        return count
+
+    assert up_nodes(big.decode_logits(z)) == 3
+    small = build_model("image_vae", {"latent_dim": 4, "image_size": 16})
+    assert up_nodes(small.decode_logits(z)) == 0  # A.3: output_padding 1
+    with torch.no_grad():
+        assert big.decode_logits(z).grad_fn is None
+    image.SPLIT_UP_BACKWARD = False
+    try:
+        assert up_nodes(big.decode_logits(z)) == 0
+    finally:
+        image.SPLIT_UP_BACKWARD = True
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        assert up_nodes(big.decode_logits(z)) == 0

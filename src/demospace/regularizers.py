@@ -8,7 +8,7 @@ from typing import Any, cast
 import torch
 
 from demospace.device import wide_float
-from demospace.nn.eager import plain_autograd
+from demospace.nn.eager import input_gradients_only, plain_autograd
 
 
 def kl_divergence(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
@@ -352,5 +352,6 @@ class _EncoderGradient(torch.autograd.Function):
             raise RuntimeError("the JL1 penalty's shared decoder call has no higher-order gradients; set "
                                "demospace.regularizers.SHARE_BASE_CALL = False to differentiate this loss twice.")
         base, at = ctx.saved_tensors
-        (grad_z,) = torch.autograd.grad(base, at, grad, retain_graph=True)
+        with input_gradients_only():  # the decoder's parameters get theirs in the main pass
+            (grad_z,) = torch.autograd.grad(base, at, grad, retain_graph=True)
         return grad, None, grad_z

@@ -23,12 +23,14 @@ ordinary contiguous tensors.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from demospace.errors import ConfigError
-from demospace.nn.eager import plain_autograd
+from demospace.nn.eager import parameter_gradients_wanted, plain_autograd
 
 #: the memory layout of the conv stacks' weights and activations (`set_memory_format` changes it)
 MEMORY_FORMAT = torch.channels_last
@@ -36,6 +38,10 @@ MEMORY_FORMAT = torch.channels_last
 #: on the CPU, the decoder's image layer (stride 2, one output channel) runs as torch's im2col + GEMM
 #: transposed conv rather than oneDNN's (`ImageLayer`); False restores oneDNN's
 GEMM_IMAGE_LAYER = True
+#: on the CPU, the decoder's other stride-2 transposed convs compute their backward pass as a conv2d
+#: (input gradient) and a conv2d weight gradient, rather than oneDNN's transposed-conv backward
+#: (`UpLayer`); False restores oneDNN's
+SPLIT_UP_BACKWARD = True
 
 
 @dataclass(frozen=True)
@@ -118,7 +124,7 @@ class ImageDecoder(nn.Module):
         outs = (*arch.dec_channels, channels)
         for i, (c, s) in enumerate(zip(outs, arch.dec_strides, strict=True)):
             if s == 2:
-                conv = ImageLayer if i == len(outs) - 1 else nn.ConvTranspose2d
+                conv = ImageLayer if i == len(outs) - 1 else UpLayer
                 layers.append(conv(c_in, c, arch.kernel, stride=2, padding=pad, output_padding=out_pad))
             else:
                 layers.append(nn.ConvTranspose2d(c_in, c, arch.kernel, stride=1, padding=arch.kernel // 2))
@@ -152,6 +158,58 @@ class ImageLayer(nn.ConvTranspose2d):
                                                         list(self.stride), list(self.padding),
                                                         list(self.output_padding), list(self.dilation))
         return super().forward(x, output_size)
+
+
+class UpLayer(nn.ConvTranspose2d):
+    """A stride-2 transposed conv of the decoder before its image layer; the same parameters and results
+    as nn.ConvTranspose2d. A transposed conv is the adjoint of a conv2d with the same weight, so its input
+    gradient is that conv2d of the output gradient, and its weight gradient is that conv2d's weight
+    gradient with the roles of input and output gradient swapped. On the CPU `_UpConv` computes the
+    backward pass that way: for the Table A.2 layers it is faster than oneDNN's transposed-conv backward
+    (docs/BENCHMARKS.md, "Image-VAE step"), and oneDNN itself gives bit-identical gradients. Under
+    torch.func, forward AD, torch.compile and autocast, off the CPU, and for shapes the adjoint does not
+    map back exactly (output_padding, dilation, groups), the layer takes the ordinary path."""
+
+    def forward(self, x: torch.Tensor, output_size: list[int] | None = None) -> torch.Tensor:
+        if (SPLIT_UP_BACKWARD and output_size is None and x.device.type == "cpu" and x.dim() == 4
+                and x.dtype == self.weight.dtype and not torch.is_autocast_enabled("cpu")
+                and self.groups == 1 and self.dilation == (1, 1) and self.output_padding == (0, 0)
+                and torch.is_grad_enabled()
+                and plain_autograd(x, self.weight, *([] if self.bias is None else [self.bias]))):
+            return _UpConv.apply(x, self.weight, self.bias, self.stride, self.padding)
+        return super().forward(x, output_size)
+
+
+class _UpConv(torch.autograd.Function):
+    """conv_transpose2d(x, weight, bias, stride, padding) with the backward pass of `UpLayer`."""
+
+    @staticmethod
+    def forward(ctx: Any, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,
+                stride: tuple[int, int], padding: tuple[int, int]) -> torch.Tensor:
+        ctx.save_for_backward(x, weight)
+        ctx.stride, ctx.padding, ctx.has_bias = stride, padding, bias is not None
+        return F.conv_transpose2d(x, weight, bias, stride, padding)
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        x, weight = ctx.saved_tensors
+        grad = grad.contiguous(memory_format=_memory_format_of(x))
+        need_x, need_w, need_b = ctx.needs_input_grad[:3]
+        need_w, need_b = need_w and parameter_gradients_wanted(), need_b and parameter_gradients_wanted()
+        grad_x = F.conv2d(grad, weight, None, ctx.stride, ctx.padding) if need_x else None
+        grad_w = None
+        if need_w:  # the weight gradient of y = conv2d(grad, weight) at output gradient x
+            grad_w = torch.ops.aten.convolution_backward(x, grad, weight, None, list(ctx.stride), list(ctx.padding),
+                                                         [1, 1], False, [0, 0], 1, [False, True, False])[1]
+        grad_b = grad.sum(dim=(0, 2, 3)) if need_b and ctx.has_bias else None
+        return grad_x, grad_w, grad_b, None, None
+
+
+def _memory_format_of(x: torch.Tensor) -> torch.memory_format:
+    """channels-last when `x` is laid out so (and not also plainly contiguous), else contiguous."""
+    if x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous():
+        return torch.channels_last
+    return torch.contiguous_format
 
 
 def _relayout(module: nn.Module, memory_format: torch.memory_format) -> None:
