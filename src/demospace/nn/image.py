@@ -17,7 +17,8 @@ that the first conv's output is channels-last), and the ReLUs work in place (no 
 layer needs its own output for its backward pass). On the CPU that takes oneDNN's fast path for the
 convolutions and saves one large allocation and copy per activation (docs/BENCHMARKS.md,
 "Image-VAE step"); on a GPU channels-last is the layout tensor cores want. Saved weights are
-ordinary contiguous tensors.
+ordinary contiguous tensors. On the CPU the decoder's image layer takes torch's GEMM kernel
+(`ImageLayer`) and its other stride-2 layers the adjoint conv2d's backward (`UpLayer`).
 """
 
 from __future__ import annotations
