@@ -89,3 +89,18 @@ def test_keeping_memory_changes_no_number_of_a_training_run(tmp_path, wavy_npz) 
         weights.append(load_file(folder / "weights.safetensors"))
     assert weights[0].keys() == weights[1].keys()
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_the_trainer_keeps_memory_on_the_cpu_only_when_asked(tmp_path, wavy_npz, monkeypatch, keep: bool) -> None:
+    import demospace.training.trainer as trainer
+
+    asked: list[bool] = []
+
+    def recording(enabled: bool = True):
+        asked.append(enabled)
+        return keep_freed_memory(enabled)
+
+    monkeypatch.setattr(trainer, "keep_freed_memory", recording)
+    train(_config(wavy_npz, tmp_path / "m", keep_cpu_memory=keep, steps=5))
+    assert asked == [keep]
