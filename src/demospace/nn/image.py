@@ -141,6 +141,14 @@ class ImageDecoder(nn.Module):
         return self.deconv(_in_format(h, self.memory_format))
 
 
+def _ours_may_run(layer: nn.ConvTranspose2d, x: torch.Tensor, output_size: list[int] | None) -> bool:
+    """Whether a kernel or autograd Function of ours may replace torch's for `layer(x)`: a batched CPU
+    input in the layer's dtype, no groups or output size, no autocast, plain eager reverse mode."""
+    return (output_size is None and x.device.type == "cpu" and x.dim() == 4 and x.dtype == layer.weight.dtype
+            and layer.groups == 1 and not torch.is_autocast_enabled("cpu")
+            and plain_autograd(x, layer.weight, *([] if layer.bias is None else [layer.bias])))
+
+
 class ImageLayer(nn.ConvTranspose2d):
     """The decoder's last, image-producing transposed conv; the same parameters and results as
     nn.ConvTranspose2d. On the CPU, with one output channel, it calls torch's im2col + GEMM kernel
@@ -151,10 +159,8 @@ class ImageLayer(nn.ConvTranspose2d):
     torch.compile and autocast (and for an unbatched input) the layer takes the ordinary path."""
 
     def forward(self, x: torch.Tensor, output_size: list[int] | None = None) -> torch.Tensor:
-        if (GEMM_IMAGE_LAYER and output_size is None and x.device.type == "cpu" and x.dim() == 4
-                and x.dtype == self.weight.dtype and not torch.is_autocast_enabled("cpu")
-                and self.out_channels == 1 and self.stride == (2, 2) and self.groups == 1
-                and plain_autograd(x, self.weight, *([] if self.bias is None else [self.bias]))):
+        if (GEMM_IMAGE_LAYER and self.out_channels == 1 and self.stride == (2, 2)
+                and _ours_may_run(self, x, output_size)):
             return torch.ops.aten.slow_conv_transpose2d(x, self.weight, list(self.kernel_size), self.bias,
                                                         list(self.stride), list(self.padding),
                                                         list(self.output_padding), list(self.dilation))
@@ -168,15 +174,12 @@ class UpLayer(nn.ConvTranspose2d):
     gradient with the roles of input and output gradient swapped. On the CPU `_UpConv` computes the
     backward pass that way: for the Table A.2 layers it is faster than oneDNN's transposed-conv backward
     (docs/BENCHMARKS.md, "Image-VAE step"), and oneDNN itself gives bit-identical gradients. Under
-    torch.func, forward AD, torch.compile and autocast, off the CPU, and for shapes the adjoint does not
-    map back exactly (output_padding, dilation, groups), the layer takes the ordinary path."""
+    torch.func, forward AD, torch.compile and autocast, without grad mode, off the CPU, and for shapes the
+    adjoint does not map back exactly (output_padding, dilation, groups), the layer takes the ordinary path."""
 
     def forward(self, x: torch.Tensor, output_size: list[int] | None = None) -> torch.Tensor:
-        if (SPLIT_UP_BACKWARD and output_size is None and x.device.type == "cpu" and x.dim() == 4
-                and x.dtype == self.weight.dtype and not torch.is_autocast_enabled("cpu")
-                and self.groups == 1 and self.dilation == (1, 1) and self.output_padding == (0, 0)
-                and torch.is_grad_enabled()
-                and plain_autograd(x, self.weight, *([] if self.bias is None else [self.bias]))):
+        if (SPLIT_UP_BACKWARD and self.dilation == (1, 1) and self.output_padding == (0, 0) and torch.is_grad_enabled()
+                and _ours_may_run(self, x, output_size)):
             return _UpConv.apply(x, self.weight, self.bias, self.stride, self.padding)
         return super().forward(x, output_size)
 
