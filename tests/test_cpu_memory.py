@@ -20,7 +20,9 @@ needs_glibc = pytest.mark.skipif(cpu_memory.glibc() is None, reason="mallopt is 
 
 #: page faults of re-allocating and touching a 64 MB block (more than glibc's largest dynamic mmap
 #: threshold, 32 MB), outside, inside, nested inside and after the context, and the resident memory
-#: released when it ends; in a fresh process, whose allocator state no other test has changed
+#: released when it ends; in a fresh process, whose allocator state no other test has changed. Inside,
+#: the first calls may still fault: the block freed by one call can be a little too small for the next
+#: aligned request (depending on where the heap starts), and the heap grows once more
 PROBE = textwrap.dedent("""
     import json, os, resource
     import torch
@@ -37,10 +39,10 @@ PROBE = textwrap.dedent("""
         with open("/proc/self/statm") as f:
             return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
-    out = {"outside": [faults(), faults()]}
+    out = {"outside": [faults() for _ in range(3)]}
     with keep_freed_memory() as on:
         out["on"] = on
-        out["inside"] = [faults(), faults()]
+        out["inside"] = [faults() for _ in range(5)]
         with keep_freed_memory():
             pass
         out["after_inner"] = faults()
@@ -59,10 +61,13 @@ def test_inside_the_context_a_freed_block_is_reused_and_it_is_returned_at_the_en
     out = json.loads(done.stdout.splitlines()[-1])
     assert out["on"] is True
     assert min(out["outside"]) > 0.9 * PAGES_64MB  # a fresh mmap each time: every page faulted in
-    assert out["inside"][1] < 0.1 * PAGES_64MB  # the heap block of the first call is reused
+    # the heap's blocks are reused: at most once more (an aligned request may not fit the block freed
+    # before it) does it grow after the first call, and never by the fourth
+    faulting = [n > 0.9 * PAGES_64MB for n in out["inside"]]
+    assert faulting[0] and sum(faulting) <= 2 and max(out["inside"][3:]) < 0.1 * PAGES_64MB, out["inside"]
     assert out["after_inner"] < 0.1 * PAGES_64MB  # a nested context's end leaves the outer one's setting
     assert out["after"] > 0.9 * PAGES_64MB  # glibc's limits are back
-    assert out["resident_inside"] - out["resident_after"] > 48  # the kept 64 MB went back to the OS
+    assert out["resident_inside"] - out["resident_after"] > 48  # the kept blocks went back to the OS
 
 
 def test_disabled_or_off_glibc_it_does_nothing(monkeypatch) -> None:
