@@ -20,6 +20,7 @@ import sys
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from functools import cache
 
 #: mallopt parameters (malloc.h) and glibc's defaults for the two this module changes
 M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4
@@ -31,6 +32,7 @@ _lock = threading.Lock()
 _depth = 0
 
 
+@cache
 def glibc() -> ctypes.CDLL | None:
     """The process's C library when it is glibc (the only one whose mallopt this module knows), else None."""
     if not sys.platform.startswith("linux"):
@@ -57,14 +59,11 @@ def keep_freed_memory(enabled: bool = True) -> Iterator[bool]:
     library is not glibc."""
     global _depth
     libc = glibc() if enabled else None
-    if libc is None:
-        yield False
-        return
     with _lock:
-        if _depth == 0 and not _set(libc, KEEP_TRIM_THRESHOLD, 0):
-            _set(libc, DEFAULT_TRIM_THRESHOLD, DEFAULT_MMAP_MAX)
+        if libc is not None and _depth == 0 and not _set(libc, KEEP_TRIM_THRESHOLD, 0):
+            _set(libc, DEFAULT_TRIM_THRESHOLD, DEFAULT_MMAP_MAX)  # half set: undo
             libc = None
-        else:
+        if libc is not None:
             _depth += 1
     if libc is None:
         yield False
