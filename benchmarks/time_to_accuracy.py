@@ -89,10 +89,14 @@ def main() -> None:
     budgets = [b for b in args.fast_steps if b != RECIPES["fast"]["steps"]]
     jobs = [(r, s) for r in ("dissertation", "fast") for s in args.seeds]
     extra = [(b, s) for b in budgets for s in args.seeds]
+    asked = list(args.seeds)
     if args.report:
         folders = {j: args.out / f"{j[0]}_s{j[1]}" for j in jobs}
         args.seeds = [s for s in args.seeds if all((folders[r, s] / "log.jsonl").exists() and curve(folders[r, s])
                                                    for r in ("dissertation", "fast"))]
+        if not args.seeds:
+            raise SystemExit(f"--report: no seed of {asked} has validation scores from both its dissertation and "
+                             f"its fast run under {args.out}; train them first (without --report).")
         budget_folders = {j: args.out / f"fast{j[0]}_s{j[1]}" for j in extra}
     else:
         with ThreadPoolExecutor(args.workers) as pool:
@@ -169,8 +173,12 @@ def main() -> None:
     met_all = all(r["reach"] is not None and r["reach"][1] <= r["base_s"] / 4 for r in rows)
     med_base = statistics.median(r["target"] for r in rows)
     med_fast = statistics.median(r["fast_best"] for r in rows)
+    left_out = [s for s in asked if s not in args.seeds]
     lines += [
         "",
+        *([f"- Left out (no validation scores yet from both the dissertation and the fast run): seed "
+           f"{', '.join(map(str, left_out))}, with its runs over other budgets, which are compared to its "
+           "dissertation run."] if left_out else []),
         f"- Median best validation A-RMSE: dissertation {med_base:.4f}, fast {med_fast:.4f}. Target "
         f"{'met on every seed' if met_all else 'NOT met on every seed'}.",
         "- Fast runs ended: " + ", ".join(f"seed {r['seed']}: {r['fast_status']} at step {r['fast_steps']:,}"
@@ -179,7 +187,7 @@ def main() -> None:
         "so the times are comparable within this table only.",
         f"- Curves: `docs/figures/time_to_accuracy.png`. Machine: {machine()}. Total wall time of this run "
         f"{(time.perf_counter() - t0) / 60:.1f} min (reused runs count 0).",
-        f"- Command: `.venv/bin/python benchmarks/time_to_accuracy.py --seeds {' '.join(map(str, args.seeds))} "
+        f"- Command: `.venv/bin/python benchmarks/time_to_accuracy.py --seeds {' '.join(map(str, asked))} "
         f"--workers {args.workers} --baseline-steps {args.baseline_steps}"
         f"{' --fast-steps ' + ' '.join(map(str, args.fast_steps)) if args.fast_steps else ''}"
         f"{' --report' if args.report else ''}`; date: {time.strftime('%Y-%m-%d')}.",
