@@ -39,6 +39,7 @@ def train(recipe: str, seed: int, out: Path, baseline_steps: int, device: str, f
     folder = out / (f"fast{fast_steps}_s{seed}" if fast_steps else f"{recipe}_s{seed}")
     metrics = folder / "metrics.json"
     if metrics.exists():
+        _check_recipe(folder, recipe, fast_steps)
         return folder
     cmd = [sys.executable, "-m", "demospace", "train", str(CONFIG), "--out", str(folder), "--seed", str(seed),
            "--device", device, "--set", f"train.recipe={recipe}", "--set", "train.progress=false",
@@ -52,6 +53,19 @@ def train(recipe: str, seed: int, out: Path, baseline_steps: int, device: str, f
     # one thread for numba's DTW and OpenMP too, as for torch (train.threads=1)
     subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL, env={**os.environ, "OMP_NUM_THREADS": "1"})
     return folder
+
+
+def _check_recipe(folder: Path, recipe: str, fast_steps: int | None) -> None:
+    """Refuse to reuse a finished run trained with other values of the recipe's keys (a recipe that
+    has changed since): its scores would be reported under the recipe's name."""
+    from demospace.training.recipes import recipe_keys
+
+    trained = json.loads((folder / "config.json").read_text())["train"]
+    wanted = {**recipe_keys(recipe, "timewarp_vae"), **({"steps": fast_steps} if fast_steps else {})}
+    stale = sorted(k for k, v in wanted.items() if trained.get(k, {} if k == "lr_scale" else None) != v)
+    if stale:
+        raise SystemExit(f"{folder} was trained with other values of train.{', train.'.join(stale)} than the "
+                         f"{recipe} recipe has now; move it away (or pass another --out) to train it again.")
 
 
 def curve(folder: Path) -> list[tuple[int, float, float]]:
@@ -84,7 +98,7 @@ def main() -> None:
     t0 = time.perf_counter()
     # the long runs first: with 2 workers the fast runs then share the cores with a dissertation run, as the
     # dissertation runs share them with each other
-    from demospace.training.recipes import RECIPES
+    from demospace.training.recipes import FAST_T_SCALE, RECIPES
 
     budgets = [b for b in args.fast_steps if b != RECIPES["fast"]["steps"]]
     jobs = [(r, s) for r in ("dissertation", "fast") for s in args.seeds]
@@ -98,6 +112,12 @@ def main() -> None:
             raise SystemExit(f"--report: no seed of {asked} has validation scores from both its dissertation and "
                              f"its fast run under {args.out}; train them first (without --report).")
         budget_folders = {j: args.out / f"fast{j[0]}_s{j[1]}" for j in extra}
+        for (recipe, _), folder in folders.items():
+            if (folder / "config.json").exists():
+                _check_recipe(folder, recipe, None)
+        for (budget, _), folder in budget_folders.items():
+            if (folder / "config.json").exists():
+                _check_recipe(folder, "fast", budget)
     else:
         with ThreadPoolExecutor(args.workers) as pool:
             runs = list(pool.map(lambda j: train(j[0], j[1], args.out, args.baseline_steps, args.device), jobs))
@@ -130,8 +150,9 @@ def main() -> None:
         f"peak {fast_cfg['lr']:g} after a {fast_cfg['warmup_steps']}-step linear warm-up, cosine decay to "
         f"{fast_cfg['lr'] * fast_cfg['min_lr_ratio']:g} at {fast_cfg['steps']:,} steps, validation every "
         f"{fast_cfg['eval_every']}, early stopping after {fast_cfg['early_stopping']} evaluations without "
-        f"improvement, validated and saved from a moving average of the weights (decay {fast_cfg['ema_decay']:g}; "
-        "`demospace.training.recipes.RECIPES`). Target per seed: the best validation A-RMSE "
+        f"improvement, validated and saved from a moving average of the weights (decay {fast_cfg['ema_decay']:g}), "
+        f"the decoder's latent-to-matrix network T(z) at {FAST_T_SCALE:g}x the rate (`train.lr_scale`; "
+        "`demospace.training.recipes`). Target per seed: the best validation A-RMSE "
         "of the dissertation's schedule; it is met when `fast` reaches it in ≤ 1/4 of that schedule's wall time "
         "to its best.",
         "",

@@ -302,7 +302,7 @@ def _refuse_keys_the_recipe_replaces(cfg: Mapping[str, Any], set_keys: Mapping[s
     """A trial's config is parsed as one mapping, where `train.recipe` replaces the schedule keys it
     lists; a `set` or swept key among them would be dropped without a word, so refuse it."""
     recipe = get_dotted(cfg, "train.recipe")
-    replaced = recipe_keys(recipe)
+    replaced = recipe_keys(recipe, get_dotted(cfg, "model.family"))
     for how, keys in (("set", set_keys), ("swept", params)):
         for key, value in sorted(keys.items()):
             clashes = sorted(train_keys_set(key, value) & set(replaced))
@@ -311,7 +311,7 @@ def _refuse_keys_the_recipe_replaces(cfg: Mapping[str, Any], set_keys: Mapping[s
                     f"train.{clashes[0]} is {how}, but train.recipe {recipe!r} replaces it (with "
                     f"{replaced[clashes[0]]!r}); to {'sweep' if how == 'swept' else 'set'} it, use train.recipe: "
                     f"dissertation and give the recipe's other keys yourself "
-                    f"(`demospace.training.recipes.RECIPES[{recipe!r}]` lists them).")
+                    f"(`demospace train CONFIG --print-config` lists them).")
 
 
 def changed_keys(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str = "") -> list[str]:

@@ -23,6 +23,7 @@ from safetensors.torch import load_file, save_file
 from demospace.errors import CheckpointError
 from demospace.io_atomic import atomic_path, atomic_write_json, find_intact, replace_folder
 from demospace.training.averaging import WeightAverage
+from demospace.training.param_groups import GROUP_KEYS, check_groups
 
 FORMAT = "demospace-model"
 FORMAT_VERSION = 1
@@ -115,10 +116,18 @@ def optimizer_from_tensors(opt: torch.optim.Optimizer, tensors: Mapping[str, tor
             state.setdefault(int(pid), {})[name] = v
     for pid, sc in rest.get("scalars", {}).items():
         state.setdefault(int(pid), {}).update(sc)
+    saved = rest.get("param_groups")
+    if isinstance(saved, list) and all(isinstance(g, dict) and "params" in g for g in saved):
+        why = check_groups(opt.param_groups, saved)
+        if why is not None:
+            raise CheckpointError(why)
+    ours = [{k: g[k] for k in GROUP_KEYS if k in g} for g in opt.param_groups]
     try:
         opt.load_state_dict({"state": state, "param_groups": rest["param_groups"]})
     except (KeyError, ValueError, RuntimeError) as exc:
         raise CheckpointError(f"optimiser state does not match this model ({exc}).") from None
+    for group, keys in zip(opt.param_groups, ours, strict=True):  # a checkpoint from before lr_scale lacks them
+        group.update(keys)
     _match_param_layouts(opt)
 
 

@@ -109,6 +109,9 @@ def parse_run_config(raw: Mapping[str, Any], where: str = "config", overrides: S
         if isinstance(value, int) and not isinstance(value, bool):
             check_seed(value, f"{name}.{key}")
     data = from_mapping(DataConfig, sections["data"], "data")
+    scales = sections["train"].get("lr_scale")
+    if isinstance(scales, Mapping):  # `--set train.lr_scale.decoder.T=5` nests the module path: join it again
+        sections["train"] = {**sections["train"], "lr_scale": _dotted_leaves(scales)}
     train = from_mapping(TrainConfig, sections["train"], "train")
     if "timing_noise" not in sections["train"]:  # the family's own default, not the trainer's 0
         train = replace(train, timing_noise=cls.default_timing_noise)
@@ -131,6 +134,15 @@ def load_run_config(path: str | Path | None, overrides: Sequence[str] = ()) -> R
     return parse_run_config(raw, where, overrides)
 
 
+def _dotted_leaves(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested mapping's leaves keyed by their dotted paths: {"decoder": {"T": 5}} -> {"decoder.T": 5}."""
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        path = f"{prefix}{key}"
+        out.update(_dotted_leaves(value, path + ".") if isinstance(value, Mapping) and value else {path: value})
+    return out
+
+
 def _with_recipe(raw: Any, overrides: Sequence[str]) -> Any:
     """`raw` with `overrides` applied, then the chosen recipe's keys written over its train section,
     except the keys the overrides set themselves. The recipe is the one the overrides choose, else the
@@ -141,7 +153,8 @@ def _with_recipe(raw: Any, overrides: Sequence[str]) -> Any:
     train = merged.get("train")
     if not isinstance(train, Mapping):
         return merged  # parse_run_config refuses a section that is not a mapping
-    preset = recipe_keys(train.get("recipe"))
+    model = merged.get("model")
+    preset = recipe_keys(train.get("recipe"), model.get("family") if isinstance(model, Mapping) else None)
     if not preset:
         return merged
     explicit = set().union(*(train_keys_set(*parse_override(item)) for item in overrides))

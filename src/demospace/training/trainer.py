@@ -43,6 +43,7 @@ from demospace.progress import progress_bar
 from demospace.training import checkpoint as ckpt
 from demospace.training.averaging import WeightAverage
 from demospace.training.cpu_memory import keep_freed_memory
+from demospace.training.param_groups import lr_scaled_groups
 from demospace.training.schedules import annealed_weights, lr_factor
 from demospace.training.sinks import JsonlLog, Sink, open_sinks
 
@@ -56,6 +57,9 @@ class TrainConfig:
     steps: int | None = None
     batch_size: int = 64
     lr: float = 1e-4
+    #: module path -> multiplier of train.lr for its parameters (e.g. {decoder.T: 10}, or on the command
+    #: line `--set train.lr_scale.decoder.T=10`); the others get 1 (`param_groups`)
+    lr_scale: dict[str, float] = field(default_factory=dict)
     seed: int = 0
     #: loss weight name -> number of steps over which it rises linearly from 0
     anneal: dict[str, int] = field(default_factory=dict)
@@ -108,6 +112,9 @@ class TrainConfig:
         require(self.steps is None or self.steps >= 1, "steps", f"must be >= 1, got {self.steps}.")
         require(self.batch_size >= 1, "batch_size", f"must be >= 1, got {self.batch_size}.")
         require(self.lr > 0 and math.isfinite(self.lr), "lr", f"must be > 0, got {self.lr}.")
+        for k, v in self.lr_scale.items():
+            require(bool(k) and isinstance(v, int | float) and v > 0 and math.isfinite(v), f"lr_scale.{k}",
+                    f"must be a module path with a multiplier > 0, got {k!r}: {v!r}.")
         require(self.grad_clip is None or self.grad_clip > 0, "grad_clip", "must be > 0 or null.")
         require(self.timing_noise >= 0, "timing_noise", "must be >= 0.")
         require(self.checkpoint_every >= 1, "checkpoint_every", "must be >= 1.")
@@ -210,13 +217,15 @@ class Batches(Protocol):
 FUSED_ADAM_DEVICES = frozenset({"cpu", "cuda", "mps", "xpu"})
 
 
-def adam(params: list[torch.nn.Parameter], **kwargs: Any) -> torch.optim.Adam:
+def adam(params: list[torch.nn.Parameter] | list[dict[str, Any]], **kwargs: Any) -> torch.optim.Adam:
     """Adam, fused into one kernel where the device has one: on this CPU its update is 3-4.5x faster
     than the multi-tensor version's, 3-8 % of a training step (docs/BENCHMARKS.md, "fused Adam");
     on a GPU it also saves kernel launches. Elsewhere (the `meta` device of the device tests) it is
     the multi-tensor default. The update rule is the same, so results agree to float rounding
     (about 1e-7 after 50 steps), not bit for bit."""
-    fused = bool(params) and all(p.device.type in FUSED_ADAM_DEVICES and p.is_floating_point() for p in params)
+    flat = [p for g in params for p in g["params"]] if params and isinstance(params[0], dict) else params
+    fused = bool(flat) and all(p.device.type in FUSED_ADAM_DEVICES and p.is_floating_point()
+                               for p in cast(list[torch.nn.Parameter], flat))
     if fused:
         kwargs = {**kwargs, "fused": True}
     return torch.optim.Adam(params, **kwargs)
@@ -259,7 +268,11 @@ class Trainer:
         else:
             self.main_params = list(model.parameters())
             self.aux_opt = None
-        self.opt = adam(self.main_params, lr=config.lr)
+        try:
+            groups = lr_scaled_groups(model, self.main_params, config.lr_scale)
+        except ValueError as exc:
+            raise TrainingError(f"train.lr_scale: {exc}") from None
+        self.opt = adam(groups, lr=config.lr)
         self.average = WeightAverage(self.model, config.ema_decay) if config.ema_decay > 0 else None
         self.targets = {k: float(getattr(model.config, k)) for k in config.anneal}
         self.elapsed = 0.0
@@ -418,7 +431,7 @@ class Trainer:
         weights = annealed_weights(step, self.targets, cfg.anneal)
         lr = cfg.lr * lr_factor(step, self.total, cfg.lr_schedule, cfg.warmup_steps, cfg.min_lr_ratio)
         for group in self.opt.param_groups:
-            group["lr"] = lr
+            group["lr"] = lr * group.get("lr_scale", 1.0)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16"):
             terms = self.loss_fn({"x": x}, weights)
         values = scalars(terms)

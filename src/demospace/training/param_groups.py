@@ -1,0 +1,69 @@
+"""Per-module learning-rate multipliers (`train.lr_scale`) as Adam's parameter groups.
+
+The fork TimewarpVAE's latent-to-matrix network T(z) learns slowest under one shared rate: with
+`decoder.T` at 3-10x the rate, the fast recipe reaches the dissertation schedule's best validation
+A-RMSE in about a quarter of its steps (docs/BENCHMARKS.md, "Time to accuracy").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+
+#: the keys a parameter group carries besides Adam's own (checked against a checkpoint's on resume)
+GROUP_KEYS = ("lr_scale", "modules")
+
+
+def lr_scaled_groups(model: torch.nn.Module, params: Sequence[torch.nn.Parameter],
+                     scales: Mapping[str, float]) -> list[dict[str, Any]]:
+    """`params` (in the model's order) split into one group per multiplier, each with its `lr_scale`
+    and the `modules` (keys of `scales`) it came from.
+
+    A key of `scales` is a dotted module path of `model` (`decoder.T`) or a parameter's name; its
+    parameters and those of its submodules get that multiplier (the longest path that matches wins),
+    every other parameter 1. A key that matches none of `params` raises ValueError naming the
+    model's modules. With no keys, one group: the optimiser of a run without `lr_scale`."""
+    wanted = {id(p) for p in params}
+    names = [(name, p) for name, p in model.named_parameters() if id(p) in wanted]
+    matched: dict[str, int] = dict.fromkeys(scales, 0)
+    groups: dict[tuple[float, tuple[str, ...]], list[torch.nn.Parameter]] = {}
+    for name, p in names:
+        keys = [k for k in scales if name == k or name.startswith(k + ".")]
+        key = max(keys, key=len) if keys else None
+        if key is not None:
+            matched[key] += 1
+        scale = float(scales[key]) if key is not None else 1.0
+        groups.setdefault((scale, (key,) if key is not None else ()), []).append(p)
+    unmatched = [k for k, n in matched.items() if n == 0]
+    if unmatched:
+        raise ValueError(f"{', '.join(map(repr, unmatched))} names no module of this model with trained "
+                         f"parameters; its modules: {', '.join(module_paths(model))}.")
+    return [{"params": ps, "lr_scale": scale, "modules": list(keys)} for (scale, keys), ps in groups.items()]
+
+
+def module_paths(model: torch.nn.Module, depth: int = 2) -> list[str]:
+    """The dotted paths, `depth` levels deep at most, of the modules that hold parameters."""
+    paths = {".".join(name.split(".")[:k]) for name, _ in model.named_parameters()
+             for k in range(1, min(depth, name.count(".")) + 1)}
+    return sorted(paths)
+
+
+def check_groups(current: Sequence[Mapping[str, Any]], saved: Sequence[Mapping[str, Any]]) -> str | None:
+    """Why a checkpoint's parameter groups (`saved`, from its state dict) cannot be loaded into an
+    optimiser with groups `current`, or None when they match. A group saved without the keys (before
+    `lr_scale` existed) is the single unscaled group."""
+    def described(groups: Sequence[Mapping[str, Any]]) -> list[tuple[float, tuple[str, ...], int]]:
+        return [(float(g.get("lr_scale", 1.0)), tuple(g.get("modules", ())), len(g["params"])) for g in groups]
+
+    have, had = described(current), described(saved)
+    if have == had:
+        return None
+
+    def scales(groups: list[tuple[float, tuple[str, ...], int]]) -> dict[str, float]:
+        return {m: s for s, mods, _ in groups for m in mods}
+
+    return (f"the checkpoint was trained with train.lr_scale {scales(had) or '{}'}, this run asks for "
+            f"{scales(have) or '{}'}; Adam's moments are stored per parameter group. Resume with the "
+            "checkpoint's train.lr_scale, or train from scratch with --new-run.")
