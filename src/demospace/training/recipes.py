@@ -22,7 +22,7 @@ from typing import Any
 RECIPES: dict[str, dict[str, Any]] = {
     "dissertation": {},
     "fast": {"lr": 1e-3, "lr_schedule": "onecycle", "warmup_steps": 300, "min_lr_ratio": 0.01,
-             "steps": 4000, "eval_every": 250, "early_stopping": 6, "ema_decay": 0.99},
+             "steps": 5000, "eval_every": 250, "early_stopping": 6, "ema_decay": 0.99},
 }
 #: (recipe, model family) -> the keys the recipe adds for that family: TimewarpVAE's T(z) network at
 #: FAST_T_SCALE times the rate (`train.lr_scale`, measured on the fork data only)
