@@ -51,18 +51,19 @@ def module_paths(model: torch.nn.Module, depth: int = 2) -> list[str]:
 
 
 def check_groups(current: Sequence[Mapping[str, Any]], saved: Sequence[Mapping[str, Any]]) -> str | None:
-    """Why a checkpoint's parameter groups (`saved`, from its state dict) cannot be loaded into an
-    optimiser with groups `current`, or None when they match. A group saved without the keys (before
-    `lr_scale` existed) is the single unscaled group."""
-    def described(groups: Sequence[Mapping[str, Any]]) -> list[tuple[float, tuple[str, ...], int]]:
-        return [(float(g.get("lr_scale", 1.0)), tuple(g.get("modules", ())), len(g["params"])) for g in groups]
+    """Why a checkpoint's parameter groups (`saved`, from its state dict) were made with another
+    `train.lr_scale` than the optimiser's groups `current`, or None when they were made with the same
+    (a model that differs otherwise is left to the optimiser's own check). A group saved without the
+    keys (before `lr_scale` existed) is the single unscaled group."""
+    def described(groups: Sequence[Mapping[str, Any]]) -> list[tuple[float, tuple[str, ...]]]:
+        return [(float(g.get("lr_scale", 1.0)), tuple(g.get("modules", ()))) for g in groups]
 
     have, had = described(current), described(saved)
     if have == had:
         return None
 
-    def scales(groups: list[tuple[float, tuple[str, ...], int]]) -> dict[str, float]:
-        return {m: s for s, mods, _ in groups for m in mods}
+    def scales(groups: list[tuple[float, tuple[str, ...]]]) -> dict[str, float]:
+        return {m: s for s, mods in groups for m in mods}
 
     return (f"the checkpoint was trained with train.lr_scale {scales(had) or '{}'}, this run asks for "
             f"{scales(have) or '{}'}; Adam's moments are stored per parameter group. Resume with the "
