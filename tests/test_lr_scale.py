@@ -150,3 +150,16 @@ def test_the_checkpoint_s_groups_are_checked_against_the_run_s(tmp_path, wavy_np
     plain = Trainer(model, x, TrainConfig(steps=4), tmp_path / "other")
     ckpt.load_checkpoint(found, plain.model, plain.opt)
     assert plain.opt.param_groups[0]["lr_scale"] == 1.0 and plain.opt.param_groups[0]["modules"] == []
+
+
+@pytest.mark.parametrize("options", [{"warper": "identity"}, {"warper": "dtw"}, {"t_hidden": []}],
+                         ids=["NoTimewarp", "TimewarpVAE-DTW", "NoNonlinearity"])
+def test_the_fast_recipe_s_multiplier_fits_every_timewarpvae_variant(tmp_path, options) -> None:
+    """The recipe's `decoder.T` names a module of each ablation too (NoNonlinearity's T is one linear layer)."""
+    run = parse_run_config({"data": {"source": "x.npz"}, "model": {"family": "timewarp_vae"},
+                            "train": {"recipe": "fast"}})
+    torch.manual_seed(0)
+    model = build_model("timewarp_vae", {"latent_dim": 2, "n_steps": 200, "n_channels": 2, "g_grid": 16, **options})
+    trainer = Trainer(model, torch.randn(8, 200, 2), run.train, tmp_path / "m")
+    scaled = [g for g in trainer.opt.param_groups if g["lr_scale"] == FAST_T_SCALE]
+    assert len(scaled) == 1 and scaled[0]["params"] == list(model.decoder.T.parameters())
