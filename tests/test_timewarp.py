@@ -222,12 +222,39 @@ def test_saved_weights_reproduce_the_in_memory_model(tmp_path) -> None:
 
 def test_knot_cache_follows_weight_updates() -> None:
     torch.manual_seed(0)
-    dec = FactorizedDecoder(2, 2, g_grid=32)
+    dec = FactorizedDecoder(2, 2, g_grid=32).eval()
     s, z = torch.rand(10), torch.randn(3, 2)
     with torch.no_grad():
         before = dec(s, z)
-        assert torch.equal(dec(s, z), before)  # cached
-        dec.g[0].bias.add_(0.5)  # an in-place update, like an optimiser step
+        assert dec._knot_cache is not None and torch.equal(dec(s, z), before)  # cached in eval mode
+        dec.g[0].bias.add_(0.5)  # an in-place update with a new version, like a weight load
         after = dec(s, z)
     assert not torch.allclose(after, before)
     assert torch.allclose(after, dec(s, z).detach())  # grad-enabled path agrees with the cache
+
+
+def test_knot_cache_is_fresh_after_a_fused_adam_step() -> None:
+    """torch's fused Adam updates the weights without bumping their versions: a score taken between
+    steps (the trainer's validation: eval(), score, train()) must see the new g, not a cached one."""
+    torch.manual_seed(0)
+    dec = FactorizedDecoder(2, 2, g_grid=32)
+    s, z = torch.rand(10), torch.randn(3, 2)
+    opt = torch.optim.Adam(dec.parameters(), lr=0.1, fused=True)  # torch's own: no version bump
+    dec.eval()
+    with torch.no_grad():
+        first = dec(s, z)
+    dec.train()
+    (dec(s, z) ** 2).sum().backward()
+    versions = [p._version for p in dec.parameters()]
+    opt.step()
+    assert [p._version for p in dec.parameters()] == versions  # what made the cache stale
+    dec.eval()
+    with torch.no_grad():
+        after = dec(s, z)
+    assert not torch.allclose(after, first)
+    torch.testing.assert_close(after, dec(s, z).detach())  # the uncached, grad-enabled path
+    dec = dec.double()  # a dtype change: the knots are computed again in float64
+    with torch.no_grad():
+        in_double = dec(s.double(), z.double())
+    assert in_double.dtype == torch.float64
+    torch.testing.assert_close(in_double, dec(s.double(), z.double()).detach())

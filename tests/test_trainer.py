@@ -410,3 +410,44 @@ def test_a_checkpoint_of_the_multi_tensor_adam_resumes_into_the_trainer_s_optimi
     assert int(new.state[params[0]]["step"]) == 1
     new.step()
     assert int(new.state[params[0]]["step"]) == 2
+
+
+def test_in_process_scores_are_those_of_the_saved_weights(tmp_path, wavy_npz) -> None:
+    """The validation log and metrics.json of a TimewarpVAE run (one rate, no average: the dissertation's
+    schedule) score the weights as they are, not g(s) as cached at the first evaluation: torch's fused
+    Adam does not bump the weights' versions, which once kept that cache alive (metrics.json said 1.26
+    for a fork model whose saved weights score 0.253)."""
+    from demospace.training.adapter import adapter_class
+
+    cfg = _config(wavy_npz, tmp_path / "m", steps=8, eval_every=2, checkpoint_every=4, lr=3e-3)
+    cfg["model"] = {"family": "timewarp_vae", "latent_dim": 2, "g_grid": 64}
+    folder = train(cfg)
+    run = parse_run_config(cfg)
+    adapter = adapter_class(run.data.source)(run)
+    adapter.load()
+    validation = adapter.validation()
+    assert validation is not None
+    fresh = validation(load_model(folder).model)["val_armse"]
+    logged = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
+    scores = [r["val_armse"] for r in logged if "val_armse" in r]
+    assert len(set(scores)) == len(scores)  # the weights moved between evaluations, and so did the score
+    assert scores[-1] == pytest.approx(fresh, rel=1e-5)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["splits"]["val"]["armse"] == pytest.approx(fresh, rel=1e-5)
+
+
+def test_the_fused_optimiser_marks_the_weights_changed() -> None:
+    """As any in-place update does (the multi-tensor Adam's too): a graph that saved a weight before the
+    step refuses to backpropagate through the new value."""
+    from demospace.training.trainer import adam
+
+    w = torch.nn.Parameter(torch.randn(3))
+    opt = adam([w], lr=0.1)
+    assert opt.defaults["fused"]
+    loss = (w * w).sum()  # saves w
+    w.grad = torch.ones(3)
+    before = w._version
+    opt.step()
+    assert w._version > before
+    with pytest.raises(RuntimeError, match="modified by an inplace operation"):
+        loss.backward()

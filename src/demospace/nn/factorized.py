@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import cast
+from collections.abc import Callable, Sequence
+from typing import Any, cast
 
 import torch
 from torch import nn
@@ -47,7 +47,7 @@ class FactorizedDecoder(nn.Module):
                  init_gain: float = 10.0, init_margin: float = 0.1, g_grid: int | None = None) -> None:
         super().__init__()
         self.n, self.m, self.g_grid = n_channels, m, g_grid
-        self._knot_cache: tuple[tuple[int, ...], torch.Tensor] | None = None
+        self._knot_cache: tuple[tuple[int | str, ...], torch.Tensor] | None = None
         self.g = mlp([1, *g_hidden, m])
         self.T = mlp([latent_dim, *t_hidden, n_channels * m])
         init_time_layer(cast(nn.Linear, self.g[0]), init_gain, init_margin)  # mlp's first layer
@@ -88,14 +88,26 @@ class FactorizedDecoder(nn.Module):
         return poses.gather(1, idx) * (1 - w) + poses.gather(1, idx + 1) * w
 
     def _knots(self, z: torch.Tensor) -> torch.Tensor:
-        """g at the knots; cached for inference (no grad), keyed on the parameters' versions
-        so that an optimiser step or a weight load invalidates it."""
+        """g at the knots; cached for inference (no grad, eval mode), keyed on the parameters' versions,
+        so that a weight load invalidates it, and dropped whenever the mode or the device changes.
+
+        Not cached in train mode: an optimiser may update the weights in place without bumping
+        their versions (torch's fused Adam does not), which once left a training run's in-process
+        validation scoring g as it was at its first evaluation."""
         def compute() -> torch.Tensor:
             return self.g(torch.linspace(0.0, 1.0, self.g_grid, dtype=z.dtype, device=z.device).unsqueeze(-1))
 
-        if torch.is_grad_enabled():
+        if torch.is_grad_enabled() or self.training:
             return compute()
-        key = tuple(p._version for p in self.g.parameters()) + (id(z.dtype),)
+        key = tuple(p._version for p in self.g.parameters()) + (str(z.dtype), str(z.device))
         if self._knot_cache is None or self._knot_cache[0] != key:
             self._knot_cache = (key, compute())
         return self._knot_cache[1]
+
+    def train(self, mode: bool = True) -> FactorizedDecoder:
+        self._knot_cache = None  # the weights may have changed in place since (an optimiser step)
+        return super().train(mode)
+
+    def _apply(self, fn: Callable[..., Any], recurse: bool = True) -> FactorizedDecoder:
+        self._knot_cache = None  # .to() / .double() replace the parameters' data without new versions
+        return super()._apply(fn, recurse)

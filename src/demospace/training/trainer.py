@@ -58,7 +58,8 @@ class TrainConfig:
     batch_size: int = 64
     lr: float = 1e-4
     #: module path -> multiplier of train.lr for its parameters (e.g. {decoder.T: 10}, or on the command
-    #: line `--set train.lr_scale.decoder.T=10`); the others get 1 (`param_groups`)
+    #: line `--set train.lr_scale.decoder.T=10`; nested paths as one mapping: `--set 'train.lr_scale={decoder:
+    #: 2, decoder.T: 5}'`); the others get 1; the longest matching path wins (`param_groups`)
     lr_scale: dict[str, float] = field(default_factory=dict)
     seed: int = 0
     #: loss weight name -> number of steps over which it rises linearly from 0
@@ -113,7 +114,8 @@ class TrainConfig:
         require(self.batch_size >= 1, "batch_size", f"must be >= 1, got {self.batch_size}.")
         require(self.lr > 0 and math.isfinite(self.lr), "lr", f"must be > 0, got {self.lr}.")
         for k, v in self.lr_scale.items():
-            require(bool(k) and isinstance(v, int | float) and v > 0 and math.isfinite(v), f"lr_scale.{k}",
+            number = isinstance(v, int | float) and not isinstance(v, bool)
+            require(bool(k) and number and v > 0 and math.isfinite(v), f"lr_scale.{k}",
                     f"must be a module path with a multiplier > 0, got {k!r}: {v!r}.")
         require(self.grad_clip is None or self.grad_clip > 0, "grad_clip", "must be > 0 or null.")
         require(self.timing_noise >= 0, "timing_noise", "must be >= 0.")
@@ -228,7 +230,16 @@ def adam(params: list[torch.nn.Parameter] | list[dict[str, Any]], **kwargs: Any)
                                for p in cast(list[torch.nn.Parameter], flat))
     if fused:
         kwargs = {**kwargs, "fused": True}
-    return torch.optim.Adam(params, **kwargs)
+    opt = torch.optim.Adam(params, **kwargs)
+    if fused:  # the fused kernel leaves the parameters' versions as they were: bump them, as any in-place update does
+        opt.register_step_post_hook(_bump_versions)
+    return opt
+
+
+def _bump_versions(opt: torch.optim.Optimizer, args: Any, kwargs: Any) -> None:
+    """Mark every parameter of `opt` as changed in place (autograd's version counter), so that a graph
+    saved before the step refuses to backpropagate, and caches keyed on versions see the new weights."""
+    torch.autograd.graph.increment_version([p for group in opt.param_groups for p in group["params"]])
 
 
 def on_device(x: torch.Tensor | Batches, device: torch.device) -> torch.Tensor | Batches:
