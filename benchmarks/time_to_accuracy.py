@@ -37,9 +37,9 @@ def train(recipe: str, seed: int, out: Path, baseline_steps: int, device: str, f
     """Train (or resume, or reuse) one run through the CLI, as a user would. `fast_steps` runs the fast
     recipe over another budget (`--steps`, which the CLI applies after the recipe)."""
     folder = out / (f"fast{fast_steps}_s{seed}" if fast_steps else f"{recipe}_s{seed}")
-    metrics = folder / "metrics.json"
-    if metrics.exists():
+    if (folder / "config.json").exists():  # finished, or to be resumed
         _check_recipe(folder, recipe, fast_steps)
+    if (folder / "metrics.json").exists():
         return folder
     cmd = [sys.executable, "-m", "demospace", "train", str(CONFIG), "--out", str(folder), "--seed", str(seed),
            "--device", device, "--set", f"train.recipe={recipe}", "--set", "train.progress=false",

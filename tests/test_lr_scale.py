@@ -58,7 +58,7 @@ def test_a_parameter_name_is_a_path_too_and_a_prefix_is_not() -> None:
 
 
 def test_module_paths_lists_modules_two_levels_deep() -> None:
-    paths = module_paths(_model())
+    paths = module_paths(n for n, _ in _model().named_parameters())
     assert {"decoder", "decoder.T", "decoder.g", "encoder"} <= set(paths)
     assert all(p.count(".") <= 1 for p in paths)
 
@@ -87,7 +87,7 @@ def test_a_scaled_module_takes_scaled_steps_and_the_others_are_unchanged(tmp_pat
 
 def test_an_unknown_module_is_a_one_line_error_naming_the_key(tmp_path) -> None:
     cfg = TrainConfig(steps=1, lr_scale={"decoder.X": 3.0}, progress=False, tensorboard=False)
-    with pytest.raises(TrainingError, match=r"^train.lr_scale: 'decoder.X' names no module.*its modules: .*decoder.T"):
+    with pytest.raises(TrainingError, match=r"^train.lr_scale: 'decoder.X' names no module.*Its modules: .*decoder.T"):
         Trainer(_model(), torch.randn(8, 200, 2), cfg, tmp_path / "m")
     with pytest.raises(ConfigError, match=r"train.lr_scale.decoder.T: must be a module path with a multiplier > 0"):
         parse_run_config({"data": {"source": "x.npz"}, "model": {"family": "timewarp_vae"},
@@ -163,3 +163,38 @@ def test_the_fast_recipe_s_multiplier_fits_every_timewarpvae_variant(tmp_path, o
     trainer = Trainer(model, torch.randn(8, 200, 2), run.train, tmp_path / "m")
     scaled = [g for g in trainer.opt.param_groups if g["lr_scale"] == FAST_T_SCALE]
     assert len(scaled) == 1 and scaled[0]["params"] == list(model.decoder.T.parameters())
+
+
+def test_a_key_shadowed_by_longer_ones_still_names_a_module() -> None:
+    model = _model()
+    groups = lr_scaled_groups(model, list(model.parameters()),
+                              {"decoder.T": 2.0, "decoder.T.0": 3.0, "decoder.T.2": 4.0})
+    assert sorted(g["lr_scale"] for g in groups) == [1.0, 3.0, 4.0]
+
+
+def test_factorvae_s_discriminator_has_its_own_optimiser_and_rate(tmp_path) -> None:
+    torch.manual_seed(0)
+    model = build_model("image_vae", {"latent_dim": 3, "objective": "factor"})
+    x = (torch.rand(8, 1, 64, 64) > 0.5).float()
+    with pytest.raises(TrainingError, match=r"'discriminator' is trained by the family's own second optimiser"):
+        Trainer(model, x, TrainConfig(lr_scale={"discriminator": 2.0}), tmp_path / "m")
+    trainer = Trainer(model, x, TrainConfig(lr_scale={"decoder": 2.0}), tmp_path / "m")
+    assert {g["lr_scale"] for g in trainer.opt.param_groups} == {1.0, 2.0}
+    assert trainer.aux_opt is not None and len(trainer.aux_opt.param_groups) == 1
+
+
+def test_resuming_a_fast_run_from_before_lr_scale_says_how_to_continue_it(tmp_path, wavy_npz) -> None:
+    """A folder trained with recipe fast before it set lr_scale (its config.json has no such key, its
+    optimiser one group) is refused with the keys that continue it; with them it resumes."""
+    run = _timewarp(tmp_path, wavy_npz, recipe="fast")
+    short = ("train.steps=4", "train.eval_every=2", "train.checkpoint_every=2")  # as flags: after the recipe
+    train(run, overrides=(*short, "train.lr_scale={}"))
+    folder = tmp_path / "m"
+    written = json.loads((folder / "config.json").read_text())
+    del written["train"]["lr_scale"]
+    (folder / "config.json").write_text(json.dumps(written))
+    longer = ("train.steps=6", "train.eval_every=2", "train.checkpoint_every=2")
+    with pytest.raises(ConfigError, match=r"train.lr_scale differ.*add --set 'train.lr_scale=\{\}' and --steps 4"):
+        train(run, resume=True, overrides=longer)
+    train(run, resume=True, overrides=(*longer, "train.lr_scale={}"))
+    assert json.loads((folder / "metrics.json").read_text())["training"]["steps"] == 6

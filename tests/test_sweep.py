@@ -207,6 +207,26 @@ def test_rerun_skips_finished_trials(grid_sweep) -> None:
     assert all(r["attempts"] == 1 for r in read_results(result.folder))
 
 
+def test_a_finished_trial_that_resolves_to_another_train_config_is_refused(tmp_path, data) -> None:
+    """The same trial mapping can resolve to other train keys once a recipe changes (the fast recipe's
+    lr_scale): the trial folder's config.json is compared too, so the old model is not counted as finished."""
+    raw = sweep_dict(data, tmp_path / "s", steps=2)
+    raw.update(grid={"model.beta": [0.01]}, seeds=1, workers=0)
+    path = tmp_path / "one.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    result = run_sweep(path, progress=False)
+    assert result.counts == {"finished": 1}
+    (config,) = result.folder.glob("trials/*/config.json")
+    written = json.loads(config.read_text())
+    written["train"]["lr_scale"] = {"decoder": 3.0}  # as another version's recipe resolved it
+    config.write_text(json.dumps(written))
+    with pytest.raises(ConfigError, match=r"was trained with a different config \(train.lr_scale changed\)"):
+        plan_sweep(load_sweep(path))
+    del written["train"]["lr_scale"]  # a folder from before the key existed: one rate, as now
+    config.write_text(json.dumps(written))
+    assert plan_sweep(load_sweep(path)).finished
+
+
 def test_failing_trials_are_recorded_and_the_sweep_finishes(tmp_path, data) -> None:
     raw = sweep_dict(data, tmp_path / "s")
     raw.update(grid={"train.lr": [1.0e-3, 1.0e12, -1.0]}, seeds=1, workers=0)

@@ -96,6 +96,7 @@ def task_for(trial: Trial, folder: Path) -> dict[str, Any]:
 
 def plan_sweep(spec: SweepSpec, retry_failed: bool = False) -> SweepPlan:
     """Decide, from the sweep folder on disk, what each trial needs; writes nothing."""
+    from demospace.training.model_folder import train_differences
     from demospace.training.run_config import parse_run_config
 
     plan = SweepPlan(spec)
@@ -104,7 +105,7 @@ def plan_sweep(spec: SweepSpec, retry_failed: bool = False) -> SweepPlan:
         folder = plan.folder(trial)
         task = task_for(trial, folder)
         try:
-            parse_run_config(task["config"], where=f"trial {trial.id}")
+            run = parse_run_config(task["config"], where=f"trial {trial.id}")
         except ConfigError as exc:
             plan.invalid[trial.id] = str(exc)
             plan.failed.append(trial)
@@ -113,6 +114,8 @@ def plan_sweep(spec: SweepSpec, retry_failed: bool = False) -> SweepPlan:
         has_model = (folder / ckpt.CONFIG).exists() or ckpt.find_checkpoint(folder) is not None
         if state is not None and has_model:
             diff = changed_keys(state.get("config", {}), task["config"])
+            if not diff and (folder / ckpt.CONFIG).exists():  # the same mapping, resolved otherwise (a recipe changed)
+                diff = train_differences(ckpt.read_config(folder).get("train") or {}, run.train)
             if diff:
                 raise ConfigError(
                     f"{spec.source}: trial {trial.id} in {folder} was trained with a different config "

@@ -310,8 +310,7 @@ def _refuse_keys_the_recipe_replaces(cfg: Mapping[str, Any], set_keys: Mapping[s
                 raise ConfigError(
                     f"train.{clashes[0]} is {how}, but train.recipe {recipe!r} replaces it (with "
                     f"{replaced[clashes[0]]!r}); to {'sweep' if how == 'swept' else 'set'} it, use train.recipe: "
-                    f"dissertation and give the recipe's other keys yourself "
-                    f"(`demospace train CONFIG --print-config` lists them).")
+                    f"dissertation and give the recipe's other keys yourself: {replaced}.")
 
 
 def changed_keys(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str = "") -> list[str]:

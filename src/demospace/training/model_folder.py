@@ -32,6 +32,7 @@ from demospace.models import build_model, model_class
 from demospace.models.base import LatentModel
 from demospace.training import checkpoint as ckpt
 from demospace.training.run_config import RunConfig
+from demospace.training.trainer import TrainConfig
 
 #: what each data kind's folders are loaded with, for the error on a mismatch
 _LOADERS = {"trajectory": "demospace.load_model (the trajectory commands: info, sample, evaluate ...)",
@@ -42,6 +43,8 @@ _LOADERS = {"trajectory": "demospace.load_model (the trajectory commands: info, 
 #: where it runs (device, compile: the same computation; bit-exact resume is promised on one device only)
 RESUMABLE_TRAIN_KEYS = ("steps", "epochs", "max_minutes", "progress", "tensorboard", "threads",
                         "log_every", "checkpoint_every", "device", "compile")
+#: train keys that older folders' config.json lacks, with the value every run had before they existed
+LEGACY_TRAIN_DEFAULTS: dict[str, Any] = {"lr_scale": {}}
 
 
 def claim_folder(folder: Path, resume: bool, fresh: bool = False) -> Path:
@@ -81,11 +84,16 @@ def resume_differences(previous: Mapping[str, Any], folder: Path, run: RunConfig
     data = _plain({**to_dict(run.data), "source": portable_source(run.data.source)})
     old_data = dict(previous.get("data") or {})
     diff += [f"data.{k}" for k in sorted(data) if k in old_data and data[k] != old_data[k]]
-    train = _plain(to_dict(run.train))
-    old_train = dict(previous.get("train") or {})
-    diff += [f"train.{k}" for k in sorted(train)
-             if k not in RESUMABLE_TRAIN_KEYS and k in old_train and train[k] != old_train[k]]
-    return diff
+    return diff + train_differences(previous.get("train") or {}, run.train)
+
+
+def train_differences(old_train: Mapping[str, Any], train: TrainConfig) -> list[str]:
+    """The keys (``train.lr`` ...) in which `train` differs from the train section `old_train` of a
+    folder's config.json; the resumable keys are not compared, nor keys the old section lacks, except
+    those in `LEGACY_TRAIN_DEFAULTS`, which compare with the value they had before they existed."""
+    now = _plain(to_dict(train))
+    old = {**LEGACY_TRAIN_DEFAULTS, **dict(old_train)}
+    return [f"train.{k}" for k in sorted(now) if k not in RESUMABLE_TRAIN_KEYS and k in old and now[k] != old[k]]
 
 
 def check_resume_config(previous: Mapping[str, Any], folder: Path, run: RunConfig, model: LatentModel) -> None:
@@ -98,6 +106,12 @@ def check_resume_config(previous: Mapping[str, Any], folder: Path, run: RunConfi
             hint = (f" The folder was trained with train.timing_noise: {old}; a config that leaves the key out "
                     f"now gets the family's default ({run.train.timing_noise}), so set train.timing_noise: {old} "
                     "to continue that run.")
+        if "train.lr_scale" in diff and not dict(previous.get("train") or {}).get("lr_scale") \
+                and run.train.recipe != "dissertation":
+            old_steps = dict(previous.get("train") or {}).get("steps")
+            hint += (f" The folder was trained before train.recipe {run.train.recipe} set train.lr_scale "
+                     f"({run.train.lr_scale}); to continue that run, add --set 'train.lr_scale={{}}'"
+                     + (f" and --steps {old_steps} (its schedule's length)." if old_steps else "."))
         raise ConfigError(f"{folder}: --resume with a changed config ({', '.join(diff)} differ from "
                           f"{folder / ckpt.CONFIG}); resuming would mix two runs. Only the budget "
                           "(train.steps, train.epochs, train.max_minutes) may grow. Use the folder's config, "

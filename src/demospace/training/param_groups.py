@@ -7,7 +7,7 @@ A-RMSE in 4.3-4.4x fewer steps (docs/BENCHMARKS.md, "Time to accuracy").
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import torch
@@ -27,26 +27,27 @@ def lr_scaled_groups(model: torch.nn.Module, params: Sequence[torch.nn.Parameter
     model's modules. With no keys, one group: the optimiser of a run without `lr_scale`."""
     wanted = {id(p) for p in params}
     names = [(name, p) for name, p in model.named_parameters() if id(p) in wanted]
-    matched: dict[str, int] = dict.fromkeys(scales, 0)
+    matched: set[str] = set()
     groups: dict[tuple[float, tuple[str, ...]], list[torch.nn.Parameter]] = {}
     for name, p in names:
         keys = [k for k in scales if name == k or name.startswith(k + ".")]
+        matched.update(keys)
         key = max(keys, key=len) if keys else None
-        if key is not None:
-            matched[key] += 1
         scale = float(scales[key]) if key is not None else 1.0
         groups.setdefault((scale, (key,) if key is not None else ()), []).append(p)
-    unmatched = [k for k, n in matched.items() if n == 0]
+    unmatched = [k for k in scales if k not in matched]
     if unmatched:
-        raise ValueError(f"{', '.join(map(repr, unmatched))} names no module of this model with trained "
-                         f"parameters; its modules: {', '.join(module_paths(model))}.")
+        other = [k for k in unmatched if any(n == k or n.startswith(k + ".") for n, _ in model.named_parameters())]
+        why = (f"; {', '.join(map(repr, other))} is trained by the family's own second optimiser, whose rate "
+               "is its own" if other else "")
+        raise ValueError(f"{', '.join(map(repr, unmatched))} names no module of this model that train.lr "
+                         f"trains{why}. Its modules: {', '.join(module_paths(n for n, _ in names))}.")
     return [{"params": ps, "lr_scale": scale, "modules": list(keys)} for (scale, keys), ps in groups.items()]
 
 
-def module_paths(model: torch.nn.Module, depth: int = 2) -> list[str]:
-    """The dotted paths, `depth` levels deep at most, of the modules that hold parameters."""
-    paths = {".".join(name.split(".")[:k]) for name, _ in model.named_parameters()
-             for k in range(1, min(depth, name.count(".")) + 1)}
+def module_paths(names: Iterable[str], depth: int = 2) -> list[str]:
+    """The dotted module paths, `depth` levels deep at most, of the parameter names `names`."""
+    paths = {".".join(name.split(".")[:k]) for name in names for k in range(1, min(depth, name.count(".")) + 1)}
     return sorted(paths)
 
 
