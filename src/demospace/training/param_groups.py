@@ -1,8 +1,8 @@
 """Per-module learning-rate multipliers (`train.lr_scale`) as Adam's parameter groups.
 
 The fork TimewarpVAE's latent-to-matrix network T(z) learns slowest under one shared rate: with
-`decoder.T` at 10x the rate, the fast recipe reaches the dissertation schedule's best validation
-A-RMSE in 4.3-4.4x fewer steps (docs/BENCHMARKS.md, "Time to accuracy").
+`decoder.T` at 10x the rate, the 4,000-step fast schedule ended 0.0006-0.004 lower in validation
+A-RMSE than at one rate, on three seeds (docs/BENCHMARKS.md, "Time to accuracy").
 """
 
 from __future__ import annotations
