@@ -137,6 +137,19 @@ def test_wrong_headers_and_oversized_bodies(server) -> None:
         assert head.split()[1].startswith("4"), (raw, head)
 
 
+def test_a_body_cut_short_by_the_end_of_the_connection_gets_no_answer(server) -> None:
+    """End of file inside the body means the client hung up or the server is closing (server_close ends
+    the reading side of open connections): there is no one to answer, and a 400 would blame the client
+    for the shutdown (a hammered explorer answered one when stopped by Ctrl-C)."""
+    host, port = server.server_address[:2]
+    with socket.create_connection((host, port), timeout=5) as s:
+        s.sendall(b"POST /api/decode HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                  b"Content-Length: 40\r\n\r\n{\"z\": [0,")
+        s.shutdown(socket.SHUT_WR)
+        assert s.recv(200) == b""  # closed without a reply
+    assert request(server, "GET", "/api/info")[0] == 200  # and the server carries on
+
+
 def test_survives_a_burst_of_malformed_requests(server) -> None:
     host, port = server.server_address[:2]
     errors: list[object] = []

@@ -284,8 +284,8 @@ class ExplorerHandler(BaseHTTPRequestHandler):
         if n > MAX_BODY:
             raise RequestError(413, f"body of {n} bytes is too large (at most {MAX_BODY}).")
         raw = self.rfile.read(n)
-        if len(raw) != n:
-            raise RequestError(400, "body shorter than its Content-Length.")
+        if len(raw) != n:  # end of file inside the body: the client hung up, or the server is closing
+            raise ConnectionError("the connection ended inside the request body")  # no one to answer
 
         def no_constants(name: str) -> None:
             raise RequestError(400, f"{name} is not allowed in requests.")
