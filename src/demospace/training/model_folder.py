@@ -101,14 +101,14 @@ def check_resume_config(previous: Mapping[str, Any], folder: Path, run: RunConfi
     diff = resume_differences(previous, folder, run, model)
     if diff:
         hint = ""
+        old_train = dict(previous.get("train") or {})
         if "train.timing_noise" in diff:
-            old = dict(previous.get("train") or {}).get("timing_noise")
+            old = old_train.get("timing_noise")
             hint = (f" The folder was trained with train.timing_noise: {old}; a config that leaves the key out "
                     f"now gets the family's default ({run.train.timing_noise}), so set train.timing_noise: {old} "
                     "to continue that run.")
-        if "train.lr_scale" in diff and not dict(previous.get("train") or {}).get("lr_scale") \
-                and run.train.recipe != "dissertation":
-            old_steps = dict(previous.get("train") or {}).get("steps")
+        if "train.lr_scale" in diff and not old_train.get("lr_scale") and run.train.recipe != "dissertation":
+            old_steps = old_train.get("steps")
             hint += (f" The folder was trained before train.recipe {run.train.recipe} set train.lr_scale "
                      f"({run.train.lr_scale}); to continue that run, add --set 'train.lr_scale={{}}'"
                      + (f" and --steps {old_steps} (its schedule's length)." if old_steps else "."))

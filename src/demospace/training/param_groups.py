@@ -30,19 +30,24 @@ def lr_scaled_groups(model: torch.nn.Module, params: Sequence[torch.nn.Parameter
     matched: set[str] = set()
     groups: dict[tuple[float, tuple[str, ...]], list[torch.nn.Parameter]] = {}
     for name, p in names:
-        keys = [k for k in scales if name == k or name.startswith(k + ".")]
+        keys = [k for k in scales if _under(name, k)]
         matched.update(keys)
         key = max(keys, key=len) if keys else None
         scale = float(scales[key]) if key is not None else 1.0
         groups.setdefault((scale, (key,) if key is not None else ()), []).append(p)
     unmatched = [k for k in scales if k not in matched]
     if unmatched:
-        other = [k for k in unmatched if any(n == k or n.startswith(k + ".") for n, _ in model.named_parameters())]
+        other = [k for k in unmatched if any(_under(n, k) for n, _ in model.named_parameters())]
         why = (f"; {', '.join(map(repr, other))} is trained by the family's own second optimiser, whose rate "
                "is its own" if other else "")
         raise ValueError(f"{', '.join(map(repr, unmatched))} names no module of this model that train.lr "
                          f"trains{why}. Its modules: {', '.join(module_paths(n for n, _ in names))}.")
     return [{"params": ps, "lr_scale": scale, "modules": list(keys)} for (scale, keys), ps in groups.items()]
+
+
+def _under(name: str, path: str) -> bool:
+    """Whether parameter `name` is `path` itself or lies in the module at `path`."""
+    return name == path or name.startswith(path + ".")
 
 
 def module_paths(names: Iterable[str], depth: int = 2) -> list[str]:
