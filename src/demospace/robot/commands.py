@@ -68,7 +68,9 @@ def plan_cmd(
     yaw: Annotated[float, typer.Option(help="Heading of the demonstration frame about the vertical (deg).")] = -90.0,
     smooth: Annotated[int, typer.Option(help="Savitzky-Golay window for raw recordings (0: none).")] = 0,
     seed: Annotated[int, typer.Option(help="Seed of the IK start-configuration search.")] = 0,
-    rate: Annotated[float, typer.Option(help="Samples per second in the exported trajectory.")] = 100.0,
+    rate: Annotated[float, typer.Option(help="Samples per second in the exported trajectory (the plan is slowed "
+                                        "until the controller's interpolation between them keeps the limits)."
+                                        )] = 100.0,
     joint_prefix: Annotated[str, typer.Option(help="Prefix of the exported joint names (e.g. 'left_').")] = "",
     out: Annotated[Path, typer.Option(help="Plan JSON (with a ROS 2 JointTrajectory).")] = Path("plan.json"),
     csv: Annotated[Path | None, typer.Option(help="Also write the trajectory as CSV.")] = None,
@@ -117,7 +119,8 @@ def plan_cmd(
         # `retime` refuses a boundary other than free / rest with a RobotError
         plan = plan_path(poses, robot=RobotModel.gen3(limits=cast("LimitSet", limits)), placement=placement,
                          c_warp=c_warp, grid=grid, boundary=cast("Boundary", boundary), smooth=smooth,
-                         ik_options=ik_options, source=record, speed_scale=speed_scale, accel_scale=accel_scale)
+                         ik_options=ik_options, source=record, speed_scale=speed_scale, accel_scale=accel_scale,
+                         rate=rate)
         plan.save(out, rate, joint_prefix=joint_prefix)
         written = [str(out)]
         if csv is not None:

@@ -30,16 +30,17 @@ from demospace.robot.errors import RobotError
 
 if TYPE_CHECKING:
     from demospace.robot.model import RobotModel
-    from demospace.robot.retime import Retimed
+    from demospace.robot.retime import Constraint, Retimed
 
 #: relative slack of the point checks (the points are samples of a timing that keeps a margin)
 POINT_TOLERANCE = 1e-6
 
 
 class Exportable(Protocol):
-    """What the exporters read of a plan: the robot (joint names, FK, ranges), the timing and
-    the limits it was planned under (`velocity_limits`, `acceleration_limits` keys, rad/s and
-    rad/s^2 after any speed/accel scale; missing: the robot's own)."""
+    """What the exporters read of a plan: the robot (joint names, FK, ranges, dynamics), the timing,
+    the limits it was planned under (`speed_scale`, `accel_scale`, `check_factor`; the applied
+    `velocity_limits`, `acceleration_limits`, rad/s and rad/s^2, which must equal the robot's times
+    the scales) and the retiming constraints they make (`constraints()`, re-checked on every export)."""
 
     @property
     def robot(self) -> RobotModel: ...
@@ -50,8 +51,11 @@ class Exportable(Protocol):
     @property
     def limits(self) -> dict[str, Any]: ...
 
+    def constraints(self) -> list[Constraint]: ...
 
-def _check_rate(rate: float) -> None:
+
+def check_rate(rate: float) -> None:
+    """A RobotError unless `rate` (points per second) is a positive finite number."""
     if not (rate > 0 and math.isfinite(rate)):
         raise RobotError(f"export rate must be a positive number of samples per second; got {rate}.")
 
@@ -82,7 +86,7 @@ def _samples(plan: Exportable, rate: float) -> dict[str, np.ndarray]:
     plus the planned tool poses `ee` (N, 7)."""
     from demospace.robot.model import wrap_offsets
 
-    _check_rate(rate)
+    check_rate(rate)
     duration = plan.timing.duration
     if not (math.isfinite(duration) and duration > 0):
         raise RobotError(f"export: the plan's duration is {duration} s (its timing is not finite); nothing is "
@@ -108,27 +112,66 @@ def seconds(stamp: dict[str, Any]) -> float:
 
 
 def applied_limits(plan: Exportable) -> tuple[np.ndarray, np.ndarray | None]:
-    """The joint speed and acceleration limits the plan was made under (after its scales)."""
+    """The joint speed and acceleration limits the plan was made under: the robot's times the plan's
+    speed and acceleration scales. Limits recorded in the plan that differ from those are a
+    RobotError (a plan file cannot raise its robot's limits)."""
+    from demospace.robot.retime import _scale
+
     lim = getattr(plan, "limits", None) or {}
-    if lim.get("velocity_limits") is None:
-        return plan.robot.velocity_limits, plan.robot.acceleration_limits
-    acc = lim.get("acceleration_limits")
-    return (np.asarray(lim["velocity_limits"], dtype=np.float64),
-            None if acc is None else np.asarray(acc, dtype=np.float64))
+    robot = plan.robot
+    try:
+        speed, accel = float(lim.get("speed_scale", 1.0)), float(lim.get("accel_scale", 1.0))
+    except (TypeError, ValueError):
+        raise RobotError(f"the plan's speed_scale / accel_scale are not numbers: {lim.get('speed_scale')!r}, "
+                         f"{lim.get('accel_scale')!r}.") from None
+    vel = robot.velocity_limits * _scale("speed_scale", speed)
+    acc = None if robot.acceleration_limits is None else robot.acceleration_limits * _scale("accel_scale", accel)
+    for key, own in (("velocity_limits", vel), ("acceleration_limits", acc)):
+        stored = lim.get(key)
+        if stored is None:  # not recorded: the robot's times the scales
+            continue
+        try:
+            same = own is not None and stored is not None and np.allclose(
+                np.asarray(stored, dtype=np.float64), own, rtol=1e-9, atol=0.0)
+        except (TypeError, ValueError):
+            same = False
+        if not same:
+            want = None if own is None else [round(float(v), 6) for v in own]
+            raise RobotError(f"the plan's {key} {stored!r} are not its robot's limits times its scales ({want}); "
+                             "the plan is refused (plan it again).")
+    return vel, acc
+
+
+def recheck(plan: Exportable, where: str = "export") -> dict[str, Any]:
+    """The plan's timing checked again against the limits its robot and scales give (speed,
+    acceleration, torque with the robot's own dynamics and tool, on the fine check grid), whatever the
+    plan recorded: a RobotError unless every margin is >= 0. Returns the fresh check."""
+    from demospace.robot.retime import fine_check, require_margins
+
+    try:
+        factor = int(plan.limits.get("check_factor", 10)) if plan.limits else 10
+    except (TypeError, ValueError):
+        raise RobotError(f"{where}: the plan's check_factor {plan.limits.get('check_factor')!r} is not a "
+                         "whole number.") from None
+    check, _ = fine_check(plan.timing, plan.constraints(), factor)
+    require_margins(check, where)
+    return check
 
 
 def joint_trajectory(plan: Exportable, rate: float = 100.0, joint_prefix: str = "",
                      frame_id: str = "base_link") -> dict[str, Any]:
     """The plan sampled at `rate` Hz as a trajectory_msgs/msg/JointTrajectory dict (exactly its
     fields). joint_prefix: prepended to every joint name (and the frame), as the kortex
-    driver's `prefix` argument does; the points are vetted by `check_points` first."""
+    driver's `prefix` argument does. The timing is re-checked first (`recheck`), and the points
+    are vetted by `check_points`."""
+    vel, acc = applied_limits(plan)
+    recheck(plan)
     smp = _samples(plan, rate)
     points = [{"positions": smp["q"][i].tolist(), "velocities": smp["qd"][i].tolist(),
                "accelerations": smp["qdd"][i].tolist(), "effort": [],
                "time_from_start": _stamp(float(smp["t"][i]))} for i in range(len(smp["t"]))]
     msg = {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": f"{joint_prefix}{frame_id}"},
            "joint_names": [f"{joint_prefix}{n}" for n in plan.robot.joint_names], "points": points}
-    vel, acc = applied_limits(plan)
     check_points(msg, plan.robot, vel, acc, where="export")
     return msg
 
@@ -140,14 +183,37 @@ def end_effector(plan: Exportable, rate: float = 100.0, frame_id: str = "base_li
             "poses": smp["ee"].tolist()}
 
 
+def _limit_vector(name: str, values: Any, nq: int, where: str) -> np.ndarray:
+    """Per-joint limits as a float array (nq,), each finite and > 0, or a RobotError (a NaN, zero or
+    negative limit would make every comparison with it pass)."""
+    try:
+        arr = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise RobotError(f"{where}: the {name} are not numbers: {values!r}.") from None
+    if arr.shape != (nq,):
+        raise RobotError(f"{where}: {arr.size} {name} for {nq} joints.")
+    if not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
+        raise RobotError(f"{where}: the {name} must be finite and > 0 for every joint; got {arr.tolist()} (a "
+                         "safety check fails closed).")
+    return arr
+
+
 def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits: Any | None = None,
                  acceleration_limits: Any | None = None, where: str = "trajectory") -> dict[str, Any]:
     """Vet a JointTrajectory dict before anything runs it (RobotError on the first problem):
     its joints are the robot's (in order, one common prefix allowed), every value is finite,
     time_from_start starts at >= 0 and increases strictly, positions stay in the joint ranges,
-    velocities and accelerations (where given) within the limits (default: the robot's), and
-    no step between points is larger than the limits allow: |dq| <= v_max dt and, with
-    acceleration limits, |d(dq/dt)| <= a_max dt. Returns what was checked."""
+    velocities and accelerations within the limits (default: the robot's; each must be finite and
+    > 0), and no step between points is larger than the limits allow: |dq| <= v_max dt and, with
+    acceleration limits, |d(dq/dt)| <= a_max dt.
+
+    Between the points, the motion the controller interpolates (`demospace.robot.interpolation`:
+    quintic through positions, velocities and accelerations, cubic without accelerations) is held
+    to the same ranges and limits. Velocities and accelerations are given on every point or on none;
+    with acceleration limits, points without velocities are refused (the controller would join them
+    by straight lines, whose acceleration is unbounded at every point). Returns what was checked."""
+    from demospace.robot.interpolation import peaks
+
     nq = robot.nq
     try:
         names = [str(n) for n in trajectory["joint_names"]]
@@ -160,6 +226,10 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
         raise RobotError(f"{where}: joint_names {names} are not the robot's {own} (with one common prefix).")
     if len(points) < 2:
         raise RobotError(f"{where}: a trajectory needs at least 2 points; got {len(points)}.")
+    vel = _limit_vector("velocity limits (rad/s)", robot.velocity_limits if velocity_limits is None
+                        else velocity_limits, nq, where)
+    acc_given = robot.acceleration_limits if acceleration_limits is None else acceleration_limits
+    acc = None if acc_given is None else _limit_vector("acceleration limits (rad/s^2)", acc_given, nq, where)
 
     def column(key: str, required: bool) -> np.ndarray | None:
         rows = []
@@ -167,11 +237,17 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
             v = p.get(key, []) if isinstance(p, dict) else None
             if v is None:
                 raise RobotError(f"{where}: point {i} is not a JointTrajectoryPoint.")
-            if len(v) == 0 and not required:
-                return None
+            rows.append(v)
+        empty = [i for i, v in enumerate(rows) if len(v) == 0]
+        if not required and len(empty) == len(rows):
+            return None
+        if empty:
+            given = next(i for i, v in enumerate(rows) if len(v))
+            raise RobotError(f"{where}: point {empty[0]} has no {key} but point {given} has; give {key} on every "
+                             "point or on none.")
+        for i, v in enumerate(rows):
             if len(v) != nq:
                 raise RobotError(f"{where}: point {i} has {len(v)} {key} for {nq} joints.")
-            rows.append(v)
         try:
             arr = np.asarray(rows, dtype=np.float64)
         except (TypeError, ValueError):
@@ -182,6 +258,11 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
     q = column("positions", True)
     assert q is not None
     qd, qdd = column("velocities", False), column("accelerations", False)
+    if qd is None and qdd is not None:
+        raise RobotError(f"{where}: the points have accelerations but no velocities.")
+    if qd is None and acc is not None:
+        raise RobotError(f"{where}: the points have positions only; a trajectory controller joins them by straight "
+                         "lines, whose acceleration is unbounded at every point. Give velocities and accelerations.")
     try:
         t = np.asarray([seconds(p["time_from_start"]) for p in points], dtype=np.float64)
     except (KeyError, TypeError, ValueError):
@@ -194,19 +275,21 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
                          f"{t[i]:.9f} s.")
     tol = POINT_TOLERANCE
     lo, hi = robot.lower, robot.upper
-    out_of_range = (q < lo - 1e-9) | (q > hi + 1e-9)
-    if out_of_range.any():
-        i, j = np.argwhere(out_of_range)[0]
-        raise RobotError(f"{where}: point {i} puts {own[j]} at {q[i, j]:.4f} rad, outside its range "
-                         f"[{lo[j]:.4f}, {hi[j]:.4f}].")
-    vel = np.asarray(robot.velocity_limits if velocity_limits is None else velocity_limits, dtype=np.float64)
-    acc = None if acceleration_limits is None else np.asarray(acceleration_limits, dtype=np.float64)
+
+    def in_range(values: np.ndarray, what: str) -> None:
+        out_of_range = (values < lo - 1e-9) | (values > hi + 1e-9)
+        if out_of_range.any():
+            i, j = np.argwhere(out_of_range)[0]
+            raise RobotError(f"{where}: {what.format(i=i)} puts {own[j]} at {values[i, j]:.4f} rad, outside its range "
+                             f"[{lo[j]:.4f}, {hi[j]:.4f}].")
+
+    in_range(q, "point {i}")
     report: dict[str, Any] = {"points": len(points), "duration_s": float(t[-1]), "joint_prefix": prefix}
 
     def bound(name: str, values: np.ndarray, limit: np.ndarray, unit: str) -> None:
         ratio = np.abs(values) / limit
         report[f"{name}_peak_ratio"] = float(ratio.max())
-        if ratio.max() > 1.0 + tol:
+        if not ratio.max() <= 1.0 + tol:
             i, j = np.unravel_index(np.argmax(ratio), ratio.shape)
             raise RobotError(f"{where}: {name} of {own[j]} at point {i} is {values[i, j]:.6g} {unit}, over its limit "
                              f"{limit[j]:.6g} {unit} by {100 * (ratio[i, j] - 1):.3f} %.")
@@ -216,7 +299,7 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
         jump = np.abs(np.diff(values, axis=0))
         ratio = jump / allowed
         report[f"{name}_step_ratio"] = float(ratio.max())
-        if ratio.max() > 1.0:
+        if not ratio.max() <= 1.0:
             i, j = np.unravel_index(np.argmax(ratio), ratio.shape)
             raise RobotError(f"{where}: {own[j]} {name} jumps by {jump[i, j]:.6g} {unit} between points {i} and "
                              f"{i + 1} ({dt[i]:.6g} s apart); its limits allow at most {allowed[i, j]:.6g} {unit}.")
@@ -228,6 +311,26 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
     steps("position", q, vel, "rad")
     if qd is not None and acc is not None:
         steps("velocity", qd, acc, "rad/s")
+    if qd is not None:
+        pk = peaks(t, q, qd, qdd)
+        report["interpolation"] = pk.kind
+        in_range(np.stack([pk.position_min, pk.position_max]), f"the controller's {pk.kind} interpolation")
+        between = [("velocity", pk.velocity, vel, pk.velocity_interval, "rad/s")]
+        if acc is not None and pk.acceleration is not None and pk.acceleration_interval is not None:
+            between.append(("acceleration", pk.acceleration, acc, pk.acceleration_interval, "rad/s^2"))
+        for name, peak, limit, interval, unit in between:
+            ratio = peak / limit
+            report[f"interpolated_{name}_peak_ratio"] = float(ratio.max())
+            if not ratio.max() <= 1.0 + tol:
+                j = int(np.argmax(ratio))
+                i = int(interval[j])
+                article = "an" if name[0] == "a" else "a"
+                raise RobotError(
+                    f"{where}: between points {i} and {i + 1}, the controller's {pk.kind} interpolation of these "
+                    f"points reaches {article} {name} of {peak[j]:.6g} {unit} on {own[j]}, over its limit "
+                    f"{limit[j]:.6g} {unit} by {100 * (ratio[j] - 1):.3f} %. Plan the motion for this export rate "
+                    "(`plan_path(..., rate=...)`, `demospace robot plan --rate`), which slows it until the "
+                    "interpolation keeps the limits.")
     return report
 
 
@@ -241,7 +344,9 @@ def write_json(plan: Exportable, path: str | Path, rate: float = 100.0, joint_pr
 
 
 def write_csv(plan: Exportable, path: str | Path, rate: float = 100.0) -> Path:
-    """CSV: time_s, <joint>_pos..., <joint>_vel..., ee_x ... ee_rz; one row per sample."""
+    """CSV: time_s, <joint>_pos..., <joint>_vel..., ee_x ... ee_rz; one row per sample, after the
+    checks of `joint_trajectory` at the same rate."""
+    joint_trajectory(plan, rate)
     smp = _samples(plan, rate)
     names = plan.robot.joint_names
     path = Path(path)

@@ -36,7 +36,7 @@ from demospace.robot.export import applied_limits, check_points, end_effector, j
 from demospace.robot.ik import IKOptions, IKResult, solve_path
 from demospace.robot.model import RobotModel, wrap_offsets
 from demospace.robot.placement import Placement, smooth_poses
-from demospace.robot.retime import Boundary, Constraint, JointPath, Retimed, gen3_limits, margins, retime
+from demospace.robot.retime import Boundary, Constraint, JointPath, Retimed, fine_check, gen3_limits, margins, retime
 
 if TYPE_CHECKING:
     from demospace.trained import TrainedModel
@@ -103,8 +103,10 @@ class Plan:
 
     def verify(self, rate: float = 100.0, joint_prefix: str = "") -> dict[str, Any]:
         """Re-check the plan as it would be exported (RobotError on any failure): the fine-grid
-        margins stored with the timing and the JointTrajectory points at `rate` Hz
-        (`check_points`: finite, increasing times, ranges, limits, steps)."""
+        margins stored with the timing, the same margins computed again from the plan's robot and
+        scales (`export.recheck`: speed, acceleration, torque), and the JointTrajectory points at
+        `rate` Hz (`check_points`: finite, increasing times, ranges, limits, steps, and the
+        controller's interpolation between the points)."""
         from demospace.robot.retime import require_margins
 
         require_margins(self.timing.check, "plan")
@@ -131,10 +133,8 @@ class Plan:
 
     def save(self, path: str | Path, rate: float = 100.0, joint_prefix: str = "") -> Path:
         """Write the plan JSON (with a JointTrajectory sampled at `rate` Hz, joint names with
-        `joint_prefix`), after `verify`-ing the stored margins."""
-        from demospace.robot.retime import require_margins
-
-        require_margins(self.timing.check, "plan")
+        `joint_prefix`), after `verify`-ing it."""
+        self.verify(rate, joint_prefix)
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(path.suffix + ".tmp")
@@ -163,12 +163,25 @@ class Plan:
             jpath = JointPath(s_t, q_w, jp.get("segments"))
             tm = d["timing"]
             c_warp = math.inf if tm["c_warp"] is None else float(tm["c_warp"])
+            if q_w.ndim != 2 or q_w.shape != (len(s_t), robot.nq):
+                raise RobotError(f"{path}: the joint path has waypoints of shape {q_w.shape}; expected one row of "
+                                 f"{robot.nq} joint positions for each of its {len(s_t)} path positions.")
             sd = np.asarray(tm["sd"], dtype=np.float64)
+            s_tm = np.asarray(tm["s"], dtype=np.float64)
             if not np.all(np.isfinite(sd)) or not np.all(sd >= 0):
                 raise RobotError(f"{path}: the timing (ds/dt) has values that are not finite or negative.")
+            if (s_tm.ndim != 1 or s_tm.shape != sd.shape or len(s_tm) < 3 or not np.all(np.isfinite(s_tm))
+                    or s_tm[0] != 0.0 or s_tm[-1] != 1.0 or not np.all(np.diff(s_tm) > 0)):
+                raise RobotError(f"{path}: the timing's path positions s must rise strictly from 0 to 1, with one "
+                                 f"ds/dt for each ({s_tm.shape} positions, {sd.shape} values of ds/dt).")
+            if tm["boundary"] not in ("free", "rest"):
+                raise RobotError(f"{path}: the timing's boundary is {tm['boundary']!r}, not 'free' or 'rest'.")
+            if tm["boundary"] == "rest" and not (sd[0] == 0.0 and sd[-1] == 0.0):
+                raise RobotError(f"{path}: the timing says it starts and ends at rest, but ds/dt is {sd[0]:g} at the "
+                                 f"start and {sd[-1]:g} at the end.")
             check = {k: (math.nan if v is None and k.endswith("_margin") else v)  # a lost margin fails closed
                      for k, v in tm.get("check", {}).items()}
-            timing = Retimed(jpath, np.asarray(tm["s"], dtype=np.float64), sd,
+            timing = Retimed(jpath, s_tm, sd,
                              c_warp, tm["boundary"], tm.get("solve_seconds", 0.0), tm.get("solver", ""),
                              tm.get("iterations", 0), tm.get("slowdown", 1.0), check)
             target = np.asarray(d["target"]["poses"], dtype=np.float64)
@@ -206,7 +219,8 @@ def plan_path(poses: Any, robot: RobotModel | None = None, placement: Placement 
               c_warp: float = 0.05, grid: int = 100, boundary: Boundary = "rest", segments: int | None = None,
               q0: Any | None = None, ik_options: IKOptions | None = None, smooth: int = 0,
               safety: float = 0.01, s: Any | None = None, source: dict[str, Any] | None = None,
-              speed_scale: float = 1.0, accel_scale: float = 1.0, check_factor: int = 10) -> Plan:
+              speed_scale: float = 1.0, accel_scale: float = 1.0, check_factor: int = 10,
+              rate: float = 100.0) -> Plan:
     """Plan a pose path (T, 7) x, y, z, rw, rx, ry, rz in physical units, demonstration frame.
 
     placement: demonstration -> base frame (default: `Placement.centered(poses)`);
@@ -216,8 +230,10 @@ def plan_path(poses: Any, robot: RobotModel | None = None, placement: Placement 
     smooth: a Savitzky-Golay window for raw recordings (0: none); s: path positions of the
     poses (default uniform); speed_scale, accel_scale in (0, 1]: fractions of the robot's
     joint speed and acceleration limits to plan under (below 1 for first trials on hardware);
-    safety, check_factor: see `retime`. Collision checks use `ik_options` (collision,
-    clearance). Every check fails closed (RobotError).
+    safety, check_factor: see `retime`. rate: the export rate (points per second) the plan is made
+    for: the timing is slowed uniformly until the trajectory controller's interpolation between
+    its points at that rate keeps the limits too (`fit_to_controller`). Collision checks use
+    `ik_options` (collision, clearance). Every check fails closed (RobotError).
     """
     robot = robot or RobotModel.gen3()
     ik_options = ik_options or IKOptions()
@@ -240,13 +256,49 @@ def plan_path(poses: Any, robot: RobotModel | None = None, placement: Placement 
     timing = retime(jpath, constraints, grid=grid, boundary=boundary, safety=safety, check_factor=check_factor)
     vel = robot.velocity_limits * speed_scale
     acc = None if robot.acceleration_limits is None else robot.acceleration_limits * accel_scale
+    fit_to_controller(timing, constraints, vel, acc, rate, 1.0 - safety / 2.0, check_factor)
     limits = {"speed_scale": float(speed_scale), "accel_scale": float(accel_scale), "safety": float(safety),
               "c_warp": _num(c_warp), "check_factor": int(check_factor), "velocity_limits": vel.tolist(),
               "acceleration_limits": None if acc is None else acc.tolist(),
               "torque_limits": robot.torque_limits.tolist()}
     plan = Plan(robot, placement, target, s_t, q, jpath, timing, ik.summary(), dict(source or {}), limits, collision)
-    plan.verify()
+    plan.verify(rate)
     return plan
+
+
+def fit_to_controller(timing: Retimed, constraints: list[Constraint], velocity_limits: np.ndarray,
+                      acceleration_limits: np.ndarray | None, rate: float, target: float, check_factor: int = 10,
+                      rounds: int = 8) -> float:
+    """Slow `timing` down uniformly (in place) until the trajectory controller's interpolation of its
+    points sampled at `rate` Hz (`demospace.robot.interpolation`) keeps every joint's speed and
+    acceleration within `target` times its limit, then re-run the fine check; return the slow-down.
+
+    The retiming bounds the planned motion, whose joint accelerations jump at its grid points; the
+    quintic the controller fits between two points that straddle a jump overshoots (for a switch
+    from full acceleration to full braking, up to about 1.7 times the limit)."""
+    from demospace.robot.export import check_rate
+    from demospace.robot.interpolation import peaks
+
+    check_rate(rate)
+    total = 1.0
+    for _ in range(rounds):
+        smp = timing.sample_rate(rate)
+        pk = peaks(smp["t"], smp["q"], smp["qd"], smp["qdd"])
+        need = float(np.max(pk.velocity / velocity_limits)) / target
+        if acceleration_limits is not None and pk.acceleration is not None:
+            need = max(need, math.sqrt(float(np.max(pk.acceleration / acceleration_limits)) / target))
+        if not need > 1.0 + 1e-12:  # a NaN is left to the checks that follow, which fail closed
+            break
+        slow = need * (1.0 + 1e-6)
+        timing.sd = timing.sd / slow
+        timing.slowdown *= slow
+        total *= slow
+    if total > 1.0:
+        check, _ = fine_check(timing, constraints, check_factor, target)
+        timing.check = {**check, "controller_slowdown": total, "controller_rate_hz": float(rate)}
+    else:
+        timing.check = {**timing.check, "controller_slowdown": 1.0, "controller_rate_hz": float(rate)}
+    return total
 
 
 def check_joint_path(robot: RobotModel, path: JointPath, options: IKOptions, waypoints: int,

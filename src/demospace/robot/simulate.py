@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from demospace.robot.errors import RobotError, require_module
+from demospace.robot.interpolation import hermite
 from demospace.robot.model import full_mass_matrix
 
 if TYPE_CHECKING:
@@ -99,37 +100,6 @@ def simulate(plan: Plan, rate: float = 500.0, substeps: int = 4, feedforward: Fe
     qdd_des[after] = 0.0
     return _track(plan, times, q_des, qd_des, qdd_des, plan.target_at(des["s"]), rate, substeps, feedforward,
                   bandwidth_hz, gains, {})
-
-
-def hermite(t_points: np.ndarray, q: np.ndarray, qd: np.ndarray | None, qdd: np.ndarray | None,
-            times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Positions, velocities, accelerations at `times` between trajectory points, as a ROS 2
-    joint_trajectory_controller interpolates them: quintic through positions, velocities and
-    accelerations; cubic without accelerations; linear with positions only. Times outside the
-    points hold the first / last point (at rest after the last)."""
-    t_points = np.asarray(t_points, dtype=np.float64)
-    zero = np.zeros_like(q)
-    v = zero if qd is None else qd
-    a = zero if qdd is None else qdd
-    k = np.clip(np.searchsorted(t_points, times, side="right") - 1, 0, len(t_points) - 2)
-    h = (t_points[k + 1] - t_points[k])[:, None]
-    tau = np.clip((times - t_points[k])[:, None] / h, 0.0, 1.0)
-    p0, p1, v0, v1, a0, a1 = q[k], q[k + 1], v[k] * h, v[k + 1] * h, a[k] * h ** 2, a[k + 1] * h ** 2
-    d = p1 - p0
-    if qd is None:  # linear
-        c = [p0, d, zero[k], zero[k], zero[k], zero[k]]
-    elif qdd is None:  # cubic Hermite
-        c = [p0, v0, 3 * d - 2 * v0 - v1, -2 * d + v0 + v1, zero[k], zero[k]]
-    else:  # quintic Hermite
-        c = [p0, v0, a0 / 2, 10 * d - 6 * v0 - 4 * v1 - 1.5 * a0 + 0.5 * a1,
-             -15 * d + 8 * v0 + 7 * v1 + 1.5 * a0 - a1, 6 * d - 3 * v0 - 3 * v1 - 0.5 * a0 + 0.5 * a1]
-    pos = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
-    vel = (c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))) / h
-    acc = (2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))) / h ** 2
-    outside = (times < t_points[0]) | (times > t_points[-1])
-    vel[outside] = 0.0
-    acc[outside] = 0.0
-    return pos, vel, acc
 
 
 def simulate_points(plan: Plan, trajectory: dict[str, Any] | None = None, rate: float = 500.0, substeps: int = 4,
