@@ -74,6 +74,22 @@ def test_a_non_finite_trajectory_fails_every_limit() -> None:
     assert trajectory_failures(only_y[0], ["x", "y"], ROLES, lim) == ["holds NaN or inf values"]
 
 
+def test_limits_that_cannot_be_checked_are_refused_not_passed() -> None:
+    from demospace.library.errors import LimitsError
+
+    fast = np.stack([T, T], axis=1) * 100.0  # 141 m/s over 1 s
+    speed = SafetyLimits(max_speed=0.01, duration=1.0)
+    assert trajectory_failures(fast, ["x", "y"], ROLES, speed)  # caught with position channels ...
+    with pytest.raises(LimitsError, match="need position channels"):  # ... refused without, never 0 m/s
+        evaluate_limits(fast, ["x", "y"], ["other", "other"], speed)
+    with pytest.raises(LimitsError, match="1 timestep"):
+        evaluate_limits(fast[:1], ["x", "y"], ROLES, speed)
+    with pytest.raises(LimitsError, match="acceleration limit needs at least 3"):
+        evaluate_limits(fast[:2], ["x", "y"], ROLES, SafetyLimits(max_accel=1.0, duration=1.0))
+    with pytest.raises(LimitsError, match="2 channels"):
+        evaluate_limits(fast[:, :1], ["x", "y"], ROLES, speed)
+
+
 def test_validating_a_decoder_of_nan_reports_100_percent_and_no_box() -> None:
     def nan_decoder(z: np.ndarray) -> np.ndarray:
         return np.full((len(z), len(T), 2), np.nan)

@@ -223,11 +223,23 @@ def evaluate_limits(traj: np.ndarray, channels: Sequence[str], roles: Sequence[s
 
     Fails closed: ``finite`` (always present, after the limits) is 0 for a trajectory whose
     values are all finite and inf otherwise, and a non-finite trajectory, or a ratio that is
-    not a number, gets an infinite ratio for every limit."""
+    not a number, gets an infinite ratio for every limit. Limits the channels cannot be held to
+    (a speed limit without position channels; `SafetyLimits.check_channels`), trajectories too
+    short for a speed (2 timesteps) or an acceleration (3), and a channel count other than the
+    channels' are a LimitsError."""
     traj = np.asarray(traj, dtype=float)
     if traj.ndim == 2:
         traj = traj[None]
     chans = list(channels)
+    limits.check_channels(chans, roles)
+    if traj.ndim != 3 or traj.shape[-1] != len(chans) or len(roles) != len(chans):
+        raise LimitsError(f"trajectories of shape {traj.shape} with {len(chans)} channels and {len(roles)} roles: "
+                          "expected (N, T, D) or (T, D) with D the number of channels, one role each.")
+    timed = limits.duration is not None
+    need = 3 if timed and limits.max_accel is not None else 2 if timed and limits.max_speed is not None else 1
+    if traj.shape[-2] < need:
+        raise LimitsError(f"trajectories of {traj.shape[-2]} timestep(s): a {'acceleration' if need == 3 else 'speed'}"
+                          f" limit needs at least {need}.")
     finite = np.isfinite(traj).all(axis=(-2, -1))
     out: dict[str, np.ndarray] = {}
     if limits.workspace:
