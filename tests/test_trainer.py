@@ -451,3 +451,56 @@ def test_the_fused_optimiser_marks_the_weights_changed() -> None:
     assert w._version > before
     with pytest.raises(RuntimeError, match="modified by an inplace operation"):
         loss.backward()
+
+
+class _ShockedBatches:
+    """Training trajectories that turn 1,000x larger from the `at`-th batch on: a real run whose loss
+    jumps as a diverging run's does."""
+
+    def __init__(self, x: torch.Tensor, at: int) -> None:
+        self.x, self.at, self.calls = x, at, 0
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    def __getitem__(self, index: torch.Tensor) -> torch.Tensor:
+        self.calls += 1
+        return self.x[index] * (1000.0 if self.calls > self.at else 1.0)
+
+
+def test_a_diverging_run_is_recorded_warned_about_and_survives_a_resume(tmp_path: Path) -> None:
+    from demospace.model_report import divergence_warnings
+    from demospace.training.trainer import DIVERGENCE_WINDOW
+
+    torch.manual_seed(0)
+    x = torch.randn(16, 200, 2)  # the default model takes 200 timesteps
+    for name in ("calm", "run"):
+        (tmp_path / name).mkdir()
+    calm = Trainer(build_model("beta_vae", {"n_channels": 2, "latent_dim": 2}), _ShockedBatches(x, 10_000),
+                   TrainConfig(steps=80, progress=False, tensorboard=False, lr=1e-3), tmp_path / "calm").fit()
+    assert "diverged" not in calm  # a falling loss, with its noise, is not a divergence
+    cfg = TrainConfig(steps=60, progress=False, tensorboard=False, lr=1e-3)
+    model = build_model("beta_vae", {"n_channels": 2, "latent_dim": 2})
+    summary = Trainer(model, _ShockedBatches(x, 50), cfg, tmp_path / "run").fit()
+    div = summary["diverged"]
+    assert div["step"] == 51 and div["loss"] > 100 * div["median_before"]  # the first shocked step
+    assert 50 > DIVERGENCE_WINDOW // 5  # enough steps before it for a median
+    lines = divergence_warnings({"training": summary})
+    assert len(lines) == 1 and "training diverged at step 51" in lines[0] and "last step's (60)" in lines[0]
+    assert divergence_warnings({"training": calm}) == []
+    # the record is checkpointed: the resumed run still says where it diverged
+    longer = TrainConfig(steps=80, progress=False, tensorboard=False, lr=1e-3)
+    resumed = Trainer(build_model("beta_vae", {"n_channels": 2, "latent_dim": 2}), _ShockedBatches(x, 10_000), longer,
+                      tmp_path / "run").fit(resume=True)
+    assert resumed["steps"] == 80 and resumed["diverged"] == div
+
+
+def test_adam_beta2_reaches_the_optimiser_and_is_checked(tmp_path: Path) -> None:
+    model = build_model("beta_vae", {"n_channels": 2, "latent_dim": 2})
+    trainer = Trainer(model, torch.randn(8, 200, 2), TrainConfig(steps=2, progress=False, adam_beta2=0.99), tmp_path)
+    assert all(g["betas"] == (0.9, 0.99) for g in trainer.opt.param_groups)
+    default = Trainer(model, torch.randn(8, 200, 2), TrainConfig(steps=2, progress=False), tmp_path)
+    assert all(g["betas"] == (0.9, 0.999) for g in default.opt.param_groups)  # torch's default, as before
+    for bad in (0.0, 1.0, float("nan")):
+        with pytest.raises(Exception, match="adam_beta2"):
+            TrainConfig(adam_beta2=bad).check()

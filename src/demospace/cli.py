@@ -145,7 +145,7 @@ def train(
 ) -> None:
     """Train a model from a config file; writes a model folder."""
     from demospace.api import train as api_train
-    from demospace.model_report import collapse_warnings
+    from demospace.model_report import model_warnings
 
     overrides = list(set_ or [])
     for key, val in (("train.steps", steps), ("train.epochs", epochs), ("train.seed", seed),
@@ -167,7 +167,7 @@ def train(
         metrics = json.loads((folder / "metrics.json").read_text())
         typer.echo(f"model folder: {folder}")
         _print_scores(_in_mm(metrics, folder))
-        for line in collapse_warnings(metrics):
+        for line in model_warnings(metrics):
             warn(line)
 
 
@@ -365,7 +365,7 @@ def info(
 ) -> None:
     """What a model holds: family, latent size, data, training, scores, and its library entry and box."""
     from demospace.evaluation import with_millimetres
-    from demospace.model_report import collapse_warnings
+    from demospace.model_report import model_warnings
     from demospace.trained import load_model
     from demospace.training import checkpoint as ckpt
 
@@ -388,7 +388,7 @@ def info(
         facts["library_entry"] = None if src.entry is None else {
             "name": src.entry.name, "path": str(src.entry.path), "task": src.entry.task,
             "validated": src.validated, "box": src.box.to_dict(), "box_note": src.box_note}
-        facts["warnings"] = collapse_warnings(facts.get("metrics") or {})
+        facts["warnings"] = model_warnings(facts.get("metrics") or {})
         for line in facts["warnings"]:
             warn(line)
         if as_json:

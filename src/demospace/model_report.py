@@ -51,6 +51,25 @@ def collapse_warnings(metrics: dict[str, Any]) -> list[str]:
     return []
 
 
+def divergence_warnings(metrics: dict[str, Any]) -> list[str]:
+    """One line when training diverged (metrics.json's `training.diverged`, recorded by the trainer:
+    a step whose loss jumped far above the steps before it), saying which weights the folder holds."""
+    training = metrics.get("training") or {}
+    div = training.get("diverged")
+    if not isinstance(div, dict):
+        return []
+    saved = training.get("saved_weights") or f"the last step's ({training.get('steps')})"
+    return [f"training diverged at step {div.get('step')}: the loss jumped to {float(div.get('loss', 0)):.3g}, "
+            f"{float(div.get('loss', 0)) / max(float(div.get('median_before', 1)), 1e-300):.3g} times the median "
+            f"of the steps before it. The folder holds {saved} weights; check the scores before using it. Lower "
+            "train.lr (or a train.lr_scale multiplier), raise train.warmup_steps, or set train.grad_clip."]
+
+
+def model_warnings(metrics: dict[str, Any]) -> list[str]:
+    """Every warning about a trained model's `metrics`: a diverged run, then posterior collapse."""
+    return divergence_warnings(metrics) + collapse_warnings(metrics)
+
+
 def _plot_curve(folder: Path, out: Path) -> Path | None:
     import matplotlib
 
@@ -130,7 +149,7 @@ def write_report(model_folder: str | Path, out: str | Path,
     curve = _plot_curve(folder, out / "training.png")
     if curve is not None:
         pictures.append(("Training", curve))
-    warnings = collapse_warnings(metrics)
+    warnings = model_warnings(metrics)
     for line in warnings:
         (warn_user if warn is None else warn)(line)
     page = _page(trained, folder, metrics, pictures, missing, warnings)

@@ -44,7 +44,7 @@ _LOADERS = {"trajectory": "demospace.load_model (the trajectory commands: info, 
 RESUMABLE_TRAIN_KEYS = ("steps", "epochs", "max_minutes", "progress", "tensorboard", "threads",
                         "log_every", "checkpoint_every", "device", "compile")
 #: train keys that older folders' config.json lacks, with the value every run had before they existed
-LEGACY_TRAIN_DEFAULTS: dict[str, Any] = {"lr_scale": {}}
+LEGACY_TRAIN_DEFAULTS: dict[str, Any] = {"lr_scale": {}, "adam_beta2": 0.999}
 
 
 def claim_folder(folder: Path, resume: bool, fresh: bool = False) -> Path:

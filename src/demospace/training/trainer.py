@@ -22,8 +22,10 @@ from __future__ import annotations
 
 import math
 import signal
+import statistics
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -103,6 +105,9 @@ class TrainConfig:
     #: decay of an exponential moving average of the weights (0 = off; e.g. 0.99): when on, the
     #: validation score, early stopping and the saved model use the average (`averaging.WeightAverage`)
     ema_decay: float = 0.0
+    #: Adam's second-moment decay (torch's default 0.999; lower adapts faster to a sudden rise of the
+    #: gradients, which at a high rate is what lets a run diverge)
+    adam_beta2: float = 0.999
     #: training on a CPU, keep freed memory in the process for the next step instead of returning it to the
     #: OS and faulting it in again (glibc only; the image VAE's step 4-17% faster, `cpu_memory`)
     keep_cpu_memory: bool = True
@@ -130,6 +135,7 @@ class TrainConfig:
         require(self.warmup_steps >= 0, "warmup_steps", f"must be >= 0, got {self.warmup_steps}.")
         require(0 <= self.min_lr_ratio <= 1, "min_lr_ratio", f"must be in [0, 1], got {self.min_lr_ratio}.")
         require(0 <= self.ema_decay < 1, "ema_decay", f"must be in [0, 1) (0 = off), got {self.ema_decay}.")
+        require(0 < self.adam_beta2 < 1, "adam_beta2", f"must be in (0, 1), got {self.adam_beta2}.")
         require(self.early_stopping >= 0, "early_stopping", f"must be >= 0 evaluations, got {self.early_stopping}.")
         require(self.early_stopping == 0 or self.eval_every > 0, "early_stopping",
                 "needs validation scores: set train.eval_every (and data.val_fraction > 0).")
@@ -137,6 +143,10 @@ class TrainConfig:
 
 #: the training status of a run that early stopping ended (`TrainConfig.early_stopping`)
 EARLY_STOP = "stopped: early stopping"
+#: a step whose loss exceeds this many times the median of the `DIVERGENCE_WINDOW` steps before it marks
+#: the run as diverged (recorded as `diverged` in the summary and metrics.json, and warned about)
+DIVERGENCE_FACTOR = 100.0
+DIVERGENCE_WINDOW = 100
 
 
 def steps_per_epoch(n: int, batch_size: int) -> int:
@@ -283,7 +293,7 @@ class Trainer:
             groups = lr_scaled_groups(model, self.main_params, config.lr_scale)
         except ValueError as exc:
             raise TrainingError(f"train.lr_scale: {exc}") from None
-        self.opt = adam(groups, lr=config.lr)
+        self.opt = adam(groups, lr=config.lr, betas=(0.9, config.adam_beta2))
         self.average = WeightAverage(self.model, config.ema_decay) if config.ema_decay > 0 else None
         self.targets = {k: float(getattr(model.config, k)) for k in config.anneal}
         self.elapsed = 0.0
@@ -293,6 +303,9 @@ class Trainer:
         #: with early stopping on: the saved weights at the best evaluation, and its step (checkpointed)
         self.best_weights: dict[str, torch.Tensor] | None = None
         self.best_step: int | None = None
+        #: the first sign of divergence (`DIVERGENCE_FACTOR`; checkpointed) and the recent losses it is judged on
+        self.diverged: dict[str, float] | None = None
+        self.recent: deque[float] = deque(maxlen=DIVERGENCE_WINDOW)
         self.loss_fn = torch.compile(model.loss) if config.compile else model.loss
 
     def _save(self, step: int, last_terms: dict[str, float], status: str) -> None:
@@ -300,7 +313,8 @@ class Trainer:
                              {"step": step, "total_steps": self.total, "status": status,
                               "elapsed": self.elapsed, "last_terms": last_terms,
                               "best_val": self.best, "best_step": self.best_step,
-                              "evals_since_best": self.since_best}, aux_opt=self.aux_opt,
+                              "evals_since_best": self.since_best, "diverged": self.diverged},
+                             aux_opt=self.aux_opt,
                              average=self.average, best=self.best_weights)
         if self.on_checkpoint is not None:
             self.on_checkpoint()
@@ -324,6 +338,7 @@ class Trainer:
             best = state.get("best_val")
             self.best = None if best is None else float(best)
             self.since_best = int(state.get("evals_since_best") or 0)
+            self.diverged = state.get("diverged")
             if cfg.early_stopping > 0 and (found / ckpt.BEST).is_file():
                 self.best_weights = ckpt.load_tensors(found / ckpt.BEST)
                 self.best_step = state.get("best_step")
@@ -348,6 +363,7 @@ class Trainer:
                         break
                     last = self._step(step)
                     step += 1
+                    self._watch(step, last["loss"])
                     record = {"step": step, "time": round(time.perf_counter() - t0 + resumed_time, 3), **last}
                     stop_early = False
                     if self.evaluate is not None and cfg.eval_every and step % cfg.eval_every == 0:
@@ -384,10 +400,21 @@ class Trainer:
                    "seconds": self.elapsed, "final_terms": last}
         if self.best_weights is not None:
             summary["saved_weights"] = f"best validation, step {self.best_step}"
+        if self.diverged is not None:
+            summary["diverged"] = self.diverged
         if status == "interrupted":
             raise TrainingError(f"training stopped by {stop.received} at step {step}/{self.total}; checkpoint "
                                 f"saved in {self.folder}. Resume with --resume.")
         return summary
+
+    def _watch(self, step: int, loss: float) -> None:
+        """Record the first step whose loss jumps above `DIVERGENCE_FACTOR` times the median of the steps
+        before it (a run that diverged: its later weights are not a result; see `model_report`)."""
+        if self.diverged is None and len(self.recent) >= DIVERGENCE_WINDOW // 5:
+            median = statistics.median(self.recent)
+            if median > 0 and loss > DIVERGENCE_FACTOR * median:
+                self.diverged = {"step": step, "loss": loss, "median_before": median}
+        self.recent.append(loss)
 
     def _no_better(self, scores: Mapping[str, float], step: int) -> bool:
         """Track the validation score (the first one `evaluate` returns, lower is better), keeping the
