@@ -269,9 +269,10 @@ def plan_path(poses: Any, robot: RobotModel | None = None, placement: Placement 
 def fit_to_controller(timing: Retimed, constraints: list[Constraint], velocity_limits: np.ndarray,
                       acceleration_limits: np.ndarray | None, rate: float, target: float, check_factor: int = 10,
                       rounds: int = 8) -> float:
-    """Slow `timing` down uniformly (in place) until the trajectory controller's interpolation of its
-    points sampled at `rate` Hz (`demospace.robot.interpolation`) keeps every joint's speed and
-    acceleration within `target` times its limit, then re-run the fine check; return the slow-down.
+    """Slow `timing` down uniformly (in place), by the least factor found (to 1e-4), until the trajectory
+    controller's interpolation of its points sampled at `rate` Hz (`demospace.robot.interpolation`) keeps
+    every joint's speed and acceleration within `target` times its limit, then re-run the fine check;
+    return the slow-down.
 
     The retiming bounds the planned motion, whose joint accelerations jump at its grid points; the
     quintic the controller fits between two points that straddle a jump overshoots (for a switch
@@ -280,25 +281,38 @@ def fit_to_controller(timing: Retimed, constraints: list[Constraint], velocity_l
     from demospace.robot.interpolation import peaks
 
     check_rate(rate)
-    total = 1.0
-    for _ in range(rounds):
+    sd, slowdown = timing.sd.copy(), timing.slowdown
+
+    def need(k: float) -> float:
+        """The slow-down still needed after slowing by k (<= 1: the interpolation keeps the limits)."""
+        timing.sd = sd / k
         smp = timing.sample_rate(rate)
         pk = peaks(smp["t"], smp["q"], smp["qd"], smp["qdd"])
-        need = float(np.max(pk.velocity / velocity_limits)) / target
+        out = float(np.max(pk.velocity / velocity_limits)) / target
         if acceleration_limits is not None and pk.acceleration is not None:
-            need = max(need, math.sqrt(float(np.max(pk.acceleration / acceleration_limits)) / target))
-        if not need > 1.0 + 1e-12:  # a NaN is left to the checks that follow, which fail closed
-            break
-        slow = need * (1.0 + 1e-6)
-        timing.sd = timing.sd / slow
-        timing.slowdown *= slow
-        total *= slow
-    if total > 1.0:
+            out = max(out, math.sqrt(float(np.max(pk.acceleration / acceleration_limits)) / target))
+        return out
+
+    hi, first = 1.0, need(1.0)
+    if first > 1.0 + 1e-12:  # a NaN is left to the checks that follow, which fail closed
+        missing = first
+        for _ in range(rounds):  # slow down until it holds (the samples' phase moves with the timing)
+            hi *= missing * (1.0 + 1e-6)
+            missing = need(hi)
+            if not missing > 1.0:
+                break
+        if not missing > 1.0:  # then the least slow-down that holds, to 1e-4 (k may not be monotone: hi holds)
+            lo = 1.0
+            while hi / lo > 1.0 + 1e-4:
+                mid = math.sqrt(lo * hi)
+                lo, hi = (lo, mid) if not need(mid) > 1.0 else (mid, hi)
+    timing.sd, timing.slowdown = sd / hi, slowdown * hi
+    if hi > 1.0:
         check, _ = fine_check(timing, constraints, check_factor, target)
-        timing.check = {**check, "controller_slowdown": total, "controller_rate_hz": float(rate)}
+        timing.check = {**check, "controller_slowdown": hi, "controller_rate_hz": float(rate)}
     else:
         timing.check = {**timing.check, "controller_slowdown": 1.0, "controller_rate_hz": float(rate)}
-    return total
+    return hi
 
 
 def check_joint_path(robot: RobotModel, path: JointPath, options: IKOptions, waypoints: int,
