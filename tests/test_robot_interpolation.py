@@ -20,7 +20,7 @@ from scipy.interpolate import BPoly  # noqa: E402
 
 from demospace.robot.errors import RobotError  # noqa: E402
 from demospace.robot.export import _stamp, check_points, joint_trajectory, write_csv  # noqa: E402
-from demospace.robot.interpolation import hermite, peaks  # noqa: E402
+from demospace.robot.interpolation import hermite, peaks, torque_peaks  # noqa: E402
 from demospace.robot.model import RobotModel  # noqa: E402
 from demospace.robot.plan import Plan, fit_to_controller, plan_path  # noqa: E402
 from demospace.robot.retime import JointAccelLimit, JointPath, JointSpeedLimit, WarpBudget, retime  # noqa: E402
@@ -135,6 +135,24 @@ def test_check_points_fails_closed_on_bad_limits_and_partial_fields() -> None:
         check_points(fast, robot)
 
 
+def test_torque_between_the_points_is_checked_against_inverse_dynamics() -> None:
+    robot, t, q, qd, qdd = _bang_bang()
+    q[:, 1] = 0.8  # the shoulder out, so that joint 1 carries an arm
+    at_points = np.abs(robot.inverse_dynamics(q, qd, qdd)).max(axis=0)
+    between, _ = torque_peaks(robot, t, q, qd, qdd)
+    tt = np.linspace(t[0], t[-1], 20001)
+    reference = np.abs(robot.inverse_dynamics(*hermite(t, q, qd, qdd, tt))).max(axis=0)
+    np.testing.assert_allclose(between, reference, rtol=2e-3)  # sampled at 17 points an interval
+    fast, _ = torque_peaks(robot, t, q, qd, qdd, exact=False)  # the planner's estimate
+    np.testing.assert_allclose(fast, reference, rtol=1e-2)
+    assert between[0] > at_points[0] * 1.01  # the quintic's overshoot asks for more torque than any point
+    limits = robot.torque_limits.copy()
+    limits[0] = (at_points[0] + between[0]) / 2  # every point keeps it, the motion between them does not
+    slow = _message(robot, t, q, qd, qdd)
+    with pytest.raises(RobotError, match=r"between points .* reaches a torque of .* on joint_1"):
+        check_points(slow, robot, np.full(7, 10.0), np.full(7, 10.0), torque_limits=limits)
+
+
 def _retimed_bang_bang() -> tuple[RobotModel, object, list]:
     robot = RobotModel.gen3()
     s = np.linspace(0.0, 1.0, 40)
@@ -182,14 +200,34 @@ def test_a_plan_keeps_the_limits_between_its_exported_points(plan: Plan) -> None
     assert np.max(acc / plan.robot.acceleration_limits) <= 1.0
     assert np.max(vel / plan.robot.velocity_limits) <= 1.0
     assert plan.summary()["controller_slowdown"] >= 1.0
-    # another export rate is checked again: it passes, or is refused naming the rate to plan for
-    for rate in (50.0, 1000.0):
+    assert plan.verify(100.0)["interpolated_torque_peak_ratio"] <= 1.0
+    # another export rate is checked again: it passes, or is refused naming the rate the plan was made for
+    refused = 0
+    for rate in (50.0, 250.0, 1000.0):
         try:
             report = plan.verify(rate)
         except RobotError as exc:
-            assert "Plan the motion for this export rate" in str(exc)
+            refused += 1
+            assert f"This plan was made for 100 Hz: export it at 100 Hz, or make it for {rate:g} Hz" in str(exc)
         else:
             assert report["interpolated_acceleration_peak_ratio"] <= 1.0 + 1e-6
+    assert refused  # at least one of them (three of eight fork plans pass at 250 Hz)
+
+
+def test_a_plan_made_before_the_fit_says_so_and_refit_mends_it(plan: Plan, tmp_path: Path) -> None:
+    def unfitted(d: dict) -> None:  # the retiming's own timing, as plans were saved before the fit
+        slow = d["timing"]["check"].pop("controller_slowdown")
+        d["timing"]["check"].pop("controller_rate_hz")
+        d["timing"]["sd"] = [v * slow for v in d["timing"]["sd"]]
+
+    assert plan.timing.check["controller_slowdown"] > 1.0
+    old = Plan.load(_tampered(plan, tmp_path, unfitted))
+    with pytest.raises(RobotError, match="made before exports bounded the controller's interpolation"):
+        old.verify()
+    slow = old.refit(100.0)
+    assert slow > 1.0 and old.verify()["interpolated_acceleration_peak_ratio"] <= 1.0
+    assert old.exported is None and old.timing.check["controller_rate_hz"] == 100.0
+    assert old.duration == pytest.approx(plan.duration, rel=2e-3)  # the same slow-down as the planner's
 
 
 def _tampered(plan: Plan, tmp_path: Path, change) -> Path:  # type: ignore[no-untyped-def]
@@ -214,6 +252,13 @@ def test_a_loaded_plan_is_checked_again_whatever_it_recorded(plan: Plan, tmp_pat
     def raised_limits(d: dict) -> None:
         d["limits"]["velocity_limits"] = [2.0 * v for v in d["limits"]["velocity_limits"]]
 
+    def raised_robot(d: dict) -> None:  # the robot's own limits too, consistently: the file is data
+        for where in (d["robot"], d["limits"]):
+            where["velocity_limits"] = [4.0 * v for v in where["velocity_limits"]]
+            where["acceleration_limits"] = [4.0 * v for v in where["acceleration_limits"]]
+        d["robot"]["torque_limits"] = [10.0 * v for v in d["robot"]["torque_limits"]]
+        d["timing"]["sd"] = [1.5 * v for v in d["timing"]["sd"]]
+
     for change, what in ((heavier_tool, "torque limit of joint .* is exceeded"),
                          (faster, "limit of joint .* is exceeded"),
                          (raised_limits, "velocity_limits .* are not its robot's limits times its scales")):
@@ -223,6 +268,8 @@ def test_a_loaded_plan_is_checked_again_whatever_it_recorded(plan: Plan, tmp_pat
             with pytest.raises(RobotError, match=what):
                 export()
     assert not (tmp_path / "x.csv").exists() and not (tmp_path / "again.json").exists()
+    with pytest.raises(RobotError, match="looser than the shipped ones"):
+        Plan.load(_tampered(plan, tmp_path, raised_robot))
 
 
 def test_a_malformed_timing_is_refused_at_load(plan: Plan, tmp_path: Path) -> None:

@@ -70,7 +70,7 @@ def test_rest_is_the_default_and_free_says_it_moves(rest_plan: Plan, fork: np.nd
     assert summ["start_joint_speed"] == 0.0 and summ["end_joint_speed"] == 0.0
     ends = rest_plan.sample(np.array([0.0, rest_plan.duration]))
     np.testing.assert_allclose(ends["qd"], 0.0, atol=1e-12)
-    saved = rest_plan.to_dict(rate=20.0)
+    saved = rest_plan.to_dict()  # at the rate it was planned for (100 Hz)
     assert saved["summary"]["starts_moving"] is False and saved["timing"]["boundary"] == "rest"
     pts = saved["joint_trajectory"]["points"]
     assert max(map(abs, pts[0]["velocities"] + pts[-1]["velocities"])) < 1e-12
@@ -79,7 +79,7 @@ def test_rest_is_the_default_and_free_says_it_moves(rest_plan: Plan, fork: np.nd
     assert fs["starts_moving"] is True and fs["ends_moving"] is True
     v0 = free.sample(np.array([0.0]))["qd"][0]
     assert fs["start_joint_speed"] == pytest.approx(np.abs(v0).max(), rel=1e-9) and fs["start_joint_speed"] > 0.01
-    assert json.loads(json.dumps(free.to_dict(rate=20.0)["summary"]))["starts_moving"] is True
+    assert json.loads(json.dumps(free.to_dict()["summary"]))["starts_moving"] is True
 
 
 # --- acceleration limits and scales ---------------------------------------------------------------

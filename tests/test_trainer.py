@@ -470,7 +470,6 @@ class _ShockedBatches:
 
 def test_a_diverging_run_is_recorded_warned_about_and_survives_a_resume(tmp_path: Path) -> None:
     from demospace.model_report import divergence_warnings
-    from demospace.training.trainer import DIVERGENCE_WINDOW
 
     torch.manual_seed(0)
     x = torch.randn(16, 200, 2)  # the default model takes 200 timesteps
@@ -484,9 +483,8 @@ def test_a_diverging_run_is_recorded_warned_about_and_survives_a_resume(tmp_path
     summary = Trainer(model, _ShockedBatches(x, 50), cfg, tmp_path / "run").fit()
     div = summary["diverged"]
     assert div["step"] == 51 and div["loss"] > 100 * div["median_before"]  # the first shocked step
-    assert 50 > DIVERGENCE_WINDOW // 5  # enough steps before it for a median
     lines = divergence_warnings({"training": summary})
-    assert len(lines) == 1 and "training diverged at step 51" in lines[0] and "last step's (60)" in lines[0]
+    assert len(lines) == 1 and "training diverged at step 51" in lines[0] and "weights of: last step, 60" in lines[0]
     assert divergence_warnings({"training": calm}) == []
     # the record is checkpointed: the resumed run still says where it diverged
     longer = TrainConfig(steps=80, progress=False, tensorboard=False, lr=1e-3)

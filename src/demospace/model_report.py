@@ -58,11 +58,11 @@ def divergence_warnings(metrics: dict[str, Any]) -> list[str]:
     div = training.get("diverged")
     if not isinstance(div, dict):
         return []
-    saved = training.get("saved_weights") or f"the last step's ({training.get('steps')})"
+    saved = training.get("saved_weights") or f"last step, {training.get('steps')}"
     return [f"training diverged at step {div.get('step')}: the loss jumped to {float(div.get('loss', 0)):.3g}, "
             f"{float(div.get('loss', 0)) / max(float(div.get('median_before', 1)), 1e-300):.3g} times the median "
-            f"of the steps before it. The folder holds {saved} weights; check the scores before using it. Lower "
-            "train.lr (or a train.lr_scale multiplier), raise train.warmup_steps, or set train.grad_clip."]
+            f"of the steps before it. The folder holds the weights of: {saved}; check the scores before using "
+            "it. Lower train.lr (or a train.lr_scale multiplier), raise train.warmup_steps, or set train.grad_clip."]
 
 
 def model_warnings(metrics: dict[str, Any]) -> list[str]:

@@ -172,7 +172,7 @@ def joint_trajectory(plan: Exportable, rate: float = 100.0, joint_prefix: str = 
                "time_from_start": _stamp(float(smp["t"][i]))} for i in range(len(smp["t"]))]
     msg = {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": f"{joint_prefix}{frame_id}"},
            "joint_names": [f"{joint_prefix}{n}" for n in plan.robot.joint_names], "points": points}
-    check_points(msg, plan.robot, vel, acc, where="export")
+    check_points(msg, plan.robot, vel, acc, where="export", advice=_advice(plan, rate))
     return msg
 
 
@@ -181,6 +181,25 @@ def end_effector(plan: Exportable, rate: float = 100.0, frame_id: str = "base_li
     smp = _samples(plan, rate)
     return {"frame_id": frame_id, "fields": list(POSE_CHANNELS), "time_s": smp["t"].tolist(),
             "poses": smp["ee"].tolist()}
+
+
+#: what to do about a limit broken between the points of a trajectory that no plan of ours made
+INTERPOLATION_ADVICE = ("Plan the motion for this export rate (`plan_path(..., rate=...)`, `demospace robot plan "
+                        "--rate`), which slows it until the interpolation keeps the limits.")
+
+
+def _advice(plan: Exportable, rate: float) -> str:
+    """What to do when `plan`'s points at `rate` Hz break a limit between them, from the rate it was made for."""
+    planned = (plan.timing.check or {}).get("controller_rate_hz")
+    if planned is None:
+        return ("This plan was made before exports bounded the controller's interpolation (it records no "
+                "controller_rate_hz): plan it again, or call `Plan.refit(rate)` on it.")
+    if abs(float(planned) - rate) > 1e-9 * rate:
+        return (f"This plan was made for {float(planned):g} Hz: export it at {float(planned):g} Hz, or make it for "
+                f"{rate:g} Hz (`demospace robot plan --rate {rate:g}`, `plan_path(..., rate={rate:g})` or "
+                f"`Plan.refit({rate:g})`).")
+    return ("The planner's slow-down for this rate did not reach the limits (`fit_to_controller`); plan it with a "
+            "lower --accel-scale or --speed-scale.")
 
 
 def _limit_vector(name: str, values: Any, nq: int, where: str) -> np.ndarray:
@@ -199,7 +218,8 @@ def _limit_vector(name: str, values: Any, nq: int, where: str) -> np.ndarray:
 
 
 def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits: Any | None = None,
-                 acceleration_limits: Any | None = None, where: str = "trajectory") -> dict[str, Any]:
+                 acceleration_limits: Any | None = None, where: str = "trajectory",
+                 torque_limits: Any | None = None, advice: str = INTERPOLATION_ADVICE) -> dict[str, Any]:
     """Vet a JointTrajectory dict before anything runs it (RobotError on the first problem):
     its joints are the robot's (in order, one common prefix allowed), every value is finite,
     time_from_start starts at >= 0 and increases strictly, positions stay in the joint ranges,
@@ -209,10 +229,12 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
 
     Between the points, the motion the controller interpolates (`demospace.robot.interpolation`:
     quintic through positions, velocities and accelerations, cubic without accelerations) is held
-    to the same ranges and limits. Velocities and accelerations are given on every point or on none;
-    with acceleration limits, points without velocities are refused (the controller would join them
-    by straight lines, whose acceleration is unbounded at every point). Returns what was checked."""
-    from demospace.robot.interpolation import peaks
+    to the same ranges and limits, and its joint torques (the robot's inverse dynamics, sampled) to
+    the torque limits (default: the robot's). Velocities and accelerations are given on every point
+    or on none; points without velocities are refused (the controller would join them by straight
+    lines, whose acceleration is unbounded at every point). `advice` ends the message of a limit
+    broken between the points. Returns what was checked."""
+    from demospace.robot.interpolation import peaks, torque_peaks
 
     nq = robot.nq
     try:
@@ -230,6 +252,8 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
                         else velocity_limits, nq, where)
     acc_given = robot.acceleration_limits if acceleration_limits is None else acceleration_limits
     acc = None if acc_given is None else _limit_vector("acceleration limits (rad/s^2)", acc_given, nq, where)
+    tau_lim = _limit_vector("torque limits (Nm)", robot.torque_limits if torque_limits is None else torque_limits,
+                            nq, where)
 
     def column(key: str, required: bool) -> np.ndarray | None:
         rows = []
@@ -260,9 +284,10 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
     qd, qdd = column("velocities", False), column("accelerations", False)
     if qd is None and qdd is not None:
         raise RobotError(f"{where}: the points have accelerations but no velocities.")
-    if qd is None and acc is not None:
+    if qd is None:
         raise RobotError(f"{where}: the points have positions only; a trajectory controller joins them by straight "
-                         "lines, whose acceleration is unbounded at every point. Give velocities and accelerations.")
+                         "lines, whose acceleration (and torque) is unbounded at every point. Give velocities and "
+                         "accelerations.")
     try:
         t = np.asarray([seconds(p["time_from_start"]) for p in points], dtype=np.float64)
     except (KeyError, TypeError, ValueError):
@@ -318,6 +343,8 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
         between = [("velocity", pk.velocity, vel, pk.velocity_interval, "rad/s")]
         if acc is not None and pk.acceleration is not None and pk.acceleration_interval is not None:
             between.append(("acceleration", pk.acceleration, acc, pk.acceleration_interval, "rad/s^2"))
+        tau_peak, tau_interval = torque_peaks(robot, t, q, qd, qdd)
+        between.append(("torque", tau_peak, tau_lim, tau_interval, "Nm"))
         for name, peak, limit, interval, unit in between:
             ratio = peak / limit
             report[f"interpolated_{name}_peak_ratio"] = float(ratio.max())
@@ -328,9 +355,7 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
                 raise RobotError(
                     f"{where}: between points {i} and {i + 1}, the controller's {pk.kind} interpolation of these "
                     f"points reaches {article} {name} of {peak[j]:.6g} {unit} on {own[j]}, over its limit "
-                    f"{limit[j]:.6g} {unit} by {100 * (ratio[j] - 1):.3f} %. Plan the motion for this export rate "
-                    "(`plan_path(..., rate=...)`, `demospace robot plan --rate`), which slows it until the "
-                    "interpolation keeps the limits.")
+                    f"{limit[j]:.6g} {unit} by {100 * (ratio[j] - 1):.3f} %. {advice}")
     return report
 
 

@@ -20,8 +20,12 @@ the jerk for the velocity, the acceleration for the position, both bounded exact
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from demospace.robot.model import RobotModel
 
 #: points per interval at which the interpolant's velocity and position are evaluated
 SAMPLES = 16
@@ -160,3 +164,44 @@ def peaks(t: np.ndarray, q: np.ndarray, qd: np.ndarray | None = None, qdd: np.nd
     has_acc = kind != "linear"
     return Peaks(kind, vel.max(axis=0), acc.max(axis=0) if has_acc else None, pmin, pmax,
                  vel.argmax(axis=0), acc.argmax(axis=0) if has_acc else None)
+
+
+#: points per interval at which the interpolated motion's joint torques are evaluated
+TORQUE_SAMPLES = 16
+
+
+def torque_peaks(robot: RobotModel, t: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None = None,
+                 exact: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Peak |joint torque| (nq,) the interpolated motion asks for, and the interval where each joint's
+    peaks, at `TORQUE_SAMPLES` + 1 points per interval of the interpolant (position, velocity and
+    acceleration there).
+
+    exact (the checks): MuJoCo inverse dynamics at each of those points. exact=False (the planner's
+    search, about 10x faster): tau = M(q) a + tau0(q, qd), with the mass matrix M and the torque at zero
+    acceleration tau0 computed at the points only and linear between them; close for a planned motion,
+    where q and qd change little within one interval, not for arbitrary points."""
+    t, q, qd = (np.asarray(a, dtype=np.float64) for a in (t, q, qd))
+    n, nq = len(t) - 1, q.shape[1]
+    if not exact:
+        mass = np.stack([robot.mass_matrix(qi) for qi in q])
+        tau0 = robot.inverse_dynamics(q, qd, np.zeros_like(q))
+    x = np.linspace(0.0, 1.0, TORQUE_SAMPLES + 1)
+    w = x[:, None, None]
+    peak = np.zeros((n, nq))
+    step = max(1, _CHUNK // 8)
+    for lo in range(0, n, step):
+        sl, nx = slice(lo, min(n, lo + step)), slice(lo + 1, min(n, lo + step) + 1)
+        h = t[nx] - t[sl]
+        c = _coefficients(h, q[sl], q[nx], qd[sl], qd[nx], None if qdd is None else qdd[sl],
+                          None if qdd is None else qdd[nx])
+        dc = _derivative(c)
+        acc = _evaluate(_derivative(dc), x) / h[None, :, None] ** 2  # (m, n, nq)
+        if exact:
+            pos, vel = _evaluate(c, x), _evaluate(dc, x) / h[None, :, None]
+            tau = robot.inverse_dynamics(pos.reshape(-1, nq), vel.reshape(-1, nq), acc.reshape(-1, nq))
+            tau = tau.reshape(acc.shape)
+        else:
+            m_x = (1 - w[..., None]) * mass[sl][None] + w[..., None] * mass[nx][None]  # (m, n, nq, nq)
+            tau = np.einsum("mnij,mnj->mni", m_x, acc) + (1 - w) * tau0[sl][None] + w * tau0[nx][None]
+        peak[sl] = np.abs(tau).max(axis=0)
+    return peak.max(axis=0), peak.argmax(axis=0)

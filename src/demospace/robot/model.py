@@ -270,13 +270,16 @@ class RobotModel:
             env = tuple(StaticGeom.from_dict(g) for g in d.get("environment") or [])
             if d["source"] == "gen3":
                 rob = cls.gen3(tool, environment=env)
-                return cls(rob.mj, rob.site, np.asarray(d["velocity_limits"], dtype=np.float64),
-                           np.asarray(d["torque_limits"], dtype=np.float64), rob.source, rob.ee, tool,
-                           None if acc is None else np.asarray(acc, dtype=np.float64), env)
+                vel, tau = (np.asarray(d[k], dtype=np.float64) for k in ("velocity_limits", "torque_limits"))
+                acc_arr = None if acc is None else np.asarray(acc, dtype=np.float64)
+                _gen3_limits_hold(vel, acc_arr, tau)
+                return cls(rob.mj, rob.site, vel, tau, rob.source, rob.ee, tool, acc_arr, env)
             return cls.from_file(d["source"], d["ee"], d["velocity_limits"], d["torque_limits"], tool,
                                  acceleration_limits=acc, environment=env)
         except KeyError as exc:
             raise RobotError(f"robot description lacks the key {exc}.") from None
+        except (TypeError, ValueError) as exc:
+            raise RobotError(f"robot description: its limits are not numbers ({exc}).") from None
 
     # --- facts -----------------------------------------------------------------------
     @property
@@ -375,6 +378,25 @@ class RobotModel:
             self._mujoco.mj_inverse(self.mj, self.data)
             out[i] = self.data.qfrc_inverse
         return out
+
+
+def _gen3_limits_hold(vel: np.ndarray, acc: np.ndarray | None, tau: np.ndarray) -> None:
+    """A RobotError unless the Gen3 limits read from a file are no looser than one of the shipped sets
+    ("driver": its speeds and accelerations; "dissertation": A.11.2's speeds, no acceleration limit) and
+    A.11.2's torques: a plan file is data, and cannot raise the arm's limits."""
+    def within(values: np.ndarray | None, bound: tuple[float, ...]) -> bool:
+        return (values is not None and values.shape == (len(bound),) and bool(np.all(values > 0))
+                and bool(np.all(values <= np.asarray(bound) * (1 + 1e-9))))
+
+    sets = ((GEN3_DRIVER_VELOCITY_LIMITS, GEN3_DRIVER_ACCELERATION_LIMITS), (GEN3_VELOCITY_LIMITS, None))
+    if not within(tau, GEN3_TORQUE_LIMITS) or not any(
+            within(vel, v) and (a is None or within(acc, a)) for v, a in sets):
+        driver = f"speeds {list(GEN3_DRIVER_VELOCITY_LIMITS)}, accelerations {list(GEN3_DRIVER_ACCELERATION_LIMITS)}"
+        raise RobotError(
+            f"robot description: the Gen3 limits it gives (speeds {vel.tolist()}, accelerations "
+            f"{None if acc is None else acc.tolist()}, torques {tau.tolist()}) are looser than the shipped ones "
+            f"(driver: {driver}; dissertation: speeds {list(GEN3_VELOCITY_LIMITS)}, no acceleration limit; "
+            f"torques {list(GEN3_TORQUE_LIMITS)}) or not positive numbers; the plan is refused.")
 
 
 def full_mass_matrix(mujoco: Any, m: Any, d: Any, out: np.ndarray) -> None:

@@ -113,6 +113,21 @@ class Plan:
         vel, acc = applied_limits(self)
         return check_points(joint_trajectory(self, rate, joint_prefix), self.robot, vel, acc, where="plan")
 
+    def refit(self, rate: float) -> float:
+        """Slow this plan (in place) until the controller's interpolation of its points at `rate` Hz keeps
+        the limits (`fit_to_controller`), then `verify` it there; for a plan file made for another rate,
+        or before exports bounded the interpolation. It only slows the plan down. Returns the slow-down."""
+        vel, acc = applied_limits(self)
+        try:
+            safety, factor = float(self.limits.get("safety", 0.01)), int(self.limits.get("check_factor", 10))
+        except (TypeError, ValueError):
+            raise RobotError(f"the plan's safety / check_factor are not numbers: {self.limits}.") from None
+        slow = fit_to_controller(self.timing, self.constraints(), vel, acc, rate, 1.0 - safety / 2.0, factor,
+                                 robot=self.robot)
+        self.exported = None  # the points stored in its file are those of the old timing
+        self.verify(rate)
+        return slow
+
     # --- files -------------------------------------------------------------------------
     def to_dict(self, rate: float = 100.0, joint_prefix: str = "") -> dict[str, Any]:
         return {"format": PLAN_FORMAT, "version": PLAN_VERSION, "source": self.source,
@@ -256,7 +271,7 @@ def plan_path(poses: Any, robot: RobotModel | None = None, placement: Placement 
     timing = retime(jpath, constraints, grid=grid, boundary=boundary, safety=safety, check_factor=check_factor)
     vel = robot.velocity_limits * speed_scale
     acc = None if robot.acceleration_limits is None else robot.acceleration_limits * accel_scale
-    fit_to_controller(timing, constraints, vel, acc, rate, 1.0 - safety / 2.0, check_factor)
+    fit_to_controller(timing, constraints, vel, acc, rate, 1.0 - safety / 2.0, check_factor, robot=robot)
     limits = {"speed_scale": float(speed_scale), "accel_scale": float(accel_scale), "safety": float(safety),
               "c_warp": _num(c_warp), "check_factor": int(check_factor), "velocity_limits": vel.tolist(),
               "acceleration_limits": None if acc is None else acc.tolist(),
@@ -268,17 +283,18 @@ def plan_path(poses: Any, robot: RobotModel | None = None, placement: Placement 
 
 def fit_to_controller(timing: Retimed, constraints: list[Constraint], velocity_limits: np.ndarray,
                       acceleration_limits: np.ndarray | None, rate: float, target: float, check_factor: int = 10,
-                      rounds: int = 8) -> float:
+                      rounds: int = 8, robot: RobotModel | None = None) -> float:
     """Slow `timing` down uniformly (in place), by the least factor found (to 1e-4), until the trajectory
     controller's interpolation of its points sampled at `rate` Hz (`demospace.robot.interpolation`) keeps
-    every joint's speed and acceleration within `target` times its limit, then re-run the fine check;
-    return the slow-down.
+    every joint's speed and acceleration (and, given the `robot`, torque: `interpolation.torque_peaks`'
+    fast estimate; the export checks it exactly) within `target` times its limit, then re-run the fine
+    check; return the slow-down.
 
     The retiming bounds the planned motion, whose joint accelerations jump at its grid points; the
     quintic the controller fits between two points that straddle a jump overshoots (for a switch
     from full acceleration to full braking, up to about 1.7 times the limit)."""
     from demospace.robot.export import check_rate
-    from demospace.robot.interpolation import peaks
+    from demospace.robot.interpolation import peaks, torque_peaks
 
     check_rate(rate)
     sd, slowdown = timing.sd.copy(), timing.slowdown
@@ -291,6 +307,9 @@ def fit_to_controller(timing: Retimed, constraints: list[Constraint], velocity_l
         out = float(np.max(pk.velocity / velocity_limits)) / target
         if acceleration_limits is not None and pk.acceleration is not None:
             out = max(out, math.sqrt(float(np.max(pk.acceleration / acceleration_limits)) / target))
+        if robot is not None:  # the dynamic part of a torque falls as 1 / k^2, gravity's does not: an estimate
+            tau = torque_peaks(robot, smp["t"], smp["q"], smp["qd"], smp["qdd"], exact=False)[0]
+            out = max(out, math.sqrt(float(np.max(tau / robot.torque_limits)) / target))
         return out
 
     hi, first = 1.0, need(1.0)

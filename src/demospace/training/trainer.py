@@ -105,8 +105,8 @@ class TrainConfig:
     #: decay of an exponential moving average of the weights (0 = off; e.g. 0.99): when on, the
     #: validation score, early stopping and the saved model use the average (`averaging.WeightAverage`)
     ema_decay: float = 0.0
-    #: Adam's second-moment decay (torch's default 0.999; lower adapts faster to a sudden rise of the
-    #: gradients, which at a high rate is what lets a run diverge)
+    #: the main optimiser's Adam second-moment decay (torch's default 0.999; lower adapts faster to a sudden
+    #: rise of the gradients). A model's auxiliary optimiser (FactorVAE's discriminator) keeps its own
     adam_beta2: float = 0.999
     #: training on a CPU, keep freed memory in the process for the next step instead of returning it to the
     #: OS and faulting it in again (glibc only; the image VAE's step 4-17% faster, `cpu_memory`)
@@ -400,6 +400,8 @@ class Trainer:
                    "seconds": self.elapsed, "final_terms": last}
         if self.best_weights is not None:
             summary["saved_weights"] = f"best validation, step {self.best_step}"
+        elif self.average is not None:
+            summary["saved_weights"] = f"weight average, step {step}"
         if self.diverged is not None:
             summary["diverged"] = self.diverged
         if status == "interrupted":
@@ -409,7 +411,9 @@ class Trainer:
 
     def _watch(self, step: int, loss: float) -> None:
         """Record the first step whose loss jumps above `DIVERGENCE_FACTOR` times the median of the steps
-        before it (a run that diverged: its later weights are not a result; see `model_report`)."""
+        before it (a run that diverged: its later weights are not a result; see `model_report`). The
+        window of recent losses is not checkpointed: after a resume the watch starts again once it holds
+        `DIVERGENCE_WINDOW // 5` steps."""
         if self.diverged is None and len(self.recent) >= DIVERGENCE_WINDOW // 5:
             median = statistics.median(self.recent)
             if median > 0 and loss > DIVERGENCE_FACTOR * median:
