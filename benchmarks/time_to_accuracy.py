@@ -31,6 +31,10 @@ from _doc import machine, write_section  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "fork_timewarpvae.yaml"
 FIGURE = ROOT / "docs" / "figures" / "time_to_accuracy.png"
+#: the seeds on whose validation curves `fast` was chosen (its T(z) multiplier and budget); other seeds are checks
+CHOSEN_ON = (0, 1, 2)
+#: the dissertation schedule's plateau: its evaluations from this step on (its curve is flat there)
+PLATEAU_FROM = 10_000
 
 
 def train(recipe: str, seed: int, out: Path, baseline_steps: int, device: str, fast_steps: int | None = None) -> Path:
@@ -154,14 +158,15 @@ def main() -> None:
         f"the decoder's latent-to-matrix network T(z) at {FAST_T_SCALE:g}x the rate (`train.lr_scale`; "
         "`demospace.training.recipes`). Target per seed: the best validation A-RMSE "
         "of the dissertation's schedule; it is met when `fast` reaches it in ≤ 1/4 of that schedule's wall time "
-        "to its best.",
+        "to its best and in ≤ 1/4 of its steps to it. Seeds marked \"chosen on\" are those whose validation curves "
+        "chose the recipe; the others are checks, run afterwards.",
         "",
         "| seed | dissertation: best val A-RMSE | at step | wall time | fast: reaches it at step | wall time | "
         "time ratio | step ratio | fast: best val A-RMSE (step) | met |",
         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | :---: |",
     ]
     for r in rows:
-        label = str(r["seed"])
+        label = f"{r['seed']} ({'chosen on' if r['seed'] in CHOSEN_ON else 'check'})"
         if r["base_status"] != "finished":
             label += f" (dissertation run {r['base_status']} at step {r['base_steps']:,})"
         if r["reach"] is None:
@@ -170,7 +175,7 @@ def main() -> None:
             reach_step, reach_s = f"{r['reach'][0]:,}", f"{r['reach'][1] / 60:.1f} min"
             ratio = f"{r['base_s'] / max(r['reach'][1], 1e-9):.1f}x"
             sratio = f"{r['base_step'] / max(r['reach'][0], 1):.1f}x"
-            met = "yes" if r["reach"][1] <= r["base_s"] / 4 else "no"
+            met = "yes" if _within_quarter(r, r["reach"]) else "no"
         lines.append(f"| {label} | {r['target']:.4f} | {r['base_step']:,} | {r['base_s'] / 60:.1f} min | "
                      f"{reach_step} | {reach_s} | {ratio} | {sratio} | {r['fast_best']:.4f} ({r['fast_best_step']:,}) | {met} |")
     lines += [
@@ -189,9 +194,13 @@ def main() -> None:
                   f"{br[0] / max(r['fast_best_step'], 1):.1f}x"])
         lines.append(f"| {r['seed']} | {r['fast_best']:.4f} | {r['fast_best_step']:,} | {r['fast_best_s'] / 60:.1f} min | "
                      + " | ".join(cells) + " |")
+    lines += _plateau_table(rows, curves)
     if budgets:
         lines += _budget_table(rows, budget_folders, fast_cfg["steps"])
-    met_all = all(r["reach"] is not None and r["reach"][1] <= r["base_s"] / 4 for r in rows)
+    met = {r["seed"] for r in rows if r["reach"] is not None and _within_quarter(r, r["reach"])}
+    met_all = len(met) == len(rows)
+    chosen = [r["seed"] for r in rows if r["seed"] in CHOSEN_ON]
+    checks = [r["seed"] for r in rows if r["seed"] not in CHOSEN_ON]
     med_base = statistics.median(r["target"] for r in rows)
     med_fast = statistics.median(r["fast_best"] for r in rows)
     left_out = [s for s in asked if s not in args.seeds]
@@ -201,7 +210,9 @@ def main() -> None:
            f"{', '.join(map(str, left_out))}, with its runs over other budgets, which are compared to its "
            "dissertation run."] if left_out else []),
         f"- Median best validation A-RMSE: dissertation {med_base:.4f}, fast {med_fast:.4f}. Target "
-        f"{'met on every seed' if met_all else 'NOT met on every seed'}.",
+        f"{'met on every seed' if met_all else 'NOT met on every seed'}: on {len(met & set(chosen))} of the "
+        f"{len(chosen)} seeds the recipe was chosen on and on {len(met & set(checks))} of the {len(checks)} check "
+        "seeds.",
         "- Fast runs ended: " + ", ".join(f"seed {r['seed']}: {r['fast_status']} at step {r['fast_steps']:,}"
                                            for r in rows) + ".",
         "- Wall times include the validation passes (DTW on 60 demonstrations); runs shared the two cores, "
@@ -215,6 +226,28 @@ def main() -> None:
     ]
     write_section("time_to_accuracy", "\n".join(lines))
     print("\n".join(lines))
+
+
+def _plateau_table(rows: list[dict], curves: dict[int, tuple[list, list]]) -> list[str]:
+    """Lines of the table: `fast`'s best against the mean of the dissertation schedule's plateau (its
+    evaluations from PLATEAU_FROM on), whose best is the lowest of many draws of a noisy curve."""
+    lines = [
+        "",
+        f"Against the dissertation schedule's plateau: the mean of its evaluations from step {PLATEAU_FROM:,} on "
+        "(SD between evaluations), beside `fast`'s best:",
+        "",
+        "| seed | dissertation: plateau mean (SD) | evaluations | dissertation: best | fast: best | fast below the "
+        "plateau mean |",
+        "| ---: | ---: | ---: | ---: | ---: | :---: |",
+    ]
+    for r in rows:
+        plateau = [p[2] for p in curves[r["seed"]][0] if p[0] >= PLATEAU_FROM]
+        if len(plateau) < 2:
+            continue
+        mean, sd = statistics.mean(plateau), statistics.stdev(plateau)
+        lines.append(f"| {r['seed']} | {mean:.4f} ({sd:.4f}) | {len(plateau)} | {r['target']:.4f} | "
+                     f"{r['fast_best']:.4f} | {'yes' if r['fast_best'] < mean else 'no'} |")
+    return lines
 
 
 def _budget_table(rows: list[dict], budget_folders: dict[tuple[int, int], Path], recipe_steps: int) -> list[str]:
@@ -247,10 +280,17 @@ def _budget_table(rows: list[dict], budget_folders: dict[tuple[int, int], Path],
                     label += f" (still running at step {points[-1][0]:,})"
             cells = (["never", "-", "-", "no"] if reach is None else
                      [f"{reach[0]:,} ({reach[1] / 60:.1f} min)", f"{r['base_s'] / max(reach[1], 1e-9):.1f}x",
-                      f"{r['base_step'] / max(reach[0], 1):.1f}x", "yes" if reach[1] <= r["base_s"] / 4 else "no"])
+                      f"{r['base_step'] / max(reach[0], 1):.1f}x", "yes" if _within_quarter(r, reach) else "no"])
             lines.append(f"| {label} | {seed} | {best[2]:.4f} ({best[0]:,}) | {best[1] / 60:.1f} min | "
                          f"{r['target']:.4f} | " + " | ".join(cells) + " |")
     return lines
+
+
+def _within_quarter(row: dict, reach: tuple[int, float]) -> bool:
+    """Whether `fast` reached the dissertation's best (`reach`: step, seconds) within a quarter of that
+    schedule's wall time to it *and* of its steps to it: the steps cost the same in both recipes, and the
+    step count does not depend on how loaded the cores were while each run ran."""
+    return reach[1] <= row["base_s"] / 4 and reach[0] <= row["base_step"] / 4
 
 
 def _status(folder: Path) -> str:

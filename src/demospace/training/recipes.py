@@ -25,8 +25,9 @@ RECIPES: dict[str, dict[str, Any]] = {
              "steps": 5000, "eval_every": 250, "early_stopping": 6, "ema_decay": 0.99},
 }
 #: (recipe, model family) -> the keys the recipe adds for that family: TimewarpVAE's T(z) network at
-#: FAST_T_SCALE times the rate (`train.lr_scale`, measured on the fork data only)
-FAST_T_SCALE = 10.0
+#: FAST_T_SCALE times the rate (`train.lr_scale`, measured on the fork data only; 10x diverged on one
+#: seed of seven, 15x and 20x on three of three, docs/BENCHMARKS.md "Time to accuracy")
+FAST_T_SCALE = 5.0
 FAMILY_KEYS: dict[tuple[str, str], dict[str, Any]] = {
     ("fast", "timewarp_vae"): {"lr_scale": {"decoder.T": FAST_T_SCALE}},
 }
