@@ -31,8 +31,9 @@ from _doc import machine, write_section  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "fork_timewarpvae.yaml"
 FIGURE = ROOT / "docs" / "figures" / "time_to_accuracy.png"
-#: the seeds on whose validation curves `fast` was chosen (its T(z) multiplier and budget); other seeds are checks
-CHOSEN_ON = (0, 1, 2)
+#: the seeds whose validation curves chose `fast` (its T(z) multiplier and budget: 10x on 0-2, then 5x after probes on
+#: 0-4 and the divergence of 10x on 6); the other seeds are checks
+CHOSEN_ON = (0, 1, 2, 3, 4, 6)
 #: the dissertation schedule's plateau: its evaluations from this step on (its curve is flat there)
 PLATEAU_FROM = 10_000
 
