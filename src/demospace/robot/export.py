@@ -164,9 +164,9 @@ def joint_trajectory(plan: Exportable, rate: float = 100.0, joint_prefix: str = 
     fields). joint_prefix: prepended to every joint name (and the frame), as the kortex
     driver's `prefix` argument does. The timing is re-checked first (`recheck`), and the points
     are vetted by `check_points`."""
+    smp = _samples(plan, rate)  # first: it refuses a rate that would make too many points
     vel, acc = applied_limits(plan)
     recheck(plan)
-    smp = _samples(plan, rate)
     points = [{"positions": smp["q"][i].tolist(), "velocities": smp["qd"][i].tolist(),
                "accelerations": smp["qdd"][i].tolist(), "effort": [],
                "time_from_start": _stamp(float(smp["t"][i]))} for i in range(len(smp["t"]))]
