@@ -161,6 +161,7 @@ def test_cli_plan_and_simulate(fork_model: Path, tmp_path: Path) -> None:
                             "--grid", "40", "--out", str(out), "--csv", str(tmp_path / "plan.csv")])
     assert r.exit_code == 0, r.output
     assert "duration" in r.output and out.exists() and (tmp_path / "plan.csv").exists()
+    assert "the controller's interpolation at 100 Hz keeps the limits" in r.output
     r = runner.invoke(app, ["robot", "simulate", str(out), "--json", str(tmp_path / "sim.json")])
     assert r.exit_code == 0, r.output
     assert "tracking error max" in r.output

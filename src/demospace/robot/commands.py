@@ -144,6 +144,10 @@ def plan_cmd(
         typer.echo("margins (1 - peak/limit, fine grid): " + ", ".join(
             f"{k.removesuffix('_margin')} {v:.3f}" for k, v in margins.items()) +
             f"; scales speed {speed_scale:g}, accel {accel_scale:g} ({limits} limits)")
+        slow = float(summ.get("controller_slowdown", 1.0))
+        typer.echo(f"between the points: the controller's interpolation at {rate:g} Hz keeps the limits"
+                   + (f" (the timing slowed {100 * (slow - 1):.1f} % for it)" if slow > 1 else "")
+                   + "; export this plan at this rate (--rate)")
         col = summ.get("collision") or {}
         typer.echo(f"collision: min clearance {col.get('min_clearance_mm', float('nan')):.1f} mm "
                    f"({col.get('closest_pair') or 'no pair within the horizon'}); min manipulability "
