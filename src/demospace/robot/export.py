@@ -329,33 +329,31 @@ def check_points(trajectory: dict[str, Any], robot: RobotModel, velocity_limits:
             raise RobotError(f"{where}: {own[j]} {name} jumps by {jump[i, j]:.6g} {unit} between points {i} and "
                              f"{i + 1} ({dt[i]:.6g} s apart); its limits allow at most {allowed[i, j]:.6g} {unit}.")
 
-    if qd is not None:
-        bound("velocity", qd, vel, "rad/s")
+    bound("velocity", qd, vel, "rad/s")
     if qdd is not None and acc is not None:
         bound("acceleration", qdd, acc, "rad/s^2")
     steps("position", q, vel, "rad")
-    if qd is not None and acc is not None:
+    if acc is not None:
         steps("velocity", qd, acc, "rad/s")
-    if qd is not None:
-        pk = peaks(t, q, qd, qdd)
-        report["interpolation"] = pk.kind
-        in_range(np.stack([pk.position_min, pk.position_max]), f"the controller's {pk.kind} interpolation")
-        between = [("velocity", pk.velocity, vel, pk.velocity_interval, "rad/s")]
-        if acc is not None and pk.acceleration is not None and pk.acceleration_interval is not None:
-            between.append(("acceleration", pk.acceleration, acc, pk.acceleration_interval, "rad/s^2"))
-        tau_peak, tau_interval = torque_peaks(robot, t, q, qd, qdd)
-        between.append(("torque", tau_peak, tau_lim, tau_interval, "Nm"))
-        for name, peak, limit, interval, unit in between:
-            ratio = peak / limit
-            report[f"interpolated_{name}_peak_ratio"] = float(ratio.max())
-            if not ratio.max() <= 1.0 + tol:
-                j = int(np.argmax(ratio))
-                i = int(interval[j])
-                article = "an" if name[0] == "a" else "a"
-                raise RobotError(
-                    f"{where}: between points {i} and {i + 1}, the controller's {pk.kind} interpolation of these "
-                    f"points reaches {article} {name} of {peak[j]:.6g} {unit} on {own[j]}, over its limit "
-                    f"{limit[j]:.6g} {unit} by {100 * (ratio[j] - 1):.3f} %. {advice}")
+    pk = peaks(t, q, qd, qdd)
+    report["interpolation"] = pk.kind
+    in_range(np.stack([pk.position_min, pk.position_max]), f"the controller's {pk.kind} interpolation")
+    between = [("velocity", pk.velocity, vel, pk.velocity_interval, "rad/s")]
+    if acc is not None and pk.acceleration is not None and pk.acceleration_interval is not None:
+        between.append(("acceleration", pk.acceleration, acc, pk.acceleration_interval, "rad/s^2"))
+    tau_peak, tau_interval = torque_peaks(robot, t, q, qd, qdd)
+    between.append(("torque", tau_peak, tau_lim, tau_interval, "Nm"))
+    for name, peak, limit, interval, unit in between:
+        ratio = peak / limit
+        report[f"interpolated_{name}_peak_ratio"] = float(ratio.max())
+        if not ratio.max() <= 1.0 + tol:
+            j = int(np.argmax(ratio))
+            i = int(interval[j])
+            article = "an" if name[0] == "a" else "a"
+            raise RobotError(
+                f"{where}: between points {i} and {i + 1}, the controller's {pk.kind} interpolation of these "
+                f"points reaches {article} {name} of {peak[j]:.6g} {unit} on {own[j]}, over its limit "
+                f"{limit[j]:.6g} {unit} by {100 * (ratio[j] - 1):.3f} %. {advice}")
     return report
 
 
