@@ -148,8 +148,12 @@ class Plan:
 
     def save(self, path: str | Path, rate: float = 100.0, joint_prefix: str = "") -> Path:
         """Write the plan JSON (with a JointTrajectory sampled at `rate` Hz, joint names with
-        `joint_prefix`), after `verify`-ing it."""
-        self.verify(rate, joint_prefix)
+        `joint_prefix`). Its stored margins must hold, and `to_dict`'s JointTrajectory export re-checks
+        the rest (`export.joint_trajectory`: the timing against the robot, the points, the interpolation)
+        before anything is written."""
+        from demospace.robot.retime import require_margins
+
+        require_margins(self.timing.check, "plan")
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(path.suffix + ".tmp")
