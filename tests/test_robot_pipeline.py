@@ -27,9 +27,13 @@ FORK = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "fork_ya
 pytestmark = pytest.mark.skipif(not FORK.exists(), reason="fork_yarn data not available")
 
 
+#: the export rate of this module's tests; the plan is made for it (its points are vetted at that rate)
+RATE = 20.0
+
+
 @pytest.fixture(scope="module")
 def plan(fork_model: Path) -> Plan:
-    return plan_from_model(fork_model, [0.5, -0.5, 0.2], c_warp=0.05, grid=60)
+    return plan_from_model(fork_model, [0.5, -0.5, 0.2], c_warp=0.05, grid=60, rate=RATE)
 
 
 def test_plan_from_a_trained_model(plan: Plan, fork_model: Path) -> None:
@@ -48,7 +52,7 @@ def test_plan_from_a_trained_model(plan: Plan, fork_model: Path) -> None:
 
 
 def test_plan_file_round_trip_and_simulation(plan: Plan, tmp_path: Path) -> None:
-    path = plan.save(tmp_path / "plan.json", rate=50.0)
+    path = plan.save(tmp_path / "plan.json", rate=RATE)
     back = Plan.load(path)
     assert back.duration == pytest.approx(plan.duration, rel=1e-12)
     t = np.linspace(0, plan.duration, 37)
@@ -67,7 +71,7 @@ def test_plan_file_round_trip_and_simulation(plan: Plan, tmp_path: Path) -> None
 
 
 def test_exports_have_the_joint_trajectory_layout(plan: Plan, tmp_path: Path) -> None:
-    msg = json.loads(write_json(plan, tmp_path / "traj.json", rate=20.0).read_text())
+    msg = json.loads(write_json(plan, tmp_path / "traj.json", rate=RATE).read_text())
     assert msg["joint_names"] == [f"joint_{i}" for i in range(1, 8)]
     pt = msg["points"]
     assert set(pt[0]) >= {"positions", "velocities", "accelerations", "time_from_start"}
@@ -76,9 +80,9 @@ def test_exports_have_the_joint_trajectory_layout(plan: Plan, tmp_path: Path) ->
     assert last["sec"] + last["nanosec"] * 1e-9 == pytest.approx(plan.duration, abs=1e-9)
     # exactly trajectory_msgs/JointTrajectory's fields: the tool poses are beside the message, not in it
     assert set(msg) == {"header", "joint_names", "points"}
-    ee = end_effector(plan, rate=20.0)
+    ee = end_effector(plan, rate=RATE)
     assert len(ee["poses"]) == len(pt) and ee["fields"][3] == "rw"
-    table = read_csv(write_csv(plan, tmp_path / "traj.csv", rate=20.0))
+    table = read_csv(write_csv(plan, tmp_path / "traj.csv", rate=RATE))
     np.testing.assert_allclose(table["q"], [p["positions"] for p in pt], atol=1e-7)
     with (tmp_path / "traj.csv").open() as fh:
         head = next(csv.reader(fh))

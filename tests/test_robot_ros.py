@@ -27,12 +27,14 @@ from demospace.robot.simulate import hermite, simulate, simulate_points  # noqa:
 FORK = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "fork_yarn" / "train.npz"
 pytestmark = pytest.mark.skipif(not FORK.exists(), reason="fork_yarn data not available")
 
+#: the export rate of this module's tests; the plan is made for it (its points are vetted at that rate)
+RATE = 50.0
 POINT_FIELDS = {"positions", "velocities", "accelerations", "effort", "time_from_start"}
 
 
 @pytest.fixture(scope="module")
 def plan() -> Plan:
-    return plan_path(load(str(FORK)).values[11], grid=40, smooth=21)
+    return plan_path(load(str(FORK)).values[11], grid=40, smooth=21, rate=RATE)
 
 
 def _message_layout(msg: dict) -> None:
@@ -49,20 +51,20 @@ def _message_layout(msg: dict) -> None:
 
 
 def test_joint_trajectory_is_exactly_the_message(plan: Plan, tmp_path: Path) -> None:
-    msg = joint_trajectory(plan, rate=50.0)
+    msg = joint_trajectory(plan, rate=RATE)
     _message_layout(msg)
     assert msg["joint_names"] == [f"joint_{i}" for i in range(1, 8)] and msg["header"]["frame_id"] == "base_link"
     assert seconds(msg["points"][-1]["time_from_start"]) == pytest.approx(plan.duration, abs=1e-9)
-    prefixed = json.loads(write_json(plan, tmp_path / "traj.json", rate=50.0, joint_prefix="left_").read_text())
+    prefixed = json.loads(write_json(plan, tmp_path / "traj.json", rate=RATE, joint_prefix="left_").read_text())
     _message_layout(prefixed)
     assert prefixed["joint_names"] == [f"left_joint_{i}" for i in range(1, 8)]
     assert prefixed["header"]["frame_id"] == "left_base_link"
     assert prefixed["points"] == msg["points"]
     # the plan file: the message under joint_trajectory, the tool poses beside it
-    saved = json.loads(plan.save(tmp_path / "plan.json", rate=50.0, joint_prefix="left_").read_text())
+    saved = json.loads(plan.save(tmp_path / "plan.json", rate=RATE, joint_prefix="left_").read_text())
     _message_layout(saved["joint_trajectory"])
     ee = saved["end_effector"]
-    assert ee == json.loads(json.dumps(end_effector(plan, 50.0, "left_base_link")))
+    assert ee == json.loads(json.dumps(end_effector(plan, RATE, "left_base_link")))
     assert len(ee["poses"]) == len(msg["points"]) and ee["fields"] == ["x", "y", "z", "rw", "rx", "ry", "rz"]
     np.testing.assert_allclose(ee["time_s"], [seconds(p["time_from_start"]) for p in msg["points"]], atol=1e-9)
     q5 = np.asarray(msg["points"][5]["positions"])
@@ -79,7 +81,7 @@ def test_continuous_joints_are_wrapped_at_the_start(plan: Plan) -> None:
     shifted = dataclasses.replace(plan, path=path, q_waypoints=plan.q_waypoints + turns,
                                   timing=Retimed(path, t.s, t.sd, t.c_warp, t.boundary, check=t.check))
     assert np.abs(shifted.timing.sample(np.array([0.0]))["q"][0, 2]) > np.pi  # unwrapped inside
-    a, b = joint_trajectory(plan, 50.0), joint_trajectory(shifted, 50.0)
+    a, b = joint_trajectory(plan, RATE), joint_trajectory(shifted, RATE)
     qa = np.asarray([p["positions"] for p in a["points"]])
     qb = np.asarray([p["positions"] for p in b["points"]])
     np.testing.assert_allclose(qb, qa, atol=1e-9)
@@ -97,17 +99,17 @@ def test_follow_joint_trajectory_goal(plan: Plan, tmp_path: Path) -> None:
 
     from demospace.robot.ros import follow_joint_trajectory_goal, write_goal
 
-    goal = yaml.safe_load(write_goal(plan, tmp_path / "goal.yaml", rate=50.0, joint_prefix="arm_",
+    goal = yaml.safe_load(write_goal(plan, tmp_path / "goal.yaml", rate=RATE, joint_prefix="arm_",
                                      goal_time_tolerance=0.25).read_text())
     assert set(goal) == {"trajectory", "path_tolerance", "goal_tolerance", "goal_time_tolerance"}
     _message_layout(goal["trajectory"])
-    assert goal["trajectory"] == joint_trajectory(plan, 50.0, "arm_")
+    assert goal["trajectory"] == joint_trajectory(plan, RATE, "arm_")
     assert goal["goal_time_tolerance"] == {"sec": 0, "nanosec": 250_000_000}
     for tol in goal["path_tolerance"] + goal["goal_tolerance"]:
         assert set(tol) == {"name", "position", "velocity", "acceleration"}
     assert [t["name"] for t in goal["goal_tolerance"]] == goal["trajectory"]["joint_names"]
     assert goal["goal_tolerance"][0]["position"] == 0.01 and goal["path_tolerance"][0]["position"] == 0.1
-    as_json = json.loads(write_goal(plan, tmp_path / "goal.json", rate=50.0, joint_prefix="arm_",
+    as_json = json.loads(write_goal(plan, tmp_path / "goal.json", rate=RATE, joint_prefix="arm_",
                                     goal_time_tolerance=0.25).read_text())
     assert as_json == goal
     with pytest.raises(RobotError, match="goal_tolerance must be a finite number"):
@@ -122,11 +124,11 @@ def test_bag_reads_back(plan: Plan, tmp_path: Path, storage: str) -> None:
 
     from demospace.robot.ros import DEFAULT_TOOL_TOPIC, DEFAULT_TOPIC, read_bag, write_bag
 
-    bag = write_bag(plan, tmp_path / "bag", rate=50.0, joint_prefix="left_", storage=storage,  # type: ignore[arg-type]
+    bag = write_bag(plan, tmp_path / "bag", rate=RATE, joint_prefix="left_", storage=storage,  # type: ignore[arg-type]
                     start_ns=1_700_000_000_123_456_789)
     back = read_bag(bag)
     assert back.pop("bag_time_ns") == 1_700_000_000_123_456_789
-    ref = joint_trajectory(plan, 50.0, "left_")
+    ref = joint_trajectory(plan, RATE, "left_")
     assert back["joint_names"] == ref["joint_names"] and back["header"] == ref["header"]
     assert len(back["points"]) == len(ref["points"])
     for got, want in zip(back["points"], ref["points"], strict=True):
@@ -153,15 +155,17 @@ def test_bag_reads_back(plan: Plan, tmp_path: Path, storage: str) -> None:
     assert list(bag.glob("*.mcap" if storage == "mcap" else "*.db3"))
     with pytest.raises(RobotError, match="exists"):
         write_bag(plan, bag, storage=storage)  # type: ignore[arg-type]
-    write_bag(plan, bag, rate=20.0, storage=storage, overwrite=True)  # type: ignore[arg-type]
-    assert len(read_bag(bag)["points"]) == len(joint_trajectory(plan, 20.0)["points"])
+    slower = Plan.load(plan.save(tmp_path / f"plan_{storage}.json", rate=RATE))
+    slower.refit(20.0)  # a plan made for 50 Hz, fitted to a 20 Hz controller before it is sent there
+    write_bag(slower, bag, rate=20.0, storage=storage, overwrite=True)  # type: ignore[arg-type]
+    assert len(read_bag(bag)["points"]) == len(joint_trajectory(slower, 20.0)["points"])
     (tmp_path / "notabag").mkdir()
     with pytest.raises(RobotError, match="never replaced"):
         write_bag(plan, tmp_path / "notabag", overwrite=True)
 
 
 def test_simulate_runs_the_exported_points(plan: Plan, tmp_path: Path) -> None:
-    loaded = Plan.load(plan.save(tmp_path / "plan.json", rate=100.0))
+    loaded = Plan.load(plan.save(tmp_path / "plan.json", rate=RATE))
     sim = simulate_points(loaded)
     s = sim.summary()
     assert s["source"] == "exported points" and s["interpolation"] == "quintic"
@@ -175,13 +179,13 @@ def test_simulate_runs_the_exported_points(plan: Plan, tmp_path: Path) -> None:
 
 
 def _bad(plan: Plan, edit) -> dict:  # noqa: ANN001
-    traj = copy.deepcopy(joint_trajectory(plan, 100.0))
+    traj = copy.deepcopy(joint_trajectory(plan, RATE))
     edit(traj["points"])
     return traj
 
 
 def test_bad_points_are_errors_not_clean_results(plan: Plan) -> None:
-    mid = len(joint_trajectory(plan, 100.0)["points"]) // 2
+    mid = len(joint_trajectory(plan, RATE)["points"]) // 2
 
     def nan(pts: list) -> None:
         pts[mid]["positions"][2] = math.nan
@@ -205,7 +209,7 @@ def test_bad_points_are_errors_not_clean_results(plan: Plan) -> None:
     for edit, message in cases:
         with pytest.raises(RobotError, match=message):
             simulate_points(plan, _bad(plan, edit))
-    wrong = joint_trajectory(plan, 100.0)
+    wrong = joint_trajectory(plan, RATE)
     wrong["joint_names"] = list(reversed(wrong["joint_names"]))
     with pytest.raises(RobotError, match="not the robot's"):
         simulate_points(plan, wrong)
