@@ -108,6 +108,9 @@ BAD = [
     ("POST", "/api/decode", '{"z": [1e300, 0]}', 422),
     ("POST", "/api/decode", "\xff\xfe", 400),
     ("POST", "/api/export", '{"z": [0, 0], "formats": ["exe"]}', 400),
+    ("POST", "/api/export", '{"z": [0, 0], "formats": [["csv"]]}', 400),
+    ("POST", "/api/decode", '{"z": [1' + "0" * 400 + ", 0]}", 400),  # an int beyond a float's range
+    ("POST", "/api/decode", '{"z": [1' + "0" * 5000 + ", 0]}", 400),  # beyond int()'s 4,300 digits
     ("POST", "/api/nothing", "{}", 404),
     ("GET", "/etc/passwd", None, 404),
     ("GET", "/static/../../secret", None, 404),
@@ -130,7 +133,10 @@ def test_wrong_headers_and_oversized_bodies(server) -> None:
     host, port = server.server_address[:2]
     for raw in (b"GARBAGE\r\n\r\n", b"GET / HTTP/9.9\r\n\r\n", b"FOO /api/info HTTP/1.1\r\nHost: x\r\n\r\n",
                 b"POST /api/decode HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n\r\n",
-                b"POST /api/decode HTTP/1.1\r\nContent-Type: application/json\r\nContent-Length: zz\r\n\r\n"):
+                b"POST /api/decode HTTP/1.1\r\nContent-Type: application/json\r\nContent-Length: zz\r\n\r\n",
+                b"POST /api/decode HTTP/1.1\r\nContent-Type: application/json\r\nContent-Length: \xb2\r\n\r\n",
+                b"POST /api/decode HTTP/1.1\r\nContent-Type: application/json\r\nContent-Length: " + b"9" * 5000
+                + b"\r\n\r\n"):
         with socket.create_connection((host, port), timeout=5) as s:
             s.sendall(raw)
             head = s.recv(200).decode("latin-1")
@@ -363,3 +369,90 @@ def test_ctrl_c_during_traffic_exits_cleanly_every_time(model: Path, tmp_path: P
         assert proc.returncode == 0, f"run {run}: exit {proc.returncode}; stderr ends:\n{err[-3000:]}"
         assert not failures, failures[:5]
         assert list((tmp_path / f"ex{run}").glob("*.json"))
+
+
+# --- an independent review, 2026-12-24: exports whole and never clashing, a box validated anew, Ctrl-C at start ---
+def test_two_explorers_exporting_in_the_same_second_keep_both_files(model: Path, tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    import demospace.explore.core as core
+
+    monkeypatch.setattr(core.time, "strftime", lambda *_: "20260101-000000")  # the same second for both
+    a = Explorer(model, export_dir=tmp_path, demos=False)
+    b = Explorer(model, export_dir=tmp_path, demos=False)
+    za, zb = a.box.centre, a.box.centre + 0.3 * a.box.widths
+    fa, fb = a.export(za)["files"], b.export(zb)["files"]
+    assert fa["json"] != fb["json"] and fa["csv"] != fb["csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(Path(f).name for f in (*fa.values(), *fb.values()))
+    np.testing.assert_allclose(json.loads(Path(fa["json"]).read_text())["latent"], za, atol=1e-9)
+    np.testing.assert_allclose(json.loads(Path(fb["json"]).read_text())["latent"], zb, atol=1e-9)
+
+
+FULL_DISK = """
+import resource, signal, sys
+from pathlib import Path
+import numpy as np
+from demospace.explore import Explorer
+ex = Explorer(sys.argv[1], export_dir=sys.argv[2], demos=False)
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG instead
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[3]), resource.RLIM_INFINITY))
+try:
+    ex.export(ex.box.centre)
+except OSError as exc:
+    print("refused", exc.errno)
+"""
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="RLIMIT_FSIZE is POSIX")
+def test_an_export_that_cannot_be_written_leaves_no_file(model: Path, tmp_path: Path) -> None:
+    """A full disk (a file-size limit standing in for it) halfway through an export: neither the JSON nor
+    the CSV, nor a temporary file, is left in the export folder."""
+    probe = Explorer(model, export_dir=tmp_path / "probe", demos=False)
+    doc = probe.export(probe.box.centre)
+    limit = len(json.dumps(doc["json"], indent=1)) + 10  # the JSON fits, the CSV does not
+    out = subprocess.run([sys.executable, "-c", FULL_DISK, str(model), str(tmp_path / "ex"), str(limit)],
+                         capture_output=True, text=True, timeout=120)
+    assert "refused" in out.stdout, out.stdout + out.stderr[-2000:]
+    assert list((tmp_path / "ex").iterdir()) == []
+
+
+def test_a_box_validated_again_while_exploring_is_the_one_enforced(model: Path, tmp_path: Path) -> None:
+    lib = Library(tmp_path / "lib")
+    lib.add(model, task="draw a wave", name="wave")
+    trained = load_model(model)
+    cand = lib.get("wave").box()
+    z = np.random.default_rng(1).uniform(cand.lo, cand.hi, size=(2000, 2))
+    xmax = trained.decode(z)[:, :, 0].max(axis=1)
+    loose = lib.validate("wave", SafetyLimits(workspace={"x": (-10.0, 10.0)}), n_samples=2000)[0].box()
+    ex = Explorer("wave", library=lib, export_dir=tmp_path / "exports", demos=False)
+    srv = make_server(ex, port=0)
+    start_in_thread(srv)
+    try:
+        tight = lib.validate("wave", SafetyLimits(workspace={"x": (-10.0, float(np.quantile(xmax, 0.7)))}),
+                             n_samples=2000)[0].box()
+        removed = z[loose.contains(z) & ~tight.contains(z)][0]
+        status, res = post(srv, "/api/export", {"z": removed.tolist()})
+        assert status == 403 and "validated box" in res["error"]
+        status, info = request(srv, "GET", "/api/info")
+        assert status == 200 and info["box"] == tight.to_dict()  # the page gets the new box
+        import shutil
+
+        shutil.rmtree(tmp_path / "lib" / "wave" / "validation")  # the report lost: nothing is exported
+        status, res = post(srv, "/api/export", {"z": tight.centre.tolist()})
+        assert status == 409 and "Restart the explorer" in res["error"]
+    finally:
+        srv.shutdown()
+        srv.server_close()
+    assert not (tmp_path / "exports").exists() or list((tmp_path / "exports").iterdir()) == []
+
+
+def test_ctrl_c_while_the_explorer_starts_stops_it_cleanly(model: Path, tmp_path: Path) -> None:
+    from demospace.explore.server import serve
+
+    seen: list = []
+
+    def interrupted(server: object) -> None:  # Ctrl-C as the first lines are printed
+        seen.append(server)
+        raise KeyboardInterrupt
+
+    serve(str(model), port=0, export_dir=tmp_path, on_ready=interrupted)  # returns: no KeyboardInterrupt
+    assert seen and seen[0].socket.fileno() == -1  # type: ignore[attr-defined]

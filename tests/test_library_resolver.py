@@ -206,3 +206,86 @@ def test_an_explorer_export_reads_back_as_model_and_latent(setup: dict, tmp_path
 def test_load_source_gives_the_model_too(setup: dict) -> None:
     src, trained = load_source("wave", setup["lib"])
     assert src.validated and trained.latent_dim == 2 and trained.family == "pca"
+
+
+# --- the validated box holds on every path (an independent review, 2026-12-24) -------------------------------
+def _copy_library(setup: dict, tmp_path: Path) -> Library:
+    dst = tmp_path / "lib"
+    shutil.copytree(setup["lib"].root, dst)
+    return Library(dst)
+
+
+def test_a_lost_validation_report_is_an_error_not_an_unvalidated_entry(setup: dict, tmp_path: Path) -> None:
+    lib = _copy_library(setup, tmp_path)
+    shutil.rmtree(lib.root / "wave" / "validation")
+    with pytest.raises(LibraryError, match="validation report of 'wave' is missing"):
+        open_source("wave", lib)
+    with pytest.raises(LibraryError, match="library validate wave"):
+        check_latent("wave", setup["outside"], lib)
+    assert "report lost" in cli("library", "list", "--library", str(lib.root))
+    assert "is missing" in cli("sample", "wave", "--library", str(lib.root), "--out", str(tmp_path / "s.csv"), code=2)
+    assert not (tmp_path / "s.csv").exists()
+
+
+def test_an_export_of_an_entry_never_opens_a_folder_of_the_same_name(setup: dict, tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    from demospace.explore import ExplorerError, read_export
+
+    lib = _copy_library(setup, tmp_path)
+    files = __import__("demospace.explore", fromlist=["Explorer"]).Explorer(
+        "wave", library=lib, export_dir=tmp_path / "exports").export(setup["box"].centre)["files"]
+    shutil.copytree(setup["folder"], tmp_path / "wave")  # the unvalidated training run, under the entry's name
+    monkeypatch.chdir(tmp_path)
+    src, _ = read_export(files["json"])
+    assert src.validated and src.entry is not None and src.entry.path.resolve() == (lib.root / "wave").resolve()
+    lib.remove("wave")  # the entry is gone: refused, not replaced by the folder
+    with pytest.raises(ExplorerError, match="does not hold"):
+        read_export(files["json"])
+
+
+def test_allow_outside_box_still_checks_the_trajectory_limits(setup: dict) -> None:
+    trained = load_model(setup["folder"])
+    roles = list(trained.normalizer.roles_)
+    from demospace.latent_box import default_box
+    from demospace.library.safety import trajectory_failures
+
+    cand = default_box(setup["folder"], 2)[0]  # the candidate box the validation shrank
+    zs = np.random.default_rng(2).uniform(cand.lo, cand.hi, size=(2000, 2))
+    zs = zs[~setup["box"].contains(zs)]
+    traj = trained.decode(zs)
+    failing = [bool(trajectory_failures(tr, trained.channels, roles, setup["limits"])) for tr in traj]
+    fails = [z for z, f in zip(zs, failing, strict=True) if f]
+    passes = [z for z, f in zip(zs, failing, strict=True) if not f]
+    assert fails and passes
+    with pytest.raises(SafetyError, match="outside the validated box"):
+        check_latent("wave", passes[0], setup["lib"])
+    outside = check_latent("wave", passes[0], setup["lib"], allow_outside_box=True)
+    assert outside and all("<" in v or ">" in v for v in outside)  # returned for the caller to record
+    with pytest.raises(SafetyError, match="the trajectory"):
+        check_latent("wave", fails[0], setup["lib"], allow_outside_box=True)
+    assert check_latent("wave", setup["box"].centre, setup["lib"]) == []
+
+
+def test_playing_a_validated_motion_faster_than_validated_is_refused(setup: dict, tmp_path: Path) -> None:
+    from demospace.explore import Explorer
+
+    with pytest.raises(SafetyError, match="shorter than the 4 s"):
+        Explorer("wave", library=setup["lib"], duration=1.0, demos=False)
+    assert Explorer("wave", library=setup["lib"], duration=8.0, demos=False).duration == 8.0  # slower is safe
+    lib = str(setup["lib"].root)
+    out = cli("sample", "wave", "--library", lib, "--duration", "2", "--out", str(tmp_path / "fast.csv"), code=2)
+    assert "shorter than the 4 s" in out and not (tmp_path / "fast.csv").exists()
+    cli("sample", "wave", "--library", lib, "--duration", "6", "--out", str(tmp_path / "slow.csv"))
+
+
+@pytest.mark.parametrize(("key", "value"), [("channels", 5), ("library", 7), ("trajectory", "x"), ("time", {})])
+def test_a_malformed_export_file_is_one_clear_error(setup: dict, tmp_path: Path, key: str, value: object) -> None:
+    from demospace.explore import Explorer, ExplorerError, read_export
+
+    files = Explorer("wave", library=setup["lib"], export_dir=tmp_path / "ex", demos=False).export(
+        setup["box"].centre, ["json"])["files"]
+    doc = json.loads(Path(files["json"]).read_text())
+    doc[key] = value
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(ExplorerError, match=f"{key} must be"):
+        read_export(tmp_path / "bad.json")

@@ -309,3 +309,37 @@ def test_every_plan_of_a_placed_recording_is_safe(fork: np.ndarray, index: int, 
     placement = Placement.centered(fork, center=(0.75 + dx, 0.0, 0.2 + dz))
     _assert_safe(plan_path(fork[index], placement=placement, grid=40, smooth=21, speed_scale=scale,
                            accel_scale=scale))
+
+
+# --- a validated entry's box holds in the Python API and with --allow-outside-box (a review, 2026-12-24) ----
+@needs_fork
+def test_plan_from_model_holds_an_entrys_validated_box(fork_model: Path, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from demospace.cli import app
+    from demospace.library import Library, SafetyError, SafetyLimits
+    from demospace.library.safety import trajectory_failures
+    from demospace.trained import load_model
+
+    lib = Library(tmp_path / "lib")
+    lib.add(fork_model, task="pick up yarn", name="fork")
+    tm = load_model(fork_model)
+    cand = lib.get("fork").box()
+    z = np.random.default_rng(0).uniform(cand.lo, cand.hi, size=(600, 3))
+    top = tm.decode(z)[:, :, 2].max(axis=1)
+    limits = SafetyLimits(workspace={"z": (-10.0, float(np.quantile(top, 0.8)))})
+    box = lib.validate("fork", limits, n_samples=600)[0].box()
+    roles = list(tm.normalizer.roles_)
+    out = z[~box.contains(z)]
+    failing = [bool(trajectory_failures(tr, tm.channels, roles, limits)) for tr in tm.decode(out)]
+    fine = [v for v, f in zip(out, failing, strict=True) if not f]
+    bad = [v for v, f in zip(out, failing, strict=True) if f]
+    assert fine and bad
+    for model in ("fork", lib.root / "fork", lib.root / "fork" / "model", load_model(lib.root / "fork" / "model")):
+        with pytest.raises(SafetyError, match="outside the validated box"):
+            plan_from_model(model, fine[0], library=lib.root, grid=40)
+    with pytest.raises(SafetyError, match="the trajectory"):  # the opt-out is for the box, not for the limits
+        plan_from_model("fork", bad[0], library=lib.root, grid=40, allow_outside_box=True)
+    res = CliRunner().invoke(app, ["robot", "plan", "fork", "--library", str(lib.root), "--allow-outside-box",
+                                   "--z", ",".join(f"{v:.9f}" for v in bad[0]), "--out", str(tmp_path / "p.json")])
+    assert res.exit_code == 2 and "the trajectory" in res.output and not (tmp_path / "p.json").exists()

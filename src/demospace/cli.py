@@ -309,6 +309,8 @@ def sample(
             raise DemospaceError(f"--timesteps {steps}: need at least 2 timesteps.")
         if duration is not None and not (math.isfinite(duration) and duration > 0):
             raise DemospaceError(f"--duration {duration}: give a positive number of seconds.")
+        if src.limits is not None:
+            src.limits.check_playback(duration)
         seconds = duration or (src.limits.duration if src.limits is not None else None) or 1.0
         times = np.linspace(0, 1, steps or trained.n_steps)
         traj = trained.decode(zs, times)

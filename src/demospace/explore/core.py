@@ -23,11 +23,16 @@ import numpy as np
 
 from demospace.data.channels import POSITION, QUATERNION, quaternion_order
 from demospace.data.training_demos import load_training_demos
+from demospace.errors import DemospaceError
 from demospace.explore.errors import ExplorerError, RequestError
-from demospace.library.registry import DEMOS, Library
+from demospace.io_atomic import atomic_write_new
+from demospace.library.registry import DEMOS, ENTRY_JSON, Library
 from demospace.library.safety import path_speed, trajectory_failures
 from demospace.library.source import ModelSource, open_source
 
+#: said with a decode or export after the entry's validation changed on disk
+REVALIDATED = ("the library entry was validated again since the page loaded; this used its new box and limits. "
+               "Reload the page to see them.")
 #: the "kind" of an export's JSON document (read back by `demospace.explore.exports.read_export`)
 EXPORT_KIND = "demospace-trajectory"
 
@@ -54,8 +59,14 @@ class Explorer:
         self.duration = duration if duration is not None else lim_dur
         if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
             raise ExplorerError(f"--duration {self.duration}: must be a positive number of seconds.")
+        if self.limits is not None:
+            self.limits.check_playback(self.duration)  # its speeds and exported times must stay validated
         self.grid = np.linspace(0.0, 1.0, self.trained.n_steps)
         self._lock = threading.Lock()
+        self._source_lock = threading.Lock()
+        self._stamp = self._entry_stamp()
+        #: counts the entry's re-reads (`refresh`), so that a cached page description can tell it is stale
+        self.revision = 0
         self._counter = itertools.count(1)
         self.demo_values: np.ndarray | None = None
         self.demo_latents: np.ndarray | None = None
@@ -125,6 +136,41 @@ class Explorer:
                 "demos": {"note": self.demo_note, "labels": self.demo_labels,
                           "latents": [] if self.demo_latents is None else _finite_list(self.demo_latents, 6)}}
 
+    def _entry_stamp(self) -> tuple[Any, ...] | None:
+        """What identifies the entry's validation on disk (entry.json and the report: inode, size, mtime)."""
+        entry = self.source.entry
+        if entry is None:
+            return None
+        out: list[Any] = []
+        for path in (entry.path / ENTRY_JSON, entry.report_path):
+            try:
+                st = path.stat()
+                out.append((st.st_ino, st.st_size, st.st_mtime_ns))
+            except OSError:
+                out.append(None)
+        return tuple(out)
+
+    def refresh(self) -> bool:
+        """Re-read the library entry when its validation changed on disk since it was read (`demospace
+        library validate` while the explorer runs): decodes and exports then use the box and limits that
+        hold now. True when it changed. An entry that can no longer be read (removed, report lost) or whose
+        new limits do not hold at this explorer's duration is a `RequestError` 409: nothing is exported."""
+        with self._source_lock:
+            stamp = self._entry_stamp()
+            if stamp == self._stamp:
+                return False
+            assert self.source.entry is not None
+            try:
+                src = open_source(self.source.entry.path)
+                if src.limits is not None:
+                    src.limits.check_playback(self.duration)
+            except DemospaceError as exc:
+                raise RequestError(409, f"the library entry changed on disk since the explorer started and cannot "
+                                        f"be used as it is now: {exc} Restart the explorer.") from None
+            self.source, self.box, self.limits, self._stamp = src, src.box, src.limits, stamp
+            self.revision += 1
+            return True
+
     # --- requests ------------------------------------------------------------------------
     def parse_z(self, payload: Any) -> np.ndarray:
         """The latent of a request body ``{"z": [...]}``; RequestError 400/422 when malformed."""
@@ -137,7 +183,10 @@ class Explorer:
                                     f"got {json.dumps(z)[:80]}.")
         if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in z):
             raise RequestError(400, f"z must hold numbers only; got {json.dumps(z)[:80]}.")
-        arr = np.asarray(z, dtype=float)
+        try:
+            arr = np.asarray(z, dtype=float)
+        except OverflowError:  # an integer beyond a float's range
+            raise RequestError(400, "z holds a number too large for a float.") from None
         if not np.isfinite(arr).all():
             raise RequestError(400, "z contains NaN or infinity.")
         # far outside the box is a client error; slightly outside is decoded (and flagged)
@@ -149,6 +198,7 @@ class Explorer:
     def decode(self, z: np.ndarray) -> dict[str, Any]:
         """The trajectory of one latent (physical units) with its speed, timing, box and
         safety status and the nearest training demonstration."""
+        changed = self.refresh()
         traj = self._decoded(z)
         out: dict[str, Any] = {"z": _finite_list(z), "times": _finite_list(self.grid, 6),
                                "trajectory": _finite_list(traj), "inside_box": bool(self.box.contains(z)[0]),
@@ -162,6 +212,8 @@ class Explorer:
         out["nearest"] = nearest
         if nearest is not None and self.demo_theta is not None:
             out["timing"] = self._timing(traj, nearest["index"], duration)
+        if changed:
+            out["note"] = REVALIDATED
         return out
 
     def _decoded(self, z: np.ndarray) -> np.ndarray:
@@ -211,8 +263,10 @@ class Explorer:
         (RequestError 403, with the reason) outside the latent box or when a limit fails."""
         if isinstance(formats, str):
             formats = [formats]
-        if not isinstance(formats, list | tuple) or not formats or not set(formats) <= {"csv", "json"}:
+        if (not isinstance(formats, list | tuple) or not formats or not all(isinstance(f, str) for f in formats)
+                or not set(formats) <= {"csv", "json"}):
             raise RequestError(400, 'formats must be a list drawn from "csv" and "json".')
+        changed = self.refresh()  # the box and limits that hold now, not those read at start
         bad = self.box.violations(z)
         which = "validated box" if self.source.validated else "explorer's latent box (not validated)"
         if bad:
@@ -222,25 +276,44 @@ class Explorer:
         if safety["checked"] and not safety["ok"]:
             raise RequestError(403, f"export refused: the trajectory {'; '.join(safety['reasons'])}.")
         doc = self.export_document(z, traj, safety)
-        self.export_dir.mkdir(parents=True, exist_ok=True)
         stem = re.sub(r"[^A-Za-z0-9._-]+", "_", (self.source.entry.name if self.source.entry
                                                   else self.source.model_folder.name))[:40] or "model"
-        stem = f"{stem}_{time.strftime('%Y%m%d-%H%M%S')}_{next(self._counter):03d}"
-        files: dict[str, str] = {}
+        wanted = [f for f in ("json", "csv") if f in formats]
+        body = {"json": json.dumps(doc, indent=1), "csv": self.export_csv(doc) if "csv" in wanted else ""}
+        files = self._write_new(stem, {f: body[f] for f in wanted})
         result: dict[str, Any] = {"ok": True, "validated": self.source.validated}
-        if "json" in formats:
-            path = self.export_dir / f"{stem}.json"
-            path.write_text(json.dumps(doc, indent=1))
-            files["json"] = str(path)
+        if changed:
+            result["note"] = REVALIDATED
+        if "json" in wanted:
             result["json"] = doc
-        if "csv" in formats:
-            text = self.export_csv(doc)
-            path = self.export_dir / f"{stem}.csv"
-            path.write_text(text)
-            files["csv"] = str(path)
-            result["csv"] = text
+        if "csv" in wanted:
+            result["csv"] = body["csv"]
         result["files"] = files
         return result
+
+    def _write_new(self, stem: str, texts: dict[str, str]) -> dict[str, str]:
+        """Write each text to <stem>_<time>_<n>.<format> in the export folder, complete or not at all,
+        under names no other export holds (another explorer may export into the same folder at the same
+        second): n counts up until every name is free."""
+        when = time.strftime("%Y%m%d-%H%M%S")
+        for _ in range(10_000):
+            name = f"{stem}_{when}_{next(self._counter):03d}"
+            files: dict[str, str] = {}
+            try:
+                for fmt, text in texts.items():
+                    path = self.export_dir / f"{name}.{fmt}"
+                    if not atomic_write_new(path, text.encode()):
+                        break
+                    files[fmt] = str(path)
+                else:
+                    return files
+            except BaseException:  # a full disk, ...: no export is left half made (one format without the other)
+                for written in files.values():
+                    Path(written).unlink(missing_ok=True)
+                raise
+            for written in files.values():  # a name was taken: give up this name's other files
+                Path(written).unlink(missing_ok=True)
+        raise ExplorerError(f"{self.export_dir}: no free export name for {stem}_{when}; clear the folder.")
 
     def export_document(self, z: np.ndarray, traj: np.ndarray, safety: dict[str, Any]) -> dict[str, Any]:
         doc: dict[str, Any] = {

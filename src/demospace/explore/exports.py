@@ -63,7 +63,15 @@ def read_export(path: str | Path, library: str | Path | Library | None = None,
         lib = library
         if lib is None and doc.get("library") and Path(doc["library"]).is_dir():
             lib = Path(doc["library"])
-        src = open_source(model_id[len("library:"):], lib)
+        # an entry name only: a folder of that name in the working directory is not the entry (its box would
+        # not apply); a removed entry is refused, never replaced by whatever else answers to the name
+        name = model_id[len("library:"):]
+        lib_obj = lib if isinstance(lib, Library) else Library(lib)
+        if not lib_obj.has(name):
+            raise ExplorerError(f"{p}: the export was made from the library entry {name!r}, which {lib_obj.root} "
+                                "does not hold (removed, or another library): pass --library with the library it "
+                                "came from, or export the motion again.")
+        src = open_source(lib_obj.get(name).path)
     else:
         src = open_source(model_id, library)
     z = check_latent_values(doc["latent"], src.box.dim, f"{p}: latent")[0]
@@ -81,6 +89,14 @@ def _read_json(path: Path) -> dict[str, Any]:
         raise ExplorerError(f"{path}: not an explorer export (no \"kind\": \"{EXPORT_KIND}\").")
     if not isinstance(doc.get("model_id"), str) or not isinstance(doc.get("latent"), list):
         raise ExplorerError(f"{path}: an explorer export needs model_id (text) and latent (numbers).")
+    for key, ok, what in (("library", lambda v: v is None or isinstance(v, str), "a folder (text) or null"),
+                          ("channels", lambda v: isinstance(v, list) and all(isinstance(c, str) for c in v),
+                           "a list of channel names"),
+                          ("trajectory", lambda v: isinstance(v, list), "a list of rows of numbers"),
+                          ("time", lambda v: isinstance(v, list), "a list of numbers")):
+        if key in doc and not ok(doc[key]):
+            raise ExplorerError(f"{path}: {key} must be {what}; got {json.dumps(doc[key])[:80]}. Give the file the "
+                                "explorer's Export wrote.")
     return doc
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import re
 import signal
 import socket
 import threading
@@ -92,6 +93,7 @@ class ExplorerServer(ThreadingHTTPServer):
         self._connections_lock = threading.Lock()
         self.assets = {"index.html": _asset("index.html"), **{n: _asset(n) for n in STATIC}}
         self.info_body = json.dumps(explorer.info()).encode()
+        self.info_revision = explorer.revision
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self.address_family = family
         try:
@@ -243,6 +245,10 @@ class ExplorerHandler(BaseHTTPRequestHandler):
             name = path[len("/static/"):]
             self._send(200, self.server.assets[name], STATIC[name], extra={"Cache-Control": "max-age=3600"})
         elif path == "/api/info":
+            ex = self.server.explorer
+            ex.refresh()
+            if ex.revision != self.server.info_revision:  # the entry was validated again: the page gets its new box
+                self.server.info_body, self.server.info_revision = json.dumps(ex.info()).encode(), ex.revision
             self._send(200, self.server.info_body, "application/json", extra={"Cache-Control": "no-store"})
         elif path == "/favicon.ico":
             self._send(204, b"", "image/x-icon")
@@ -278,8 +284,8 @@ class ExplorerHandler(BaseHTTPRequestHandler):
         if self.headers.get("Transfer-Encoding"):
             raise RequestError(411, "send a Content-Length (chunked bodies are not accepted).")
         length = self.headers.get("Content-Length")
-        if length is None or not length.isdigit():
-            raise RequestError(411, "a Content-Length header is required.")
+        if length is None or not re.fullmatch(r"[0-9]{1,12}", length.strip()):  # ASCII digits only
+            raise RequestError(411, "a Content-Length header (a number of bytes) is required.")
         n = int(length)
         if n > MAX_BODY:
             raise RequestError(413, f"body of {n} bytes is too large (at most {MAX_BODY}).")
@@ -290,9 +296,14 @@ class ExplorerHandler(BaseHTTPRequestHandler):
         def no_constants(name: str) -> None:
             raise RequestError(400, f"{name} is not allowed in requests.")
 
+        def bounded_int(text: str) -> int:
+            if len(text.lstrip("-")) > 300:  # beyond a float's range; int() refuses 4,300 digits
+                raise RequestError(400, "a number in the request is too large.")
+            return int(text)
+
         try:
-            return json.loads(raw.decode("utf-8"), parse_constant=no_constants)
-        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+            return json.loads(raw.decode("utf-8"), parse_constant=no_constants, parse_int=bounded_int)
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, ValueError) as exc:
             raise RequestError(400, f"body is not valid JSON ({type(exc).__name__}).") from None
 
 
@@ -314,10 +325,14 @@ def make_server(explorer: Explorer, host: str = "127.0.0.1", port: int = 0,
 def start_in_thread(server: ExplorerServer) -> threading.Thread:
     """Serve in a daemon thread (tests, notebooks); stop with ``server.shutdown()``, then
     ``server.server_close()`` to join the request threads."""
-    th = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True,
-                          name="demospace-explorer")
+    th = _accept_thread(server)
     th.start()
     return th
+
+
+def _accept_thread(server: ExplorerServer) -> threading.Thread:
+    return threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True,
+                            name="demospace-explorer")
 
 
 def serve(source: str | Path, host: str = "127.0.0.1", port: int = 8765, allow_remote: bool = False,
@@ -330,16 +345,22 @@ def serve(source: str | Path, host: str = "127.0.0.1", port: int = 8765, allow_r
         # a process started in the background by a non-interactive shell inherits SIGINT as
         # ignored, and Ctrl-C (or a supervisor's SIGINT) would then never stop the server
         signal.signal(signal.SIGINT, signal.default_int_handler)
-    if on_ready is not None:
-        on_ready(server)
     # the accept loop runs in a thread of its own, so Ctrl-C lands in this wait and never inside
     # ThreadingMixIn.process_request (between registering a request thread and starting it)
-    loop = start_in_thread(server)
-    try:
+    loop = _accept_thread(server)
+    started = False
+    try:  # from the first line printed on: a Ctrl-C at any point stops the server cleanly
+        if on_ready is not None:
+            on_ready(server)
+        loop.start()
+        started = True
         while loop.is_alive():
             loop.join(0.25)
     except KeyboardInterrupt:
         pass
     finally:
-        server.shutdown()
+        # a Ctrl-C inside Thread.start() can land after the loop began (it may even have served a
+        # request): stop it then too; shutdown() before serve_forever runs makes it return at once
+        if started or loop.is_alive():
+            server.shutdown()
         server.server_close()

@@ -86,14 +86,21 @@ class LibraryEntry:
 
     @property
     def validated(self) -> bool:
-        return bool(self.validation) and self.report_path.exists()
+        """Whether entry.json records a validation (its report must then be there: `report`)."""
+        return bool(self.validation)
 
     def report(self) -> dict[str, Any] | None:
-        """The validation report, or None when the entry is not validated."""
+        """The validation report, or None when the entry is not validated. A validation that entry.json
+        records but whose report is gone is a `LibraryError`, never an unvalidated entry (which has no box
+        to enforce)."""
         if not self.validated:
             return None
         try:
             return json.loads(self.report_path.read_text())
+        except FileNotFoundError:
+            raise LibraryError(f"{self.report_path}: the validation report of {self.name!r} is missing, though "
+                               f"{self.path / ENTRY_JSON} records a validation; its validated box cannot be "
+                               f"enforced. Run `demospace library validate {self.name}` again.") from None
         except json.JSONDecodeError:
             raise LibraryError(f"{self.report_path}: damaged validation report; run "
                                f"`demospace library validate {self.name}` again.") from None
@@ -136,7 +143,8 @@ class LibraryEntry:
         atomic_write_json(self.path / ENTRY_JSON, self.to_dict())
 
     def summary(self) -> str:
-        state = "validated" if self.validated else "not validated"
+        state = ("not validated" if not self.validated else
+                 "validated" if self.report_path.is_file() else "report lost")
         tags = f" [{', '.join(self.tags)}]" if self.tags else ""
         return f"{self.name:<24} {self.family:<14} d={self.latent_dim}  {state:<13} {self.task}{tags}"
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from demospace.config import read_yaml
 from demospace.data.channels import POSITION, QUATERNION, quat_rotate, quaternion_order, role_indices
-from demospace.library.errors import LimitsError
+from demospace.library.errors import LimitsError, SafetyError
 
 #: names of the limits, in report order
 LIMITS = ("workspace", "speed", "acceleration", "orientation")
@@ -129,6 +129,17 @@ class SafetyLimits:
                 "nominal_duration_s": self.duration,
                 "execution_timing": "not validated here: `demospace robot plan` retimes the path and enforces the "
                                     "robot's joint speed and acceleration limits itself"}
+
+    def check_playback(self, duration: float | None, where: str = "--duration") -> None:
+        """Refuse playing a motion faster than its speed / acceleration limits were validated at (a
+        `SafetyError`): the nominal checks hold at `self.duration` and at any longer duration only."""
+        if duration is None or self.duration is None or (self.max_speed is None and self.max_accel is None):
+            return
+        if duration < self.duration * (1 - 1e-12):
+            checked = " and ".join(k for k in ("speed", "acceleration") if k in self.active)
+            raise SafetyError(f"{where} {duration:g} s is shorter than the {self.duration:g} s the {checked} limits "
+                              f"were validated at: played faster, the motion can break them. Give {where} >= "
+                              f"{self.duration:g} (slower is safe), or validate the entry at the shorter duration.")
 
     def timing_summary(self) -> str:
         """One line for people: which limits are checked on the path, and who owns timing."""

@@ -118,20 +118,25 @@ def load_source(source: str | Path | ModelSource, library: str | Path | Library 
 
 
 def check_latent(source: str | Path | ModelSource, z: Any, library: str | Path | Library | None = None,
-                 trained: TrainedModel | None = None, check_trajectory: bool = True) -> None:
+                 trained: TrainedModel | None = None, check_trajectory: bool = True,
+                 allow_outside_box: bool = False) -> list[str]:
     """Refuse latents outside a validated box (and, with `check_trajectory`, latents whose
     decoded trajectory breaks the entry's limits) with a `SafetyError` saying why.
 
     Plain model folders and unvalidated entries have no validated box: only the
-    shape and finiteness of z are checked. z is (d,) or (N, d)."""
+    shape and finiteness of z are checked. z is (d,) or (N, d). `allow_outside_box` lets latents
+    outside the box through (the entry's trajectory limits still apply: a motion outside the box is
+    checked, not waved through). Returns how the latents leave the box that applies (the validated
+    one, else the default candidate box; empty when inside), for the caller to record."""
     src = open_source(source, library)
     zs = check_latent_values(z, src.box.dim, "latent")
+    outside = [v for row in zs for v in src.box.violations(row)]
     if not src.validated:
-        return
+        return outside
     name = src.entry.name if src.entry else str(src.model_folder)
     for row in zs:
         bad = src.box.violations(row)
-        if bad:
+        if bad and not allow_outside_box:
             raise SafetyError(f"latent {np.round(row, 6).tolist()} is outside the validated box of {name!r} "
                               f"({'; '.join(bad)}). Choose a latent with {src.box.describe()} "
                               f"(`demospace library show {name}`).")
@@ -146,6 +151,7 @@ def check_latent(source: str | Path | ModelSource, z: Any, library: str | Path |
             if why:
                 raise SafetyError(f"latent {np.round(row, 6).tolist()} of {name!r}: the trajectory "
                                   f"{'; '.join(why)}. Choose another latent inside the validated box.")
+    return outside
 
 
 def check_latent_values(z: Any, dim: int, where: str = "latent") -> np.ndarray:

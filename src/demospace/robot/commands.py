@@ -51,7 +51,8 @@ def plan_cmd(
     z: Annotated[str | None, typer.Option(help="Latent values, comma-separated (models).")] = None,
     library: LibraryOpt = None,
     allow_outside_box: Annotated[bool, typer.Option(
-        "--allow-outside-box", help="Plan a latent outside the entry's validated box (recorded in the plan).")] = False,
+        "--allow-outside-box", help="Plan a latent outside the entry's validated box (recorded in the plan; the "
+                                    "entry's trajectory limits still apply).")] = False,
     index: Annotated[int, typer.Option(help="Demonstration to plan when SOURCE is a dataset.")] = 0,
     c_warp: Annotated[float, typer.Option("--c-warp", help="Time-warping budget (0: uniform, inf: none).")] = 0.05,
     grid: Annotated[int, typer.Option(help="Retiming grid points.")] = 100,
@@ -105,14 +106,13 @@ def plan_cmd(
             from demospace.library.source import check_latent
 
             src, tm, zz, record = _model_source(source, z, library)
+            outside = check_latent(src, zz, trained=tm, allow_outside_box=allow_outside_box)
             if allow_outside_box:
-                record["outside_box"] = src.box.violations(zz)
-                if record["outside_box"]:
+                record["outside_box"] = outside
+                if outside:
                     typer.secho(f"warning: planning outside the {'validated' if src.validated else 'default'} box "
-                                f"({'; '.join(record['outside_box'])}), as asked by --allow-outside-box; the plan "
-                                "records it.", fg=typer.colors.YELLOW, err=True)
-            else:
-                check_latent(src, zz, trained=tm)
+                                f"({'; '.join(outside)}), as asked by --allow-outside-box; the plan records it.",
+                                fg=typer.colors.YELLOW, err=True)
             poses = model_poses(tm, zz)
             # every latent of a model is placed by one transform: the one centring its box's centre path
             placement = Placement.centered(model_poses(tm, src.box.centre), cen, math.radians(yaw))

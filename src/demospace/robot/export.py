@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from demospace.data.channels import POSE_CHANNELS
+from demospace.io_atomic import atomic_path, atomic_write_bytes
 from demospace.robot.errors import RobotError
 
 if TYPE_CHECKING:
@@ -361,8 +362,7 @@ def write_json(plan: Exportable, path: str | Path, rate: float = 100.0, joint_pr
     """Write only the JointTrajectory message as JSON (the plan file also contains it)."""
     msg = joint_trajectory(plan, rate, joint_prefix)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(msg, indent=1))
+    atomic_write_bytes(path, json.dumps(msg, indent=1).encode())
     return path
 
 
@@ -373,8 +373,7 @@ def write_csv(plan: Exportable, path: str | Path, rate: float = 100.0) -> Path:
     smp = _samples(plan, rate)
     names = plan.robot.joint_names
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:  # the old file stays until the new is whole
         w = csv.writer(fh)
         w.writerow(["time_s", *[f"{n}_pos" for n in names], *[f"{n}_vel" for n in names],
                     *[f"ee_{f}" for f in POSE_CHANNELS]])

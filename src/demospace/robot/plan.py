@@ -154,11 +154,11 @@ class Plan:
         from demospace.robot.retime import require_margins
 
         require_margins(self.timing.check, "plan")
+        from demospace.io_atomic import atomic_write_bytes
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_text(json.dumps(_jsonable(self.to_dict(rate, joint_prefix)), indent=1, allow_nan=False))
-        tmp.replace(path)
+        text = json.dumps(_jsonable(self.to_dict(rate, joint_prefix)), indent=1, allow_nan=False)
+        atomic_write_bytes(path, text.encode())
         return path
 
     @classmethod
@@ -373,18 +373,35 @@ def model_poses(model: TrainedModel | str | Path, z: Any, times: Any | None = No
 
 
 def plan_from_model(model: TrainedModel | str | Path, z: Any, placement: Placement | None = None,
-                    **kwargs: Any) -> Plan:
-    """Plan the motion a TrainedModel (or model folder) decodes from latent z.
+                    library: str | Path | None = None, allow_outside_box: bool = False, **kwargs: Any) -> Plan:
+    """Plan the motion a model decodes from latent z: a TrainedModel, a model folder, a library entry's
+    folder or an entry name (in `library`).
 
-    The default placement centres the path of the default latent box's centre (the training
-    latents' mean), so that every latent is placed by the same transform and moving a slider
-    moves the robot's path the same way.
+    As `demospace robot plan` does, a validated entry's box and trajectory limits apply (a model folder
+    inside an entry opens as the entry): a latent outside the box is a `SafetyError` unless
+    `allow_outside_box`, which the plan's source then records. The default placement centres the path
+    of the box's centre (the validated box's, else the training latents' mean), so that every latent is
+    placed by the same transform and moving a slider moves the robot's path the same way.
     """
-    from demospace.trained import TrainedModel, load_model
+    from demospace.library.source import check_latent, load_source, open_source
+    from demospace.trained import TrainedModel
 
-    tm = model if isinstance(model, TrainedModel) else load_model(model)
+    if isinstance(model, TrainedModel):
+        tm, msrc = model, (None if model.folder is None else open_source(model.folder, library))
+    else:
+        msrc, tm = load_source(model, library)
+    if msrc is None:  # a model built in memory: no folder, so no entry and no validated box
+        box, outside = tm.default_box()[0], []
+        src: dict[str, Any] = {"model": "in memory", "box_validated": False}
+    else:
+        box = msrc.box
+        outside = check_latent(msrc, z, trained=tm, allow_outside_box=allow_outside_box)
+        src = {"model": msrc.model_id, "model_folder": str(msrc.model_folder.absolute()),
+               "box_validated": msrc.validated}
     poses = model_poses(tm, z)
     if placement is None:
-        placement = Placement.centered(model_poses(tm, tm.default_box()[0].centre))
-    src = {"model": str(tm.folder), "family": tm.family, "z": [float(v) for v in np.ravel(z)]}
+        placement = Placement.centered(model_poses(tm, box.centre))
+    src.update(family=tm.family, z=[float(v) for v in np.ravel(z)], box=box.to_dict())
+    if allow_outside_box:
+        src["outside_box"] = outside
     return plan_path(poses, placement=placement, source=src, **kwargs)

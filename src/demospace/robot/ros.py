@@ -30,6 +30,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from demospace.io_atomic import atomic_write_bytes
 from demospace.robot.errors import RobotError, require_module
 from demospace.robot.export import Exportable, _stamp, end_effector, joint_trajectory
 
@@ -73,11 +74,9 @@ def write_goal(plan: Exportable, path: str | Path, rate: float = 100.0, joint_pr
 
     goal = follow_joint_trajectory_goal(plan, rate, joint_prefix, **tolerances)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() in (".yaml", ".yml"):
-        path.write_text(yaml.safe_dump(goal, sort_keys=False, default_flow_style=None))
-    else:
-        path.write_text(json.dumps(goal, indent=1))
+    text = (yaml.safe_dump(goal, sort_keys=False, default_flow_style=None) if path.suffix.lower() in (".yaml", ".yml")
+            else json.dumps(goal, indent=1))
+    atomic_write_bytes(path, text.encode())
     return path
 
 

@@ -186,6 +186,7 @@ function renderStatus(res) {
   const box = $("box-status");
   box.textContent = res.inside_box ? "inside" : `outside: ${res.box_violations.join("; ")}`;
   box.className = res.inside_box ? "" : "bad";
+  if (res.note) { box.textContent += ` (${res.note})`; box.className = "bad"; }
   const s = $("safety-status");
   if (!res.safety.checked) { s.textContent = "no limits (not validated)"; s.className = ""; }
   else { s.textContent = res.safety.ok ? "meets all limits" : res.safety.reasons.join("; "); s.className = res.safety.ok ? "" : "bad"; }
@@ -221,6 +222,7 @@ async function exportNow() {
     const files = Object.values(res.files);
     st.textContent = `exported${res.validated ? "" : " (model not validated)"}: ${files.join(", ")}`;
     st.className = "status ok";
+    if (res.note) st.textContent += ` (${res.note})`;
     const base = (p) => p.split(/[\\/]/).pop();
     if (res.csv) download(base(res.files.csv), res.csv, "text/csv");
     if (res.json) download(base(res.files.json), JSON.stringify(res.json, null, 1), "application/json");
