@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,6 +41,16 @@ def check_size(n: int, n_steps: int, n_channels: int, where: str) -> None:
                     f"Resample to fewer steps (at most {max(2, MAX_VALUES // max(1, n * n_channels)):,} here).")
 
 
+def check_stored_size(shape: Sequence[int], itemsize: int, where: str) -> None:
+    """Refuse a stored array of more than `MAX_VALUES` values (or 8 bytes each) before it is read,
+    so a small file whose header claims a huge shape never makes NumPy allocate it."""
+    total = math.prod(int(x) for x in shape)  # Python ints: no overflow
+    if total > MAX_VALUES or total * itemsize > 8 * MAX_VALUES:
+        raise _fail(where, f"the stored array has shape {tuple(int(x) for x in shape)} = {total:,} values of "
+                    f"{itemsize} bytes, more than the limit of {MAX_VALUES:,} values ({MAX_VALUES * 8 // 2**20} MiB)",
+                    "Store fewer or shorter demonstrations (split the file), or check that it is not corrupt.")
+
+
 def resample(values: np.ndarray, timestamps: np.ndarray, n_steps: int = DEFAULT_STEPS) -> np.ndarray:
     """Linearly interpolate one recording (T_i, D) sampled at `timestamps` onto
     `n_steps` equally spaced times from its first to its last timestamp."""
@@ -67,6 +78,9 @@ def check_recording(
     if v.ndim != 2:
         raise _fail(where, f"expected a (time, channels) array, got shape {v.shape}",
                     "Store one 2-D array per demonstration.")
+    if v.shape[1] == 0:
+        raise _fail(where, f"has no channels (shape {v.shape})",
+                    "Store at least one channel per sample, or choose a key that holds the data.")
     if n_channels is not None and v.shape[1] != n_channels:
         raise _fail(where, f"has {v.shape[1]} channels but earlier demonstrations have {n_channels}",
                     "Every demonstration must record the same channels.")
@@ -127,6 +141,9 @@ class Trajectories:
             raise _fail(where, "the dataset is empty", "Provide at least one demonstration.")
         if v.shape[1] < 2:
             raise _fail(where, f"{v.shape[1]} timestep(s) per demonstration", "Use at least 2.")
+        if v.shape[2] == 0:
+            raise _fail(where, f"values have no channels (shape {v.shape})",
+                        "Give at least one channel per sample.")
         if not np.isfinite(v).all():
             raise _fail(where, "values contain NaN or inf", "Clean the data before loading.")
         object.__setattr__(self, "values", v)

@@ -169,8 +169,12 @@ def load_lerobot(
         if not np.isfinite(ts).all():
             row = int(np.argmax(~np.isfinite(ts)))
             raise DataError(f"{f}, row {row} (counting from 0): timestamp is NaN or inf. Fix it.")
-        if (ep != np.round(ep)).any() or not np.isfinite(ep).all():
-            raise DataError(f"{f}: episode_index must hold whole numbers. Fix the column.")
+        bad = ~np.isfinite(ep) | (ep != np.round(ep)) | (ep < 0) | (ep >= 2**53)
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise DataError(f"{f}, row {row} (counting from 0): episode_index {float(ep[row])!r} is "
+                            "not a whole number in [0, 2**53); episode_index must hold whole "
+                            "numbers 0, 1, 2, ... Fix the column.")
         rows = np.arange(table.num_rows)
         for e in dict.fromkeys(ep.astype(np.int64).tolist()):
             m = ep == e

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import re
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from demospace.data.trajectories import DEFAULT_STEPS, Trajectories, as_real
+from demospace.data.trajectories import DEFAULT_STEPS, Trajectories, as_real, check_stored_size
 from demospace.errors import DataError
 
 _DEMO_KEY = re.compile(r"demo_(\d+)")
@@ -24,10 +25,30 @@ def _default_channels(d: int) -> tuple[str, ...]:
     return _DEFAULT_CHANNELS.get(d, tuple(f"c{j}" for j in range(d)))
 
 
-def _read(data: Any, key: str, where: str) -> np.ndarray:
-    """One array of the archive; object (pickled) arrays are refused."""
+def _check_header(archive: zipfile.ZipFile, key: str, where: str) -> None:
+    """Refuse a member whose .npy header declares more values than the size limit, before
+    NumPy allocates them (a tiny file can claim terabytes)."""
     try:
+        info = archive.getinfo(f"{key}.npy")
+    except KeyError:
+        return  # not an .npy member: NumPy reads it (or reports it) itself
+    with archive.open(info) as fp:
+        major, _ = np.lib.format.read_magic(fp)
+        read_header = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
+        shape, _, dtype = read_header(fp)
+    check_stored_size(shape, dtype.itemsize, f"{where}, key {key!r}")
+
+
+def _read(data: Any, key: str, where: str) -> np.ndarray:
+    """One array of the archive; object (pickled) and oversized arrays are refused."""
+    try:
+        _check_header(data.zip, key, where)
         return data[key]
+    except DataError:
+        raise
+    except MemoryError:
+        raise DataError(f"{where}: key {key!r} is too large to load into memory. Store fewer or "
+                        "shorter demonstrations (split the file).") from None
     except ValueError as exc:
         if "pickle" in str(exc).lower():
             raise DataError(
@@ -38,9 +59,21 @@ def _read(data: Any, key: str, where: str) -> np.ndarray:
             ) from None
         raise DataError(f"{where}: key {key!r} cannot be read ({exc}). "
                         "Re-save the file with numpy.savez.") from None
-    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+    except (OSError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as exc:
         raise DataError(f"{where}: key {key!r} cannot be read; the file looks truncated or "
                         f"corrupt ({exc}). Re-save it with numpy.savez.") from None
+
+
+def _numbers(data: Any, key: str, where: str) -> np.ndarray:
+    """A normalisation array of the archive as float64 numbers, flattened."""
+    arr = _read(data, key, where)
+    try:
+        return as_real(arr, f"{where}, {key}").reshape(-1)
+    except DataError:
+        raise
+    except (TypeError, ValueError):
+        raise DataError(f"{where}: {key!r} is not numeric (dtype {arr.dtype}). Store one number "
+                        "per channel, shape (1, D).") from None
 
 
 def _normalization(
@@ -51,8 +84,8 @@ def _normalization(
     if "pose_mean" not in files or "pose_scaling" not in files:
         raise DataError(f"{where}: has only one of 'pose_mean' / 'pose_scaling'. Store both "
                         "(shape (1, D)) or neither.")
-    mean = as_real(_read(data, "pose_mean", where), f"{where}, pose_mean").reshape(-1)
-    scale = as_real(_read(data, "pose_scaling", where), f"{where}, pose_scaling").reshape(-1)
+    mean = _numbers(data, "pose_mean", where)
+    scale = _numbers(data, "pose_scaling", where)
     if mean.shape[0] != d or scale.shape[0] != d:
         raise DataError(f"{where}: pose_mean has {mean.shape[0]} and pose_scaling "
                         f"{scale.shape[0]} entries but the demonstrations have {d} channels. "

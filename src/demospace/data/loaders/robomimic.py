@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from demospace.data.trajectories import DEFAULT_STEPS, Trajectories, as_real
+from demospace.data.trajectories import DEFAULT_STEPS, Trajectories, as_real, check_stored_size
 from demospace.errors import DataError, DemospaceError
 
 _DEMO = re.compile(r"demo_(\d+)")
@@ -29,6 +29,7 @@ def _read_array(h5py: Any, group: Any, name: str, where: str) -> np.ndarray:
     if not isinstance(obj, h5py.Dataset):
         raise DataError(f"{where}: {name!r} is a group, not an array; it holds "
                         f"{sorted(obj.keys())}. Choose one of those keys.")
+    check_stored_size(obj.shape or (), obj.dtype.itemsize, f"{where}: {name!r}")
     try:
         arr = as_real(obj[()], f"{where}: {name!r}")
     except DataError:
@@ -58,12 +59,23 @@ def _collect(
     demos = sorted((k for k in data.keys() if _DEMO.fullmatch(k)),
                    key=lambda k: int(k.split("_")[1]))
     if filter_key is not None:
-        if "mask" not in fh or filter_key not in fh["mask"]:
-            have = sorted(fh["mask"].keys()) if "mask" in fh else []
+        mask = fh.get("mask")
+        if mask is not None and not isinstance(mask, h5py.Group):
+            raise DataError(f"{where}: 'mask' is an array, not a group of filter keys "
+                            "(mask/<key>, each an array of demo names). Fix the file or pass "
+                            "filter_key=None.")
+        if mask is None or filter_key not in mask:
+            have = sorted(mask.keys()) if mask is not None else []
             raise DataError(f"{where}: has no filter key mask/{filter_key}; available: "
                             f"{have}. Pass one of them or filter_key=None.")
+        entry = mask[filter_key]
+        if not isinstance(entry, h5py.Dataset):
+            raise DataError(f"{where}: mask/{filter_key} is a group (holding "
+                            f"{sorted(entry.keys())}), not an array of demo names. Fix the mask "
+                            "or pass another filter_key.")
+        check_stored_size(entry.shape or (), entry.dtype.itemsize, f"{where}: mask/{filter_key}")
         chosen = {x.decode() if isinstance(x, bytes) else str(x)
-                  for x in np.asarray(fh["mask"][filter_key][()]).reshape(-1)}
+                  for x in np.asarray(entry[()]).reshape(-1)}
         unknown = sorted(chosen - set(demos))
         if unknown:
             raise DataError(f"{where}: mask/{filter_key} names demos {unknown} that are not "
