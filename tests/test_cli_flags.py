@@ -89,6 +89,16 @@ def test_sample_timesteps_and_the_deprecated_steps(pca_wavy: Path, tmp_path: Pat
     assert "--steps is deprecated here; use --timesteps" in old.stderr
     assert "give only --timesteps" in run("sample", str(pca_wavy), "--steps", "20", "--timesteps", "20",
                                           code=2).output
+    # bounded before anything is decoded or allocated (an independent review: 1e12 timesteps asked for 7 TiB)
+    huge = run("sample", str(pca_wavy), "--timesteps", "1000000000000", "--out", str(tmp_path / "h.csv"), code=2)
+    assert "a sample file may hold" in huge.output and not (tmp_path / "h.csv").exists()
+    (tmp_path / "kept.csv").write_text("old\n")  # a sample that fails leaves the file it would replace alone
+    run("sample", str(pca_wavy), "--z", "nan,0", "--out", str(tmp_path / "kept.csv"), code=2)
+    assert (tmp_path / "kept.csv").read_text() == "old\n"
+
+
+def test_data_timesteps_zero_is_refused_not_the_default(wavy_npz: Path) -> None:
+    assert "at least 2 timesteps" in run("data", str(wavy_npz), "--timesteps", "0", code=2).output
 
 
 def test_report_goes_to_the_model_folder_and_its_page(tmp_path: Path, wavy_npz: Path,

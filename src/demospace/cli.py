@@ -288,6 +288,7 @@ def sample(
     import numpy as np
 
     with user_errors():
+        from demospace.data.trajectories import MAX_VALUES
         from demospace.data.writers import write_trajectories
         from demospace.images.folder import is_image_folder
         from demospace.library import check_latent, open_source
@@ -312,6 +313,11 @@ def sample(
         if src.limits is not None:
             src.limits.check_playback(duration)
         seconds = duration or (src.limits.duration if src.limits is not None else None) or 1.0
+        n_values = len(zs) * (steps or trained.n_steps) * len(trained.channels)
+        if n_values > MAX_VALUES:  # decoded at once and written out: bounded like a dataset
+            raise DemospaceError(f"{len(zs):,} latents x {steps or trained.n_steps:,} timesteps x "
+                                 f"{len(trained.channels)} channels = {n_values:,} values, more than the {MAX_VALUES:,} "
+                                 "a sample file may hold; ask for fewer latents (--random, --z) or --timesteps.")
         times = np.linspace(0, 1, steps or trained.n_steps)
         traj = trained.decode(zs, times)
         if not np.isfinite(traj).all():  # fails closed: a NaN motion is never written
@@ -452,7 +458,8 @@ def data(
     from demospace.data import infer_roles, load
 
     with user_errors():
-        n_steps = deprecated_alias("--steps", "--timesteps", steps, timesteps) or 200
+        n_steps = deprecated_alias("--steps", "--timesteps", steps, timesteps)
+        n_steps = 200 if n_steps is None else n_steps  # 0 is refused by `load`, not replaced by the default
         traj = load(source, format=format, n_steps=n_steps, **({"key": key} if key else {}))
         roles = infer_roles(traj.channels)
         typer.echo(f"{traj.n} demonstrations x {traj.n_steps} steps x {traj.n_channels} channels")

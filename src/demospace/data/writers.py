@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from demospace.errors import DemospaceError
+from demospace.io_atomic import atomic_path
 
 #: file types `write_trajectories` can write
 SUFFIXES = (".csv", ".npz")
@@ -42,12 +43,13 @@ def write_trajectories(out: str | Path, times: np.ndarray, trajectories: np.ndar
         arrays["channels"] = np.asarray(channels)
         if duration is not None:
             arrays.update(duration_s=np.asarray(float(duration)), time_unit=np.asarray("s"))
-        # numpy's stub lets **kwds fill its `allow_pickle: bool`; every key here names an array
-        np.savez(out, **arrays)  # type: ignore[arg-type]
+        with atomic_path(out) as tmp, tmp.open("wb") as fh:  # the old file stays until the new one is whole
+            # numpy's stub lets **kwds fill its `allow_pickle: bool`; every key here names an array
+            np.savez(fh, **arrays)  # type: ignore[arg-type]
         return out
     zrows = None if single else zs  # a single trajectory's CSV has no latent columns
     zcols = [] if zrows is None else [f"z{i + 1}" for i in range(zrows.shape[1])]
-    with out.open("w") as f:
+    with atomic_path(out) as tmp, tmp.open("w") as f:
         time_col = "time" if duration is None else f"time_s(duration={duration:g}s)"
         f.write(",".join([*([] if single else ["sample"]), time_col, *channels, *zcols]) + "\n")
         for k, rows in enumerate(batch):
