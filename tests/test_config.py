@@ -29,6 +29,10 @@ def test_valid_config_parses_with_defaults() -> None:
         ({"data": {"source": "x", "normalizer": "maybe"}}, "data.normalizer"),
         ({"data": {"source": "x", "val_fraction": 1.5}}, "data.val_fraction"),
         ({"extra": 1}, "unknown section"),
+        # bounds an independent review found missing (each reached torch as an overflow or an allocation)
+        ({"train": {"threads": 10**12}}, "train.threads"),
+        ({"train": {"batch_size": 10**12}}, "train.batch_size"),
+        ({"train": {"timing_noise": float("inf")}}, "train.timing_noise"),
     ],
 )
 def test_bad_config_names_the_key(patch, fragment) -> None:
@@ -57,3 +61,14 @@ def test_package_level_train_stays_the_function_after_importing_the_training_pac
 
     assert callable(demospace.train) and demospace.train.__module__ == "demospace.api"
     assert callable(demospace.evaluate) and demospace.evaluate.__module__ == "demospace.api"
+
+
+@pytest.mark.parametrize(("params", "fragment"), [
+    ({"latent_dim": 10**12}, "model.latent_dim"),
+    ({"enc_strides": [0, 0, 0, 0]}, "every stride must be >= 1"),
+])
+def test_model_sizes_that_cannot_be_built_are_config_errors(params: dict, fragment: str) -> None:
+    from demospace.models import build_model
+
+    with pytest.raises(ConfigError, match=fragment):
+        build_model("beta_vae", {"n_steps": 200, "n_channels": 2, **params})

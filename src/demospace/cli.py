@@ -316,8 +316,9 @@ def sample(
         n_values = len(zs) * (steps or trained.n_steps) * len(trained.channels)
         if n_values > MAX_VALUES:  # decoded at once and written out: bounded like a dataset
             raise DemospaceError(f"{len(zs):,} latents x {steps or trained.n_steps:,} timesteps x "
-                                 f"{len(trained.channels)} channels = {n_values:,} values, more than the {MAX_VALUES:,} "
-                                 "a sample file may hold; ask for fewer latents (--random, --z) or --timesteps.")
+                                 f"{len(trained.channels)} channels = {n_values:,} values, more than the "
+                                 f"{MAX_VALUES:,} a sample file may hold; ask for fewer latents (--random, --z) or "
+                                 "--timesteps.")
         times = np.linspace(0, 1, steps or trained.n_steps)
         traj = trained.decode(zs, times)
         if not np.isfinite(traj).all():  # fails closed: a NaN motion is never written

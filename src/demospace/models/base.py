@@ -18,6 +18,9 @@ from torch import nn
 from demospace.config import require
 from demospace.data.augment import interp
 
+#: the largest `model.latent_dim` (the methods here want a few latents; a million is a typo)
+MAX_LATENT_DIM = 1_000_000
+
 
 @dataclass
 class ModelConfig:
@@ -28,7 +31,8 @@ class ModelConfig:
     n_channels: int = 0
 
     def check(self) -> None:
-        require(self.latent_dim >= 1, "latent_dim", f"must be >= 1, got {self.latent_dim}.")
+        require(1 <= self.latent_dim <= MAX_LATENT_DIM, "latent_dim",
+                f"must be from 1 to {MAX_LATENT_DIM:,}, got {self.latent_dim}.")
         require(self.n_steps >= 2, "n_steps", f"must be >= 2, got {self.n_steps}.")
         require(self.n_channels >= 0, "n_channels", f"must be >= 0, got {self.n_channels}.")
 

@@ -13,6 +13,8 @@ from demospace.errors import ConfigError
 
 def conv_out_length(length: int, strides: Sequence[int], kernel: int = 3) -> int:
     """Length after unpadded convolutions with the given strides."""
+    if any(s < 1 for s in strides):
+        raise ConfigError(f"conv strides {list(strides)}: every stride must be >= 1.")
     for s in strides:
         length = (length - kernel) // s + 1
         if length < 1:
@@ -63,6 +65,8 @@ def conv_stack(n_channels: int, channels: Sequence[int], strides: Sequence[int],
     """Unpadded conv1d layers over time, each followed by `activation`, as a `TimeConvStack`."""
     if len(channels) != len(strides):
         raise ConfigError(f"conv channels {list(channels)} and strides {list(strides)} need the same length.")
+    if any(s < 1 for s in strides):
+        raise ConfigError(f"conv strides {list(strides)}: every stride must be >= 1.")
     layers: list[nn.Module] = []
     c_in = n_channels
     for c, s in zip(channels, strides, strict=True):

@@ -116,18 +116,21 @@ class TrainConfig:
         require(self.epochs >= 1, "epochs", f"must be >= 1, got {self.epochs}.")
         require(0 <= self.seed <= 2**63 - 1, "seed", f"must be in 0..2**63-1, got {self.seed}.")
         require(self.steps is None or self.steps >= 1, "steps", f"must be >= 1, got {self.steps}.")
-        require(self.batch_size >= 1, "batch_size", f"must be >= 1, got {self.batch_size}.")
+        require(1 <= self.batch_size <= MAX_BATCH, "batch_size",
+                f"must be from 1 to {MAX_BATCH:,}, got {self.batch_size}.")
         require(self.lr > 0 and math.isfinite(self.lr), "lr", f"must be > 0, got {self.lr}.")
         for k, v in self.lr_scale.items():
             number = isinstance(v, int | float) and not isinstance(v, bool)
             require(bool(k) and number and v > 0 and math.isfinite(v), f"lr_scale.{k}",
                     f"must be a module path with a multiplier > 0, got {k!r}: {v!r}.")
         require(self.grad_clip is None or self.grad_clip > 0, "grad_clip", "must be > 0 or null.")
-        require(self.timing_noise >= 0, "timing_noise", "must be >= 0.")
+        require(self.timing_noise >= 0 and math.isfinite(self.timing_noise), "timing_noise",
+                f"must be a finite number >= 0, got {self.timing_noise}.")
         require(self.checkpoint_every >= 1, "checkpoint_every", "must be >= 1.")
         require(self.log_every >= 1, "log_every", "must be >= 1.")
         require(self.eval_every >= 0, "eval_every", "must be >= 0.")
-        require(self.threads is None or self.threads >= 1, "threads", "must be >= 1 or null.")
+        require(self.threads is None or 1 <= self.threads <= MAX_THREADS, "threads",
+                f"must be from 1 to {MAX_THREADS} or null, got {self.threads}.")
         require(self.max_minutes is None or self.max_minutes > 0, "max_minutes", "must be > 0.")
         for k, v in self.anneal.items():
             require(v >= 0, f"anneal.{k}", f"must be a number of steps >= 0, got {v}.")
@@ -141,6 +144,11 @@ class TrainConfig:
                 "needs validation scores: set train.eval_every (and data.val_fraction > 0).")
 
 
+#: the largest `train.batch_size` (batches are drawn at once; an independent draw of more rows than this is
+#: a typo, not a batch)
+MAX_BATCH = 1_000_000
+#: the most torch threads `train.threads` may ask for (torch takes an int; far beyond any CPU's cores)
+MAX_THREADS = 1024
 #: the training status of a run that early stopping ended (`TrainConfig.early_stopping`)
 EARLY_STOP = "stopped: early stopping"
 #: a step whose loss exceeds this many times the median of the `DIVERGENCE_WINDOW` steps before it marks
