@@ -101,5 +101,8 @@ def test_bad_config_key_and_bad_latent(tmp_path: Path, config: Path) -> None:
     assert proc.returncode == 2 and "--z 'a,b': not a list of numbers" in proc.stderr
     proc = cli("evaluate", str(tmp_path / "model"), "lasa:Angle", "--units", "metres", check=False)
     assert proc.returncode == 2 and "--units 'metres'" in proc.stderr and "Traceback" not in proc.stderr
-    proc = cli("sample", str(tmp_path / "model"), "--out", str(tmp_path / "no" / "such" / "dir.csv"), check=False)
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr and "dir.csv" in proc.stderr
+    (tmp_path / "afile").write_text("")  # an output path under a file cannot be written: one line, no traceback
+    proc = cli("sample", str(tmp_path / "model"), "--out", str(tmp_path / "afile" / "dir.csv"), check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and "afile" in proc.stderr
+    cli("sample", str(tmp_path / "model"), "--out", str(tmp_path / "new" / "dir.csv"))  # new folders are made
+    assert (tmp_path / "new" / "dir.csv").is_file()

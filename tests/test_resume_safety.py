@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import shutil
 import stat
 from pathlib import Path
 
@@ -131,3 +132,20 @@ def test_progress_in_a_log_is_one_line_per_ten_percent() -> None:
     bar.update(3)
     bar.close()
     assert resumed.getvalue().count("\n") == 1
+
+
+def test_a_run_that_fails_before_training_leaves_no_folder(tmp_path, wavy_npz) -> None:
+    """An independent review (2026-12-24): a data error left an empty output folder, and a run that failed
+    before its first checkpoint left config.json, so a plain rerun was refused as 'already holds a model'."""
+    from demospace.errors import DataError
+
+    with pytest.raises(DataError):
+        train_run(_run(tmp_path / "missing.npz", tmp_path / "m"))
+    assert not (tmp_path / "m").exists()
+    folder = train_run(_run(wavy_npz, tmp_path / "left"))  # what a run that died at its first step leaves:
+    for name in (ckpt.WEIGHTS, ckpt.METRICS):
+        (folder / name).unlink()
+    shutil.rmtree(folder / ckpt.CHECKPOINT)
+    assert train_run(_run(wavy_npz, folder)) == folder and (folder / ckpt.WEIGHTS).exists()  # no --resume needed
+    with pytest.raises(ConfigError, match="already holds a model"):  # a trained one is still protected
+        train_run(_run(wavy_npz, folder))

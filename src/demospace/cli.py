@@ -191,28 +191,33 @@ def _resolved_config(config: Path, overrides: list[str], out: Path | None) -> di
 
 
 def _print_scores(metrics: dict[str, Any]) -> None:
-    rows = metrics.get("splits", {})
+    """The scores table of `metrics` (read by `demospace.training.checkpoint.read_metrics`: numbers only)."""
+    rows = metrics.get("splits") or {}
+
+    def f(r: dict[str, Any], k: str, w: int, digits: int = 4) -> str:
+        return f"{r[k]:>{w}.{digits}f}" if k in r else f"{'n/a':>{w}}"
+
     if metrics.get("kind") == "image":
         typer.echo(f"{'split':<8}{'n':>6}{'recon nats':>12}{'MSE/pixel':>11}{'KL nats':>10}")
         for name, r in rows.items():
-            typer.echo(f"{name:<8}{r['n']:>6}{r['recon']:>12.2f}{r['mse_per_pixel']:>11.5f}{r['kl_nats']:>10.3f}")
+            typer.echo(f"{name:<8}{r.get('n', 'n/a')!s:>6}{f(r, 'recon', 12, 2)}{f(r, 'mse_per_pixel', 11, 5)}"
+                       f"{f(r, 'kl_nats', 10, 3)}")
         typer.echo("(recon: Bernoulli NLL per image of the encoder-mean reconstruction)")
         return
     warped = any("armse_warped" in r for r in rows.values())
-    mm = any("armse_mm" in r for r in rows.values())
+    per_unit = metrics.get("mm_per_unit")
+    mm = isinstance(per_unit, int | float) and any("armse_mm" in r for r in rows.values())
     head = f"{'split':<8}{'n':>6}{'A-RMSE':>10}{'RMSE':>10}{'rate bits':>11}{'KL nats':>10}{'log2 KL':>9}"
     typer.echo(head + (f"{'A-RMSE warped':>15}" if warped else "") + (f"{'A-RMSE mm':>11}" if mm else ""))
     for name, r in rows.items():
-        def f(k: str, w: int, r: dict = r) -> str:
-            return f"{r[k]:>{w}.4f}" if k in r else f"{'n/a':>{w}}"
-        typer.echo(f"{name:<8}{r['n']:>6}{f('armse', 10)}{f('rmse', 10)}{f('rate_bits', 11)}"
-                   f"{f('kl_nats', 10)}{f('log2_kl_nats', 9)}" + (f('armse_warped', 15) if warped else "")
-                   + (f"{r['armse_mm']:>11.2f}" if "armse_mm" in r else (f"{'n/a':>11}" if mm else "")))
+        typer.echo(f"{name:<8}{r.get('n', 'n/a')!s:>6}{f(r, 'armse', 10)}{f(r, 'rmse', 10)}{f(r, 'rate_bits', 11)}"
+                   f"{f(r, 'kl_nats', 10)}{f(r, 'log2_kl_nats', 9)}" + (f(r, 'armse_warped', 15) if warped else "")
+                   + (f(r, 'armse_mm', 11, 2) if mm else ""))
     typer.echo("(A-RMSE/RMSE in the model's normalised units; A-RMSE scores the canonical reconstruction, "
                "'warped' the one under the model's own timing; rate in true bits = KL/ln 2; log2 KL is what "
                "the dissertation's Table 3.1 'Rate' column shows)")
     if mm:
-        typer.echo(f"(A-RMSE mm: the same A-RMSE in millimetres, {metrics['mm_per_unit']:.4g} mm per normalised "
+        typer.echo(f"(A-RMSE mm: the same A-RMSE in millimetres, {per_unit:.4g} mm per normalised "
                    "unit: positions in metres, an orientation error as the displacement at the normaliser's "
                    "length_scale lever arm)")
 
@@ -390,9 +395,8 @@ def info(
         else:
             trained = load_model(folder)
             facts = trained.info()
-            mpath = folder / ckpt.METRICS
-            facts["metrics"] = (with_millimetres(ckpt.read_json(mpath, "metrics"), trained.normalizer)
-                                if mpath.exists() else None)
+            metrics = ckpt.read_metrics(folder)
+            facts["metrics"] = None if metrics is None else with_millimetres(metrics, trained.normalizer)
         facts["model_id"] = src.model_id
         facts["library_entry"] = None if src.entry is None else {
             "name": src.entry.name, "path": str(src.entry.path), "task": src.entry.task,

@@ -8,7 +8,6 @@ standard deviations of the training embeddings (the ``latent`` block of a model 
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,16 +122,12 @@ class LatentBox:
 
 
 def read_latent_stats(folder: str | Path | None) -> dict[str, list[float]] | None:
-    """The ``latent`` block (mean, std, min, max) of a model folder's metrics.json, if any."""
-    if folder is None:
-        return None
-    path = Path(folder) / "metrics.json"
-    if not path.exists():
-        return None
-    try:
-        stats = json.loads(path.read_text()).get("latent")
-    except (json.JSONDecodeError, AttributeError):
-        raise LatentBoxError(f"{path}: not valid JSON; re-create it with `demospace train`.") from None
+    """The ``latent`` block (mean, std, min, max) of a model folder's metrics.json, if any
+    (read and checked by `demospace.training.checkpoint.read_metrics`)."""
+    from demospace.training.checkpoint import read_metrics
+
+    metrics = None if folder is None else read_metrics(Path(folder))
+    stats = (metrics or {}).get("latent")
     return stats if isinstance(stats, dict) and "mean" in stats and "std" in stats else None
 
 
@@ -142,6 +137,8 @@ def default_box(folder: str | Path | None, latent_dim: int, sigma: float = 3.0) 
     Returns the box and a note saying where it came from."""
     if not (np.isfinite(sigma) and sigma > 0):
         raise LatentBoxError(f"sigma={sigma}: must be a positive number of standard deviations.")
+    if latent_dim < 1:
+        raise LatentBoxError(f"latent_dim={latent_dim}: a latent box needs at least one dimension.")
     stats = read_latent_stats(folder)
     if stats is not None and len(stats["mean"]) == latent_dim:
         mean, std = np.asarray(stats["mean"], float), np.asarray(stats["std"], float)

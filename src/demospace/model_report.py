@@ -128,8 +128,7 @@ def write_report(model_folder: str | Path, out: str | Path,
     folder, out = Path(model_folder), Path(out)
     out.mkdir(parents=True, exist_ok=True)
     trained = load_model(folder)
-    metrics: dict[str, Any] = ckpt.read_json(folder / ckpt.METRICS, "metrics") if (
-        folder / ckpt.METRICS).exists() else {}
+    metrics: dict[str, Any] = ckpt.read_metrics(folder) or {}
     metrics = with_millimetres(metrics, trained.normalizer) if metrics else metrics
     atomic_write_json(out / "metrics.json", metrics)
     pictures = [("Latent sweeps (colour: the swept latent, -σ blue to +σ red)",
@@ -238,7 +237,7 @@ def write_reports(model_folders: Sequence[str | Path], out: str | Path, warn: Wa
             name = f"{name}_{len(used)}"
         used.add(name)
         write_report(folder, out / name, warn=warn)
-        m = ckpt.read_json(out / name / "metrics.json", "metrics")
+        m = ckpt.read_metrics(out / name) or {}
         cells = []
         for split in ("train", "val"):
             r = m.get("splits", {}).get(split, {})

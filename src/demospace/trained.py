@@ -17,7 +17,7 @@ from torch import nn
 
 from demospace.data import Normalizer, Trajectories
 from demospace.device import module_device, resolve_device
-from demospace.errors import CapabilityError, DataError
+from demospace.errors import CapabilityError, CheckpointError, DataError
 from demospace.latent_box import LatentBox, default_box
 from demospace.models.base import LatentModel, grid_at_times
 from demospace.training import checkpoint as ckpt
@@ -78,6 +78,11 @@ class TrainedModel:
         where = resolve_device(device)
         model, cfg = read_model(folder, kind="trajectory")
         normalizer = Normalizer.load(folder / ckpt.NORMALIZER)
+        n_channels = int(model.config.n_channels)
+        if n_channels and len(normalizer.channels_ or []) != n_channels:
+            raise CheckpointError(f"{folder / ckpt.NORMALIZER}: {len(normalizer.channels_ or [])} channels "
+                                  f"({normalizer.channels_}), but the model in config.json has {n_channels}; the "
+                                  "files belong to different models. Restore normalizer.json, or retrain.")
         return cls(model.to(where), normalizer, cfg, folder)
 
     @property

@@ -141,8 +141,11 @@ class Normalizer:
         if mean_a.shape != (len(channels),) or scale_a.shape != (len(channels),):
             raise DataError(f"mean and scale need {len(channels)} values each, got "
                             f"{mean_a.shape} and {scale_a.shape}.")
-        if not (np.isfinite(scale_a).all() and (scale_a != 0).all() and np.isfinite(mean_a).all()):
-            raise DataError("normalisation scale must be finite and non-zero, mean finite.")
+        with np.errstate(over="ignore", divide="ignore"):
+            inverse_finite = np.isfinite(1.0 / scale_a).all()
+        if not (np.isfinite(scale_a).all() and inverse_finite and np.isfinite(mean_a).all()):
+            raise DataError("normalisation scale must be finite with a finite inverse (not zero or tiny), "
+                            "mean finite.")
         norm.mean_, norm.scale_ = mean_a, scale_a
         pos = [j for j, r in enumerate(norm.roles_) if r == POSITION]
         norm.factor_ = float(scale_a[pos[0]]) if pos else 1.0
@@ -210,10 +213,23 @@ class Normalizer:
         try:
             if d.get("kind") != "demospace-normalizer":
                 raise KeyError("kind")
+            if not (isinstance(d["channels"], list) and all(isinstance(c, str) for c in d["channels"])):
+                raise DataError("channels: must be a list of channel names")
             norm = cls.from_stats(d["mean"], d["scale"], d["channels"], d["roles"],
                                   d["length_scale"])
             norm.factor_ = float(d["factor"])
-            norm.quat_groups_ = [list(map(int, g)) for g in d["quat_groups"]]
+            if not np.isfinite(norm.factor_):
+                raise DataError(f"factor: {norm.factor_} is not finite")
+            groups = _quat_groups(norm.roles_)
+            if d["quat_groups"] != groups:
+                raise DataError(f"quat_groups: {d['quat_groups']} are not the quaternion channels of roles "
+                                f"{norm.roles_} ({groups})")
+            norm.quat_groups_ = groups
+            refs = np.asarray(d["quat_reference"], dtype=np.float64)
+            if refs.shape != (len(groups), 4) and not (refs.size == 0 and not groups):
+                raise DataError(f"quat_reference: need {len(groups)} axes of 4 values, got shape {refs.shape}")
+            if not np.isfinite(refs).all():
+                raise DataError("quat_reference: not finite")
             norm.quat_reference_ = [list(map(float, r)) for r in d["quat_reference"]]
         except (KeyError, TypeError, AttributeError, ValueError, DataError) as exc:
             raise CheckpointError(f"{where}: not a demospace normaliser (missing or bad {exc}). "
@@ -231,8 +247,12 @@ class Normalizer:
             d = json.loads(p.read_text())
         except FileNotFoundError:
             raise CheckpointError(f"{p}: normaliser file is missing.") from None
-        except json.JSONDecodeError as exc:
-            raise CheckpointError(f"{p}: not valid JSON ({exc}); the file may be truncated.") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise CheckpointError(f"{p}: not valid JSON ({exc}); the file may be truncated or not ours. "
+                                  "Re-create the model folder with `demospace train`.") from None
+        except OSError as exc:
+            raise CheckpointError(f"{p}: the normaliser cannot be read ({exc.strerror}); check the path and "
+                                  "its permissions.") from None
         if not isinstance(d, dict):
             raise CheckpointError(f"{p}: not a demospace normaliser.")
         return cls.from_dict(d, where=str(p))

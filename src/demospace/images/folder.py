@@ -33,13 +33,12 @@ def image_info(folder: str | Path) -> dict[str, Any]:
     folder = Path(folder)
     model = load_image_model(folder)
     cfg = ckpt.read_config(folder)
-    mpath = folder / ckpt.METRICS
     return {"folder": str(folder), "kind": "image", "family": cfg["family"],
             "objective": getattr(model.config, "objective", None), "latent_dim": model.config.latent_dim,
             "image_shape": list(model.image_shape), "parameters": sum(p.numel() for p in model.parameters()),
             "model": cfg.get("model"), "data": cfg.get("data"), "train": cfg.get("train"),
             "created": cfg.get("created"),
-            "metrics": ckpt.read_json(mpath, "metrics") if mpath.exists() else None}
+            "metrics": ckpt.read_metrics(folder)}
 
 
 @torch.no_grad()

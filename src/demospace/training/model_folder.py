@@ -21,8 +21,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import torch
-
 import demospace
 from demospace.config import to_dict
 from demospace.data.training_demos import is_path_source
@@ -47,10 +45,18 @@ RESUMABLE_TRAIN_KEYS = ("steps", "epochs", "max_minutes", "progress", "tensorboa
 LEGACY_TRAIN_DEFAULTS: dict[str, Any] = {"lr_scale": {}, "adam_beta2": 0.999}
 
 
+def holds_model(folder: Path) -> bool:
+    """Whether `folder` holds a model: its config.json and trained weights or a checkpoint. A config
+    without either is what a run that failed before its first checkpoint leaves: nothing to lose."""
+    trained = (folder / ckpt.WEIGHTS).exists() or ckpt.find_checkpoint(folder) is not None or any(
+        p.exists() for p in (folder / ckpt.CHECKPOINT, previous_folder(folder / ckpt.CHECKPOINT)))
+    return (folder / ckpt.CONFIG).exists() and trained
+
+
 def claim_folder(folder: Path, resume: bool, fresh: bool = False) -> Path:
-    """Create the output folder; one that already holds a model needs `resume` (continue it)
-    or `fresh` (a new run in it: its checkpoint and metrics are removed, the rest is overwritten)."""
-    if folder.exists() and not resume and not fresh and (folder / ckpt.CONFIG).exists():
+    """Create the output folder; one that already holds a model (`holds_model`) needs `resume` (continue
+    it) or `fresh` (a new run in it: its checkpoint and metrics are removed, the rest is overwritten)."""
+    if folder.exists() and not resume and not fresh and holds_model(folder):
         raise ConfigError(f"{folder} already holds a model; pass --resume to continue it, --new-run to train "
                           "it again from scratch (overwriting it), or choose another --out.")
     if fresh:
@@ -159,13 +165,11 @@ def resolve_data_source(cfg: dict[str, Any], folder: str | Path) -> dict[str, An
 
 def check_finite_weights(model: LatentModel, path: Path) -> None:
     """Refuse a model whose weights (parameters or buffers) hold NaN or inf, naming the tensor."""
-    for name, tensor in model.state_dict().items():
-        if tensor.is_floating_point() or tensor.is_complex():
-            bad = int((~torch.isfinite(tensor)).sum())
-            if bad:
-                raise CheckpointError(f"{path}: tensor {name!r} holds {bad} NaN or inf value(s) of {tensor.numel()}; "
-                                      "a model with non-finite weights cannot be used. Retrain it, or resume "
-                                      "from an intact checkpoint.")
+    bad = ckpt.first_non_finite(model.state_dict())
+    if bad is not None:
+        raise CheckpointError(f"{path}: tensor {bad[0]!r} holds {bad[1]} NaN or inf value(s) of {bad[2]}; "
+                              "a model with non-finite weights cannot be used. Retrain it, or resume "
+                              "from an intact checkpoint.")
 
 
 def folder_kind(folder: str | Path) -> str:

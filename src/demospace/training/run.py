@@ -11,7 +11,7 @@ so is a config other than the one the folder was trained with (`check_resume_con
 
 from __future__ import annotations
 
-import json
+import shutil
 import sys
 from pathlib import Path
 from typing import Any
@@ -19,12 +19,12 @@ from typing import Any
 import torch
 
 from demospace.config import to_dict
-from demospace.errors import ConfigError
+from demospace.errors import CheckpointError, ConfigError
 from demospace.io_atomic import atomic_write_json
 from demospace.models import build_model, families, model_class
 from demospace.training import checkpoint as ckpt
 from demospace.training.adapter import adapter_class
-from demospace.training.model_folder import check_resume_config, claim_folder, write_model_config
+from demospace.training.model_folder import check_resume_config, claim_folder, holds_model, write_model_config
 from demospace.training.run_config import RunConfig
 from demospace.training.sinks import final_metrics, flat_hparams, open_sinks
 from demospace.training.trainer import EARLY_STOP, Trainer, resume_checkpoint
@@ -45,8 +45,21 @@ def train_run(run: RunConfig, resume: bool = False, out: str | Path | None = Non
         fitting = [f for f in families() if model_class(f).data_kind == adapter.kind]
         raise ConfigError(f"model.family: {run.model['family']} is a model for {model_kind} data; {adapter.what} "
                           f"need {', '.join(fitting)} (data.source is {run.data.source!r}).")
-    folder = claim_folder(Path(out or run.out), resume, fresh)
-    resuming = resume and not fresh
+    target = Path(out or run.out)
+    created = not target.exists()
+    folder = claim_folder(target, resume, fresh)
+    try:
+        return _train_in(run, adapter, folder, resume and not fresh)
+    except BaseException:
+        # a run that failed before anything was trained (bad data, NaN at the first step, Ctrl-C while
+        # loading) leaves no folder it made; a checkpoint or weights are kept for --resume
+        if created and not holds_model(folder) and not (folder / ckpt.WEIGHTS).exists():
+            shutil.rmtree(folder, ignore_errors=True)
+        raise
+
+
+def _train_in(run: RunConfig, adapter: Any, folder: Path, resuming: bool) -> Path:
+    """`train_run` once the output folder is claimed."""
     previous = ckpt.read_config(folder) if resuming and (folder / ckpt.CONFIG).exists() else None
     found = resume_checkpoint(folder) if resuming else None
     train, val = adapter.load()
@@ -81,23 +94,17 @@ def train_run(run: RunConfig, resume: bool = False, out: str | Path | None = Non
     return folder
 
 
-def _read(path: Path) -> dict[str, Any]:
-    try:
-        obj = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return obj if isinstance(obj, dict) else {}
-
-
 def _already_done(folder: Path, found: Path | None, total: int) -> str | None:
     """The message for a resumed run that has nothing left to do (None: train on). A folder
     with trained weights but no checkpoint to continue from is refused."""
-    training = _read(folder / ckpt.METRICS).get("training")
-    training = training if isinstance(training, dict) else {}
+    try:  # metrics.json is written again when the run ends: a damaged one counts as none
+        training = (ckpt.read_metrics(folder) or {}).get("training") or {}
+    except CheckpointError:
+        training = {}
     status, steps = training.get("status"), int(training.get("steps") or 0)
     if found is not None:
-        state = _read(found / "state.json")
-        steps = int(state.get("step") or 0)
+        state = ckpt.read_state(found)
+        steps = state["step"]
         if state.get("status") == EARLY_STOP and status == EARLY_STOP:
             return (f"{folder}: training stopped early at step {steps} (the validation score stopped improving); "
                     "nothing to resume, the model is unchanged. Pass --new-run to train again.")

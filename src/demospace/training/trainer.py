@@ -341,14 +341,15 @@ class Trainer:
         found = resume_checkpoint(self.folder) if resume else None
         resumed_time = 0.0
         if found is not None:
-            state = ckpt.load_checkpoint(found, self.model, self.opt, self.aux_opt, self.average)
-            start, resumed_time = int(state["step"]), float(state.get("elapsed", 0.0))
+            state = ckpt.load_checkpoint(found, self.model, self.opt, self.aux_opt, self.average)  # checked
+            start, resumed_time = int(state["step"]), float(state.get("elapsed") or 0.0)
             best = state.get("best_val")
             self.best = None if best is None else float(best)
             self.since_best = int(state.get("evals_since_best") or 0)
             self.diverged = state.get("diverged")
             if cfg.early_stopping > 0 and (found / ckpt.BEST).is_file():
                 self.best_weights = ckpt.load_tensors(found / ckpt.BEST)
+                ckpt.check_tensors(self.model, self.best_weights, found / ckpt.BEST)
                 self.best_step = state.get("best_step")
         else:
             torch.manual_seed(cfg.seed)
