@@ -254,13 +254,18 @@ def test_host_check_accepts_loopback_and_the_bind_address_only() -> None:
         assert not host_allowed(foreign, "0.0.0.0"), foreign
 
 
-def test_export_refused_outside_a_validated_box(model: Path, tmp_path: Path) -> None:
+def _wave_entry(model: Path, tmp_path: Path) -> tuple[Library, np.ndarray, np.ndarray]:
+    """A library holding `model` as the (not yet validated) entry 'wave'; latents drawn in its candidate
+    box and the largest x each one's path reaches."""
     lib = Library(tmp_path / "lib")
     lib.add(model, task="draw a wave", name="wave")
-    trained = load_model(model)
     cand = lib.get("wave").box()
     z = np.random.default_rng(1).uniform(cand.lo, cand.hi, size=(2000, 2))
-    xmax = trained.decode(z)[:, :, 0].max(axis=1)
+    return lib, z, load_model(model).decode(z)[:, :, 0].max(axis=1)
+
+
+def test_export_refused_outside_a_validated_box(model: Path, tmp_path: Path) -> None:
+    lib, z, xmax = _wave_entry(model, tmp_path)
     limits = SafetyLimits(workspace={"x": (-10.0, float(np.quantile(xmax, 0.6)))})
     entry, _ = lib.validate("wave", limits, n_samples=10_000)
     box = entry.box()
@@ -416,12 +421,7 @@ def test_an_export_that_cannot_be_written_leaves_no_file(model: Path, tmp_path: 
 
 
 def test_a_box_validated_again_while_exploring_is_the_one_enforced(model: Path, tmp_path: Path) -> None:
-    lib = Library(tmp_path / "lib")
-    lib.add(model, task="draw a wave", name="wave")
-    trained = load_model(model)
-    cand = lib.get("wave").box()
-    z = np.random.default_rng(1).uniform(cand.lo, cand.hi, size=(2000, 2))
-    xmax = trained.decode(z)[:, :, 0].max(axis=1)
+    lib, z, xmax = _wave_entry(model, tmp_path)
     loose = lib.validate("wave", SafetyLimits(workspace={"x": (-10.0, 10.0)}), n_samples=2000)[0].box()
     ex = Explorer("wave", library=lib, export_dir=tmp_path / "exports", demos=False)
     srv = make_server(ex, port=0)
