@@ -34,7 +34,7 @@ def test_npz_huge_header_is_refused_before_loading(tmp_path: Path) -> None:
     f = tmp_path / "huge.npz"
     with zipfile.ZipFile(f, "w") as z:  # about 1 KB that claims 21.8 TiB
         z.writestr("train.npy", header.getvalue() + b"\0" * 800)
-    with pytest.raises(DataError, match=r"huge\.npz, key 'train'.*more than the limit"):
+    with pytest.raises(DataError, match=r"huge\.npz, key 'train'.*more than the 4 GiB"):
         load_npz(f)
 
 
@@ -58,7 +58,7 @@ def test_robomimic_huge_dataset_is_refused_before_reading(tmp_path: Path) -> Non
     f = tmp_path / "huge.hdf5"
     with h5py.File(f, "w") as fh:  # a few KB declaring (1e11, 3) float64, never written
         fh.create_dataset("data/demo_0/obs/robot0_eef_pos", shape=(10**11, 3), dtype="f8", chunks=(1024, 3))
-    with pytest.raises(DataError, match=r"'robot0_eef_pos'.*more than the limit"):
+    with pytest.raises(DataError, match=r"'robot0_eef_pos'.*more than the 4 GiB"):
         load_robomimic(f)
 
 
@@ -121,3 +121,14 @@ def _zero_channel_source(kind: str, tmp_path: Path) -> Trajectories:
 def test_zero_channels_are_refused(tmp_path: Path, kind: str) -> None:
     with pytest.raises(DataError, match="no channels"):
         _zero_channel_source(kind, tmp_path)
+
+
+def test_long_raw_recordings_within_the_byte_limit_are_read() -> None:
+    """A review (2026-12-24): the stored-array check first used the resampled dataset's value limit, and
+    refused 2,000 recordings of 5,000 samples (280 MB) that load and resample to 2,000 x 200 x 7 fine."""
+    from demospace.data.trajectories import MAX_VALUES, check_stored_size
+
+    assert 2000 * 5000 * 7 > MAX_VALUES
+    check_stored_size((2000, 5000, 7), 4, "train.npz")  # no error
+    with pytest.raises(DataError, match="more than the 4 GiB"):
+        check_stored_size((2000, 5000, 7 * 40), 8, "train.npz")

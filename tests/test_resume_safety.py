@@ -135,17 +135,21 @@ def test_progress_in_a_log_is_one_line_per_ten_percent() -> None:
 
 
 def test_a_run_that_fails_before_training_leaves_no_folder(tmp_path, wavy_npz) -> None:
-    """An independent review (2026-12-24): a data error left an empty output folder, and a run that failed
-    before its first checkpoint left config.json, so a plain rerun was refused as 'already holds a model'."""
+    """An independent review (2026-12-24): a data error left an empty output folder. A folder with a
+    config.json is still never taken over without --new-run: its run may be going, before its first
+    checkpoint (a second review)."""
     from demospace.errors import DataError
 
     with pytest.raises(DataError):
         train_run(_run(tmp_path / "missing.npz", tmp_path / "m"))
     assert not (tmp_path / "m").exists()
-    folder = train_run(_run(wavy_npz, tmp_path / "left"))  # what a run that died at its first step leaves:
+    with pytest.raises(ConfigError, match="model.latent_dim"):  # a model that cannot be built: no folder either
+        train_run(_run(wavy_npz, tmp_path / "m", model={"latent_dim": 0}))
+    assert not (tmp_path / "m").exists()
+    folder = train_run(_run(wavy_npz, tmp_path / "left"))  # what a run before its first checkpoint has:
     for name in (ckpt.WEIGHTS, ckpt.METRICS):
         (folder / name).unlink()
     shutil.rmtree(folder / ckpt.CHECKPOINT)
-    assert train_run(_run(wavy_npz, folder)) == folder and (folder / ckpt.WEIGHTS).exists()  # no --resume needed
-    with pytest.raises(ConfigError, match="already holds a model"):  # a trained one is still protected
+    with pytest.raises(ConfigError, match="already holds a model"):
         train_run(_run(wavy_npz, folder))
+    assert train_run(_run(wavy_npz, folder), fresh=True) == folder and (folder / ckpt.WEIGHTS).exists()

@@ -310,20 +310,20 @@ def sample(
         dim = trained.latent_dim
         # --random draws inside a validated box, where every latent may be used
         zs = sample_latents(dim, _latents(z, dim), random, seed, src.box if src.validated else None)
-        check_latent(src, zs, trained=trained)  # refuses latents outside a validated box
         if steps is not None and steps < 2:
             raise DemospaceError(f"--timesteps {steps}: need at least 2 timesteps.")
-        if duration is not None and not (math.isfinite(duration) and duration > 0):
-            raise DemospaceError(f"--duration {duration}: give a positive number of seconds.")
-        if src.limits is not None:
-            src.limits.check_playback(duration)
-        seconds = duration or (src.limits.duration if src.limits is not None else None) or 1.0
         n_values = len(zs) * (steps or trained.n_steps) * len(trained.channels)
         if n_values > MAX_VALUES:  # decoded at once and written out: bounded like a dataset
             raise DemospaceError(f"{len(zs):,} latents x {steps or trained.n_steps:,} timesteps x "
                                  f"{len(trained.channels)} channels = {n_values:,} values, more than the "
                                  f"{MAX_VALUES:,} a sample file may hold; ask for fewer latents (--random, --z) or "
                                  "--timesteps.")
+        check_latent(src, zs, trained=trained)  # refuses latents outside a validated box (decodes them)
+        if duration is not None and not (math.isfinite(duration) and duration > 0):
+            raise DemospaceError(f"--duration {duration}: give a positive number of seconds.")
+        if src.limits is not None:
+            src.limits.check_playback(duration)
+        seconds = duration or (src.limits.duration if src.limits is not None else None) or 1.0
         times = np.linspace(0, 1, steps or trained.n_steps)
         traj = trained.decode(zs, times)
         if not np.isfinite(traj).all():  # fails closed: a NaN motion is never written

@@ -15,6 +15,8 @@ DEFAULT_STEPS = 200
 #: the most values (demonstrations x timesteps x channels) a resampled dataset may hold: 2**26,
 #: 256 MiB as float32 (about 1.3 GB at the peak of resampling); more is refused, with the size named
 MAX_VALUES = 2**26
+#: the largest single stored array a loader reads (raw recordings, before resampling to `MAX_VALUES`)
+MAX_STORED_BYTES = 4 * 2**30
 
 
 def _fail(where: str, problem: str, fix: str) -> DataError:
@@ -42,13 +44,16 @@ def check_size(n: int, n_steps: int, n_channels: int, where: str) -> None:
 
 
 def check_stored_size(shape: Sequence[int], itemsize: int, where: str) -> None:
-    """Refuse a stored array of more than `MAX_VALUES` values (or 8 bytes each) before it is read,
-    so a small file whose header claims a huge shape never makes NumPy allocate it."""
-    total = math.prod(int(x) for x in shape)  # Python ints: no overflow
-    if total > MAX_VALUES or total * itemsize > 8 * MAX_VALUES:
-        raise _fail(where, f"the stored array has shape {tuple(int(x) for x in shape)} = {total:,} values of "
-                    f"{itemsize} bytes, more than the limit of {MAX_VALUES:,} values ({MAX_VALUES * 8 // 2**20} MiB)",
-                    "Store fewer or shorter demonstrations (split the file), or check that it is not corrupt.")
+    """Refuse a stored array larger than `MAX_STORED_BYTES` before it is read, so a small file whose
+    header claims a huge shape never makes NumPy allocate it. (`MAX_VALUES` bounds the dataset after
+    resampling, `check_size`; a raw recording may be much longer than that.)"""
+    shape = tuple(int(x) for x in shape)
+    nbytes = math.prod(shape) * int(itemsize)  # Python ints: no overflow
+    if nbytes > MAX_STORED_BYTES:
+        raise _fail(where, f"the stored array has shape {shape} ({nbytes / 2**30:,.1f} GiB), more than the "
+                    f"{MAX_STORED_BYTES // 2**30} GiB this loader reads into memory",
+                    "Store fewer or shorter demonstrations, or check that the file is not corrupt (a small "
+                    "file whose header claims this shape is).")
 
 
 def resample(values: np.ndarray, timestamps: np.ndarray, n_steps: int = DEFAULT_STEPS) -> np.ndarray:

@@ -63,7 +63,7 @@ class Explorer:
             self.limits.check_playback(self.duration)  # its speeds and exported times must stay validated
         self.grid = np.linspace(0.0, 1.0, self.trained.n_steps)
         self._lock = threading.Lock()
-        self._source_lock = threading.Lock()
+        self._source_lock = threading.RLock()
         self._stamp = self._entry_stamp()
         #: counts the entry's re-reads (`refresh`), so that a cached page description can tell it is stale
         self.revision = 0
@@ -267,6 +267,10 @@ class Explorer:
                 or not set(formats) <= {"csv", "json"}):
             raise RequestError(400, 'formats must be a list drawn from "csv" and "json".')
         changed = self.refresh()  # the box and limits that hold now, not those read at start
+        with self._source_lock:  # and the same ones throughout: a concurrent refresh waits for this export
+            return self._export(z, formats, changed)
+
+    def _export(self, z: np.ndarray, formats: Any, changed: bool) -> dict[str, Any]:
         bad = self.box.violations(z)
         which = "validated box" if self.source.validated else "explorer's latent box (not validated)"
         if bad:

@@ -45,18 +45,19 @@ RESUMABLE_TRAIN_KEYS = ("steps", "epochs", "max_minutes", "progress", "tensorboa
 LEGACY_TRAIN_DEFAULTS: dict[str, Any] = {"lr_scale": {}, "adam_beta2": 0.999}
 
 
-def holds_model(folder: Path) -> bool:
-    """Whether `folder` holds a model: its config.json and trained weights or a checkpoint. A config
-    without either is what a run that failed before its first checkpoint leaves: nothing to lose."""
-    trained = (folder / ckpt.WEIGHTS).exists() or ckpt.find_checkpoint(folder) is not None or any(
-        p.exists() for p in (folder / ckpt.CHECKPOINT, previous_folder(folder / ckpt.CHECKPOINT)))
-    return (folder / ckpt.CONFIG).exists() and trained
+def has_training(folder: Path) -> bool:
+    """Whether anything was trained or logged in `folder`: weights, a checkpoint, or a logged step."""
+    log = folder / ckpt.LOG
+    return ((folder / ckpt.WEIGHTS).exists() or ckpt.find_checkpoint(folder) is not None
+            or any(p.exists() for p in (folder / ckpt.CHECKPOINT, previous_folder(folder / ckpt.CHECKPOINT)))
+            or (log.exists() and log.stat().st_size > 0))
 
 
 def claim_folder(folder: Path, resume: bool, fresh: bool = False) -> Path:
-    """Create the output folder; one that already holds a model (`holds_model`) needs `resume` (continue
-    it) or `fresh` (a new run in it: its checkpoint and metrics are removed, the rest is overwritten)."""
-    if folder.exists() and not resume and not fresh and holds_model(folder):
+    """Create the output folder; one that already holds a model, or a run (its config.json: a run before
+    its first checkpoint may still be going), needs `resume` (continue it) or `fresh` (a new run in it:
+    its checkpoint and metrics are removed, the rest is overwritten)."""
+    if folder.exists() and not resume and not fresh and (folder / ckpt.CONFIG).exists():
         raise ConfigError(f"{folder} already holds a model; pass --resume to continue it, --new-run to train "
                           "it again from scratch (overwriting it), or choose another --out.")
     if fresh:

@@ -24,7 +24,7 @@ from demospace.io_atomic import atomic_write_json
 from demospace.models import build_model, families, model_class
 from demospace.training import checkpoint as ckpt
 from demospace.training.adapter import adapter_class
-from demospace.training.model_folder import check_resume_config, claim_folder, holds_model, write_model_config
+from demospace.training.model_folder import check_resume_config, claim_folder, has_training, write_model_config
 from demospace.training.run_config import RunConfig
 from demospace.training.sinks import final_metrics, flat_hparams, open_sinks
 from demospace.training.trainer import EARLY_STOP, Trainer, resume_checkpoint
@@ -51,9 +51,10 @@ def train_run(run: RunConfig, resume: bool = False, out: str | Path | None = Non
     try:
         return _train_in(run, adapter, folder, resume and not fresh)
     except BaseException:
-        # a run that failed before anything was trained (bad data, NaN at the first step, Ctrl-C while
-        # loading) leaves no folder it made; a checkpoint or weights are kept for --resume
-        if created and not holds_model(folder) and not (folder / ckpt.WEIGHTS).exists():
+        # a run that failed before anything was trained or logged (bad data, a model that cannot be built,
+        # Ctrl-C while loading) leaves no folder it made; weights, a checkpoint or a log (to choose another
+        # train.lr after a divergence) are kept
+        if created and not has_training(folder):
             shutil.rmtree(folder, ignore_errors=True)
         raise
 
