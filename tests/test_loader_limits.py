@@ -42,7 +42,7 @@ def test_npz_pose_mean_as_strings(tmp_path: Path) -> None:
     f = tmp_path / "s.npz"
     np.savez(f, train=np.random.default_rng(0).random((5, 20, 2)), pose_mean=np.array(["a", "b"]),
              pose_scaling=np.ones((1, 2)))
-    with pytest.raises(DataError, match=r"'pose_mean' is not numeric"):
+    with pytest.raises(DataError, match=r"pose_mean: values are text"):
         load_npz(f)
 
 
@@ -132,3 +132,32 @@ def test_long_raw_recordings_within_the_byte_limit_are_read() -> None:
     check_stored_size((2000, 5000, 7), 4, "train.npz")  # no error
     with pytest.raises(DataError, match="more than the 4 GiB"):
         check_stored_size((2000, 5000, 7 * 40), 8, "train.npz")
+
+
+@pytest.mark.parametrize(("values", "what"), [
+    (np.ones((3, 20, 2), dtype=bool), "booleans"),
+    (np.zeros((3, 20, 2), dtype="datetime64[ns]"), "dates"),
+    (np.zeros((3, 20, 2), dtype="timedelta64[ms]"), "time differences"),
+    (np.full((3, 20, 2), "1.5"), "text"),
+])
+def test_arrays_of_what_is_not_a_measurement_are_refused(tmp_path: Path, values: np.ndarray, what: str) -> None:
+    """A review (2026-12-24): NumPy cast these to floats silently (True -> 1, a date -> ns since 1970)."""
+    np.savez(tmp_path / "d.npz", train=values)
+    with pytest.raises(DataError, match=f"values are {what}"):
+        load_npz(tmp_path / "d.npz")
+
+
+def test_a_value_beyond_float32_is_named_not_called_nan(tmp_path: Path) -> None:
+    values = np.random.default_rng(0).random((3, 20, 2))
+    values[1, 7, 1] = 1e300
+    np.savez(tmp_path / "d.npz", train=values)
+    with pytest.raises(DataError, match=r"demonstration 1.*value 1e\+300 at sample 7, channel 1 is beyond float32"):
+        load_npz(tmp_path / "d.npz")
+
+
+def test_a_csv_number_with_an_underscore_is_not_a_number(tmp_path: Path) -> None:
+    from demospace.data import load
+
+    (tmp_path / "d.csv").write_text("a,b\n1,2\n3,1_000\n5,6\n")
+    with pytest.raises(DataError, match=r"line 3, column 'b': '1_000' is not a number"):
+        load(tmp_path, n_steps=10)

@@ -164,7 +164,9 @@ def train(
                            "own keys over these; to reuse this output, set train.recipe: dissertation")
             return
         folder = api_train(config, resume=resume, out=out, overrides=tuple(overrides), fresh=new_run)
-        metrics = json.loads((folder / "metrics.json").read_text())
+        from demospace.training.checkpoint import read_metrics
+
+        metrics = read_metrics(folder) or {}
         typer.echo(f"model folder: {folder}")
         _print_scores(_in_mm(metrics, folder))
         for line in model_warnings(metrics):

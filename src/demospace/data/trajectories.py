@@ -30,7 +30,21 @@ def as_real(values: Any, where: str, dtype: Any = np.float64) -> np.ndarray:
     if np.iscomplexobj(arr):
         raise _fail(where, f"values are complex numbers (dtype {arr.dtype})",
                     "Store real numbers only, e.g. the real part or the magnitude, as float arrays.")
-    return np.asarray(arr, dtype=dtype)
+    if arr.dtype.kind in _NOT_NUMBERS:  # NumPy would convert them silently (True -> 1, a date -> ns since 1970)
+        raise _fail(where, f"values are {_NOT_NUMBERS[arr.dtype.kind]} (dtype {arr.dtype}), not numbers",
+                    "Store the recordings as float (or integer) arrays.")
+    out = np.asarray(arr, dtype=dtype)
+    if out.dtype.kind == "f" and arr.dtype.kind == "f" and out.dtype.itemsize < arr.dtype.itemsize:
+        big = np.isfinite(arr) & ~np.isfinite(out)  # finite in the file, beyond the narrower float's range
+        if big.any():
+            index = tuple(int(i) for i in np.argwhere(big)[0])
+            raise _fail(where, f"value {arr[index]:.6g} at index {index} is beyond {out.dtype}'s range "
+                        f"(+-{np.finfo(out.dtype).max:.3g})", "Rescale the data (e.g. to metres) before loading.")
+    return out
+
+
+#: dtype kinds that NumPy casts to floats but that hold no measurements
+_NOT_NUMBERS = {"b": "booleans", "M": "dates", "m": "time differences", "S": "bytes", "U": "text"}
 
 
 def check_size(n: int, n_steps: int, n_channels: int, where: str) -> None:
@@ -97,6 +111,11 @@ def check_recording(
         row, col = np.argwhere(bad)[0]
         raise _fail(where, f"contains NaN or inf (first at sample {row}, channel {col})",
                     "Interpolate or drop the missing samples before loading.")
+    big = np.abs(v) > np.finfo(np.float32).max  # finite here, inf in the float32 the models train in
+    if big.any():
+        row, col = np.argwhere(big)[0]
+        raise _fail(where, f"value {v[row, col]:.6g} at sample {row}, channel {col} is beyond float32's range "
+                    f"(+-{np.finfo(np.float32).max:.3g})", "Rescale the data (e.g. to metres) before loading.")
     if timestamps is None:
         t = np.linspace(0.0, 1.0, v.shape[0])
     else:

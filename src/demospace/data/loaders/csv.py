@@ -89,6 +89,8 @@ def _parse_file(
                                    idx + ([t_idx] if t_idx is not None else []), strict=True):
                     cell = row[j].strip()
                     try:
+                        if "_" in cell:  # Python's 1_000; a CSV writer never writes it (a typo, or a name)
+                            raise ValueError(cell)
                         x = float(cell)
                     except ValueError:
                         raise DataError(f"{f}, line {line}, column {name!r}: {cell!r} is not a "
