@@ -130,12 +130,12 @@ def check_latent(source: str | Path | ModelSource, z: Any, library: str | Path |
     one, else the default candidate box; empty when inside), for the caller to record."""
     src = open_source(source, library)
     zs = check_latent_values(z, src.box.dim, "latent")
-    outside = [v for row in zs for v in src.box.violations(row)]
+    per_row = [src.box.violations(row) for row in zs]
+    outside = [v for bad in per_row for v in bad]
     if not src.validated:
         return outside
     name = src.entry.name if src.entry else str(src.model_folder)
-    for row in zs:
-        bad = src.box.violations(row)
+    for row, bad in zip(zs, per_row, strict=True):
         if bad and not allow_outside_box:
             raise SafetyError(f"latent {np.round(row, 6).tolist()} is outside the validated box of {name!r} "
                               f"({'; '.join(bad)}). Choose a latent with {src.box.describe()} "

@@ -48,7 +48,7 @@ LEGACY_TRAIN_DEFAULTS: dict[str, Any] = {"lr_scale": {}, "adam_beta2": 0.999}
 def has_training(folder: Path) -> bool:
     """Whether anything was trained or logged in `folder`: weights, a checkpoint, or a logged step."""
     log = folder / ckpt.LOG
-    return ((folder / ckpt.WEIGHTS).exists() or ckpt.find_checkpoint(folder) is not None
+    return ((folder / ckpt.WEIGHTS).exists()
             or any(p.exists() for p in (folder / ckpt.CHECKPOINT, previous_folder(folder / ckpt.CHECKPOINT)))
             or (log.exists() and log.stat().st_size > 0))
 
