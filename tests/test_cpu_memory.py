@@ -18,56 +18,64 @@ from demospace.training.cpu_memory import keep_freed_memory
 
 needs_glibc = pytest.mark.skipif(cpu_memory.glibc() is None, reason="mallopt is glibc's")
 
-#: page faults of re-allocating and touching a 64 MB block (more than glibc's largest dynamic mmap
-#: threshold, 32 MB), outside, inside, nested inside and after the context, and the resident memory
-#: released when it ends; in a fresh process, whose allocator state no other test has changed. Inside,
-#: the first calls may still fault: the block freed by one call can be a little too small for the next
-#: aligned request (depending on where the heap starts), and the heap grows once more
+#: what glibc's allocator does with blocks of 64, 128 and 256 MB (more than its largest dynamic mmap
+#: threshold, 32 MB) outside, inside, nested inside and after the context, read from mallinfo2 in a fresh
+#: process whose allocator state no other test has changed. Only what the context's settings decide is
+#: asserted: served by mmap or by the heap, kept in the process or unmapped when freed (after the context
+#: a 256 MB block cannot fit the 128 MB the heap kept, so the restored limits decide). Where in the heap a
+#: block lands, how many page faults re-touching it costs, and whether malloc_trim can return the kept
+#: memory depend on the address-space layout (a heap that cannot grow with brk continues in mmapped
+#: pieces, which glibc neither reuses as eagerly nor trims); the step speed is benchmarks/image_step_speed.py
 PROBE = textwrap.dedent("""
-    import json, os, resource
+    import ctypes, json
     import torch
     from demospace.training.cpu_memory import keep_freed_memory
 
-    def faults():
-        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-        block = torch.empty(16 * 2**20)
+    class MallInfo2(ctypes.Structure):
+        _fields_ = [(name, ctypes.c_size_t) for name in (
+            "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks",
+            "keepcost")]
+
+    libc = ctypes.CDLL(None)
+    libc.mallinfo2.restype = MallInfo2
+
+    def block_life(mb=64):
+        before = libc.mallinfo2()
+        block = torch.empty(mb * 2**18)
         block.fill_(1.0)
+        alive = libc.mallinfo2()
         del block
-        return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+        freed = libc.mallinfo2()
+        return {"mmapped": alive.hblkhd - before.hblkhd, "kept_free": freed.fordblks - alive.fordblks,
+                "unmapped": alive.hblkhd - freed.hblkhd}
 
-    def resident_mb():
-        with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-
-    out = {"outside": [faults() for _ in range(3)]}
+    out = {"outside": [block_life() for _ in range(2)]}
     with keep_freed_memory() as on:
         out["on"] = on
-        out["inside"] = [faults() for _ in range(5)]
+        out["inside"] = [block_life() for _ in range(3)]
         with keep_freed_memory():
             pass
-        out["after_inner"] = faults()
-        out["resident_inside"] = resident_mb()
-    out["resident_after"] = resident_mb()
-    out["after"] = faults()
+        out["after_inner"] = block_life(128)
+    out["after"] = block_life(256)
     print(json.dumps(out))
 """)
 
-PAGES_64MB = 16 * 2**20 * 4 // 4096
+BLOCK, LARGER, LARGEST = 64 * 2**20, 128 * 2**20, 256 * 2**20
 
 
 @needs_glibc
-def test_inside_the_context_a_freed_block_is_reused_and_it_is_returned_at_the_end() -> None:
+@pytest.mark.skipif(not hasattr(cpu_memory.glibc(), "mallinfo2"), reason="mallinfo2 is glibc >= 2.33's")
+def test_inside_the_context_a_freed_block_stays_in_the_heap_and_the_limits_return_at_the_end() -> None:
     done = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, check=True)
     out = json.loads(done.stdout.splitlines()[-1])
     assert out["on"] is True
-    assert min(out["outside"]) > 0.9 * PAGES_64MB  # a fresh mmap each time: every page faulted in
-    # the heap's blocks are reused: at most once more (an aligned request may not fit the block freed
-    # before it) does it grow after the first call, and never by the fourth
-    faulting = [n > 0.9 * PAGES_64MB for n in out["inside"]]
-    assert faulting[0] and sum(faulting) <= 2 and max(out["inside"][3:]) < 0.1 * PAGES_64MB, out["inside"]
-    assert out["after_inner"] < 0.1 * PAGES_64MB  # a nested context's end leaves the outer one's setting
-    assert out["after"] > 0.9 * PAGES_64MB  # glibc's limits are back
-    assert out["resident_inside"] - out["resident_after"] > 48  # the kept blocks went back to the OS
+    for life in out["outside"]:  # glibc's defaults: a block this large is its own mmap, unmapped when freed
+        assert life["mmapped"] >= BLOCK and life["unmapped"] >= BLOCK, out["outside"]
+    for life in out["inside"]:  # from the heap, and kept there, free for the next step, when freed
+        assert life["mmapped"] == 0 and life["kept_free"] >= BLOCK, out["inside"]
+    # a nested context's end leaves the outer one's setting; the outer one's end restores glibc's
+    assert out["after_inner"]["mmapped"] == 0 and out["after_inner"]["kept_free"] >= LARGER, out["after_inner"]
+    assert out["after"]["mmapped"] >= LARGEST and out["after"]["unmapped"] >= LARGEST, out["after"]
 
 
 def test_disabled_or_off_glibc_it_does_nothing(monkeypatch) -> None:

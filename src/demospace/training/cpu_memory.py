@@ -6,8 +6,11 @@ gradients every step then faults every page of them in again (the Table A.2 imag
 faults, about 24 MB zeroed by the kernel, per step). Inside `keep_freed_memory` large blocks come from
 the heap, which is never trimmed, so each step reuses the last step's pages (docs/BENCHMARKS.md,
 "Image-VAE step"). The peak memory is the same; the memory stays the process's until the context
-ends, when the heap is trimmed and glibc's default limits are restored. One lasting change: glibc stops
-adapting its mmap threshold to the program once any limit has been set.
+ends, when glibc's default limits are restored and the heap is trimmed. The trim is glibc's: it returns
+the free top of a heap that grew with brk, but a heap that could not (another mapping above it) goes on
+in mmapped pieces that it keeps, so after training the process may hold its training peak. How many
+page faults a step still costs also depends on where the heap's blocks land (the address-space layout).
+One lasting change: glibc stops adapting its mmap threshold to the program once any limit has been set.
 
 On anything but glibc (macOS, Windows, musl) the context does nothing. The allocator's state is
 process-wide: nested or concurrent contexts set it once, and the outermost one restores it.
