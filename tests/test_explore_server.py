@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import http.client
 import json
+import os
 import re
 import signal
 import socket
@@ -443,6 +444,29 @@ def test_a_box_validated_again_while_exploring_is_the_one_enforced(model: Path, 
         srv.shutdown()
         srv.server_close()
     assert not (tmp_path / "exports").exists() or list((tmp_path / "exports").iterdir()) == []
+
+
+def test_an_entry_whose_model_is_replaced_while_exploring_exports_nothing(model: Path, tmp_path: Path) -> None:
+    from safetensors.torch import load_file, save_file
+
+    lib, _, _ = _wave_entry(model, tmp_path)
+    box = lib.validate("wave", SafetyLimits(workspace={"x": (-10.0, 10.0)}), n_samples=2000)[0].box()
+    ex = Explorer("wave", library=lib, export_dir=tmp_path / "exports", demos=False)
+    srv = make_server(ex, port=0)
+    start_in_thread(srv)
+    try:
+        assert post(srv, "/api/export", {"z": box.centre.tolist()})[0] == 200
+        weights = lib.get("wave").model_folder / "weights.safetensors"
+        other = {k: v + 0.01 for k, v in load_file(weights).items()}  # another model, same shapes
+        save_file(other, tmp_path / "other.safetensors")
+        os.replace(tmp_path / "other.safetensors", weights)
+        for path in ("/api/export", "/api/decode"):
+            status, res = post(srv, path, {"z": box.centre.tolist()})
+            assert status == 409 and "was replaced" in res["error"] and "Restart the explorer" in res["error"], res
+    finally:
+        srv.shutdown()
+        srv.server_close()
+    assert len(list((tmp_path / "exports").glob("*.json"))) == 1  # only the export before the swap
 
 
 def test_ctrl_c_while_the_explorer_starts_stops_it_cleanly(model: Path, tmp_path: Path) -> None:

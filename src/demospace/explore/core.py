@@ -29,6 +29,7 @@ from demospace.io_atomic import atomic_write_new
 from demospace.library.registry import DEMOS, ENTRY_JSON, Library
 from demospace.library.safety import path_speed, trajectory_failures
 from demospace.library.source import ModelSource, open_source
+from demospace.training import checkpoint as ckpt
 
 #: said with a decode or export after the entry's validation changed on disk
 REVALIDATED = ("the library entry was validated again since the page loaded; this used its new box and limits. "
@@ -65,6 +66,7 @@ class Explorer:
         self._lock = threading.Lock()
         self._source_lock = threading.RLock()
         self._stamp = self._entry_stamp()
+        self._model_stamp = self._model_files_stamp()
         #: counts the entry's re-reads (`refresh`), so that a cached page description can tell it is stale
         self.revision = 0
         self._counter = itertools.count(1)
@@ -150,12 +152,32 @@ class Explorer:
                 out.append(None)
         return tuple(out)
 
+    def _model_files_stamp(self) -> tuple[Any, ...] | None:
+        """What identifies the entry's model on disk (its config, weights and normalizer: inode, size, mtime);
+        None for a model folder outside a library, whose box is the loaded model's own."""
+        if self.source.entry is None:
+            return None
+        out: list[Any] = []
+        for name in (ckpt.CONFIG, ckpt.WEIGHTS, ckpt.NORMALIZER):
+            try:
+                st = (self.source.model_folder / name).stat()
+                out.append((st.st_ino, st.st_size, st.st_mtime_ns))
+            except OSError:
+                out.append(None)
+        return tuple(out)
+
     def refresh(self) -> bool:
         """Re-read the library entry when its validation changed on disk since it was read (`demospace
         library validate` while the explorer runs): decodes and exports then use the box and limits that
         hold now. True when it changed. An entry that can no longer be read (removed, report lost) or whose
-        new limits do not hold at this explorer's duration is a `RequestError` 409: nothing is exported."""
+        new limits do not hold at this explorer's duration is a `RequestError` 409: nothing is exported; so is
+        an entry whose model files were replaced (this explorer keeps decoding the model it loaded)."""
         with self._source_lock:
+            if self._model_files_stamp() != self._model_stamp:
+                # the box and limits on disk now belong to another model than the one this explorer decodes
+                raise RequestError(409, f"the library entry's model ({self.source.model_folder}) was replaced on "
+                                        "disk since the explorer started; it decodes the model it loaded, which the "
+                                        "entry's validation no longer describes. Restart the explorer.")
             stamp = self._entry_stamp()
             if stamp == self._stamp:
                 return False
