@@ -62,6 +62,15 @@ def test_robomimic_huge_dataset_is_refused_before_reading(tmp_path: Path) -> Non
         load_robomimic(f)
 
 
+def test_robomimic_empty_dataspace_is_called_empty(tmp_path: Path) -> None:
+    h5py = pytest.importorskip("h5py")
+    f = tmp_path / "empty.hdf5"
+    with h5py.File(f, "w") as fh:
+        fh.create_dataset("data/demo_0/obs/robot0_eef_pos", data=h5py.Empty("f8"))
+    with pytest.raises(DataError, match=r"'robot0_eef_pos' is an empty dataset \(no dataspace"):
+        load_robomimic(f)
+
+
 @pytest.mark.parametrize(("layout", "phrase"), [
     ("mask_dataset", r"'mask' is an array, not a group of filter keys"),
     ("key_group", r"mask/train is a group .*not an array of demo names"),

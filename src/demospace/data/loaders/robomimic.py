@@ -29,7 +29,10 @@ def _read_array(h5py: Any, group: Any, name: str, where: str) -> np.ndarray:
     if not isinstance(obj, h5py.Dataset):
         raise DataError(f"{where}: {name!r} is a group, not an array; it holds "
                         f"{sorted(obj.keys())}. Choose one of those keys.")
-    check_stored_size(obj.shape or (), obj.dtype.itemsize, f"{where}: {name!r}")
+    if obj.shape is None:  # a null dataspace (h5py.Empty): a name without values
+        raise DataError(f"{where}: {name!r} is an empty dataset (no dataspace: it stores no values). "
+                        "Write the demonstration's array into it, or choose another key.")
+    check_stored_size(obj.shape, obj.dtype.itemsize, f"{where}: {name!r}")
     try:
         arr = as_real(obj[()], f"{where}: {name!r}")
     except DataError:
