@@ -7,7 +7,10 @@ dtw-python is GPL: it is imported here (test-only), never by the library.
 from __future__ import annotations
 
 import math
+import os
 import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -378,3 +381,35 @@ def test_dtw_uses_the_workqueue_threading_layer():
     aligned_rmse(a, a + 0.1)
     expected = os.environ.get("NUMBA_THREADING_LAYER") or "workqueue"
     assert numba.threading_layer() == expected
+
+
+THREADS = """
+import threading
+import numpy as np
+from demospace.metrics import aligned_rmse
+from demospace.metrics.dtw import dtw_batch
+
+rng = np.random.default_rng(0)
+x, y = rng.normal(size=(8, 120, 3)), rng.normal(size=(8, 100, 3))
+ref, ref_cost = aligned_rmse(x, y), dtw_batch(x, y).costs
+same = []
+
+def work():
+    for _ in range(100):
+        same.append(aligned_rmse(x, y) == ref and np.array_equal(dtw_batch(x, y).costs, ref_cost))
+
+threads = [threading.Thread(target=work) for _ in range(3)]
+for t in threads:
+    t.start()
+for t in threads:
+    t.join()
+print(len(same), all(same))
+"""
+
+
+def test_threads_calling_the_parallel_dtw_at_once_take_turns() -> None:
+    """numba's workqueue layer aborts the process (SIGABRT) when two threads enter a parallel kernel."""
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    done = subprocess.run([sys.executable, "-c", THREADS], capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["300", "True"]

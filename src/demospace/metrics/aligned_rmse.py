@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from demospace.metrics.dtw import _aligned_sq_errors, _as_batch_pair, _is_symmetric2
+from demospace.metrics.dtw import _aligned_sq_errors, _as_batch_pair, _is_symmetric2, parallel_kernel
 
 __all__ = ["aligned_rmse", "aligned_sq_errors"]
 
@@ -42,7 +42,8 @@ def aligned_sq_errors(
     where = "aligned_sq_errors"
     sym2 = _is_symmetric2(step_pattern, where)
     x, y = _as_batch_pair(original, reconstruction, where, ("original", "reconstruction"))
-    return _aligned_sq_errors(x, y, sym2)
+    with parallel_kernel():
+        return _aligned_sq_errors(x, y, sym2)
 
 
 def aligned_rmse(original: Any, reconstruction: Any, step_pattern: str = "symmetric1") -> float:
@@ -55,4 +56,5 @@ def aligned_rmse(original: Any, reconstruction: Any, step_pattern: str = "symmet
     where = "aligned_rmse"
     sym2 = _is_symmetric2(step_pattern, where)
     x, y = _as_batch_pair(original, reconstruction, where, ("original", "reconstruction"))
-    return float(np.sqrt(np.mean(_aligned_sq_errors(x, y, sym2))))
+    with parallel_kernel():
+        return float(np.sqrt(np.mean(_aligned_sq_errors(x, y, sym2))))

@@ -31,13 +31,19 @@ After one parallel DTW call in a training process (validation every N steps),
 its spinning worker threads made each later torch step 10-30x slower whenever
 another process shared the cores (measured: 22 ms -> 650 ms per beta-VAE step
 with two runs on two cores). The ``workqueue`` layer has no such interaction,
-so it is chosen here unless ``NUMBA_THREADING_LAYER`` says otherwise.
+so it is chosen here unless ``NUMBA_THREADING_LAYER`` says otherwise (a process-wide
+setting: numba code of the user's own runs on it too). The workqueue layer aborts the
+process when two threads enter a parallel kernel at once, so every parallel kernel here
+runs under one lock (`parallel_kernel`): threads calling DTW take turns.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any, NamedTuple
 
 import numba
@@ -48,6 +54,16 @@ from demospace.errors import ConfigError, DataError
 
 if not os.environ.get("NUMBA_THREADING_LAYER"):
     numba.config.THREADING_LAYER = "workqueue"  # type: ignore[attr-defined]  # numba sets config names at run time
+
+_parallel_lock = threading.Lock()
+
+
+@contextmanager
+def parallel_kernel() -> Iterator[None]:
+    """Hold while calling a ``parallel=True`` kernel: one thread of the process at a time (the module's
+    docstring says why)."""
+    with _parallel_lock:
+        yield
 
 __all__ = [
     "STEP_PATTERNS",
@@ -437,4 +453,5 @@ def dtw_batch(a: Any, b: Any, step_pattern: str = "symmetric1") -> DTWBatch:
     where = "dtw_batch"
     sym2 = _is_symmetric2(step_pattern, where)
     x, y = _as_batch_pair(a, b, where, ("a", "b"))
-    return DTWBatch(*_dtw_many(x, y, sym2))
+    with parallel_kernel():
+        return DTWBatch(*_dtw_many(x, y, sym2))
