@@ -66,6 +66,46 @@ class CollisionChecker:
         self.names = [m.geom(i).name or m.body(int(m.geom_bodyid[i])).name for i in range(m.ngeom)]
         self.geoms = int(np.count_nonzero((m.geom_contype != 0) | (m.geom_conaffinity != 0)))
 
+    def _moving(self) -> tuple[np.ndarray, np.ndarray]:
+        """The moving collision geoms and, per joint, which of them it moves (njnt, ngeom) bool."""
+        m = self.mj
+        active = ((m.geom_contype != 0) | (m.geom_conaffinity != 0)) & (m.geom_bodyid != 0)
+        geoms = np.flatnonzero(active)
+        moves = np.zeros((self.nq, len(geoms)), dtype=bool)
+        for j in range(self.nq):
+            jb = int(m.jnt_bodyid[j])
+            for k, g in enumerate(geoms):
+                b = int(m.geom_bodyid[g])
+                while b > 0 and b != jb:
+                    b = int(m.body_parentid[b])
+                moves[j, k] = b == jb
+        return geoms, moves
+
+    def reach(self, qs: Any) -> np.ndarray:
+        """Per configuration and joint (N, nq): the largest distance from the joint's anchor of any point of
+        a collision geom the joint moves (geom centre plus its bounding radius), so that turning joint j by
+        a small angle da moves no point of the arm by more than reach[j] * da."""
+        qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
+        geoms, moves = self._moving()
+        rb = self.mj.geom_rbound[geoms]
+        out = np.zeros((len(qs), self.nq))
+        for i, q in enumerate(qs):
+            self.data.qpos[:] = q
+            self._mujoco.mj_kinematics(self.mj, self.data)
+            pos = self.data.geom_xpos[geoms]
+            for j in range(self.nq):
+                if moves[j].any():
+                    dist = np.linalg.norm(pos[moves[j]] - self.data.xanchor[j], axis=1) + rb[moves[j]]
+                    out[i, j] = float(dist.max())
+        return out
+
+    def motion_bounds(self, qs: Any) -> np.ndarray:
+        """Between consecutive configurations qs (N, nq): an upper bound (m) on how far any point of a
+        collision geom moves along the chord between them (N - 1,), from `reach` at both ends."""
+        qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
+        r = self.reach(qs)
+        return np.sum(np.maximum(r[:-1], r[1:]) * np.abs(np.diff(qs, axis=0)), axis=1)
+
     def contacts(self, q: Any) -> list[tuple[str, str, float]]:
         """Every pair closer than the horizon at configuration q: (geom, geom, signed distance m)."""
         q = np.asarray(q, dtype=np.float64)

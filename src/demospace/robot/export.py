@@ -57,6 +57,8 @@ class Exportable(Protocol):
 
 def check_rate(rate: float) -> None:
     """A RobotError unless `rate` (points per second) is a positive finite number."""
+    if not isinstance(rate, int | float | np.floating | np.integer) or isinstance(rate, bool):
+        raise RobotError(f"export rate must be a number of samples per second; got {rate!r}.")
     if not (rate > 0 and math.isfinite(rate)):
         raise RobotError(f"export rate must be a positive number of samples per second; got {rate}.")
 
@@ -67,6 +69,7 @@ MAX_SAMPLES = 200_000
 
 
 def _check_samples(duration: float, rate: float) -> None:
+    """A RobotError when a plan of `duration` s sampled at `rate` Hz has more than MAX_SAMPLES points."""
     n = max(2, math.ceil(duration * rate) + 1)
     if n > MAX_SAMPLES:
         raise RobotError(f"export: {duration:.3g} s at {rate:.6g} Hz is {n:,} trajectory points, more than the "
@@ -146,16 +149,24 @@ def applied_limits(plan: Exportable) -> tuple[np.ndarray, np.ndarray | None]:
 def recheck(plan: Exportable, where: str = "export") -> dict[str, Any]:
     """The plan's timing checked again against the limits its robot and scales give (speed,
     acceleration, torque with the robot's own dynamics and tool, on the fine check grid), whatever the
-    plan recorded: a RobotError unless every margin is >= 0. Returns the fresh check."""
+    plan recorded: a RobotError unless every margin is >= 0; for a `Plan`, its joint path's collision
+    check too (`Plan.recheck_collision`). Returns the fresh timing check."""
+    from demospace.robot.plan import MAX_CHECK_FACTOR
     from demospace.robot.retime import fine_check, require_margins
 
     try:
         factor = int(plan.limits.get("check_factor", 10)) if plan.limits else 10
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise RobotError(f"{where}: the plan's check_factor {plan.limits.get('check_factor')!r} is not a "
                          "whole number.") from None
+    if not 1 <= factor <= MAX_CHECK_FACTOR:
+        raise RobotError(f"{where}: the plan's check_factor is {factor}; it must be from 1 to {MAX_CHECK_FACTOR} "
+                         "fine-check points per retiming interval.")
     check, _ = fine_check(plan.timing, plan.constraints(), factor)
     require_margins(check, where)
+    collisions = getattr(plan, "recheck_collision", None)  # a Plan: its joint path's collision check, renewed
+    if collisions is not None:
+        collisions()
     return check
 
 
@@ -367,28 +378,47 @@ def write_json(plan: Exportable, path: str | Path, rate: float = 100.0, joint_pr
 
 
 def write_csv(plan: Exportable, path: str | Path, rate: float = 100.0) -> Path:
-    """CSV: time_s, <joint>_pos..., <joint>_vel..., ee_x ... ee_rz; one row per sample, after the
-    checks of `joint_trajectory` at the same rate."""
-    joint_trajectory(plan, rate)
+    """CSV: time_s, <joint>_pos..., <joint>_vel..., <joint>_acc..., ee_x ... ee_rz; one row per sample.
+
+    The rows are checked as written (times to the nanosecond, values to 9 digits) by `check_points`,
+    with their accelerations, as `joint_trajectory`'s are: the limits hold for a controller that joins
+    the rows by quintics through positions, velocities and accelerations (as ROS 2's
+    joint_trajectory_controller does when given all three). Without the acceleration columns a
+    controller joins them by cubics, which can exceed the acceleration and torque limits between rows
+    (by about 10-25 % on a plan the limits bind): give it the accelerations."""
+    msg = joint_trajectory(plan, rate)
     smp = _samples(plan, rate)
     names = plan.robot.joint_names
+    head = ["time_s", *[f"{n}_pos" for n in names], *[f"{n}_vel" for n in names], *[f"{n}_acc" for n in names],
+            *[f"ee_{f}" for f in POSE_CHANNELS]]
+    rows = [[f"{smp['t'][i]:.9f}", *(f"{v:.9g}" for v in smp["q"][i]), *(f"{v:.9g}" for v in smp["qd"][i]),
+             *(f"{v:.9g}" for v in smp["qdd"][i]), *(f"{v:.9g}" for v in smp["ee"][i])]
+            for i in range(len(smp["t"]))]
+    nq = len(names)
+    written = np.asarray(rows, dtype=np.float64)
+    as_written = {"joint_names": msg["joint_names"], "points": [
+        {"positions": r[1:1 + nq].tolist(), "velocities": r[1 + nq:1 + 2 * nq].tolist(),
+         "accelerations": r[1 + 2 * nq:1 + 3 * nq].tolist(), "time_from_start": _stamp(float(r[0]))}
+        for r in written]}
+    vel, acc = applied_limits(plan)
+    check_points(as_written, plan.robot, vel, acc, where="CSV export", advice=_advice(plan, rate))
     path = Path(path)
     with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:  # the old file stays until the new is whole
         w = csv.writer(fh)
-        w.writerow(["time_s", *[f"{n}_pos" for n in names], *[f"{n}_vel" for n in names],
-                    *[f"ee_{f}" for f in POSE_CHANNELS]])
-        for i in range(len(smp["t"])):
-            w.writerow([f"{smp['t'][i]:.6f}", *(f"{v:.9g}" for v in smp["q"][i]), *(f"{v:.9g}" for v in smp["qd"][i]),
-                        *(f"{v:.9g}" for v in smp["ee"][i])])
+        w.writerow(head)
+        w.writerows(rows)
     return path
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a CSV written by `write_csv` back into arrays t, q, qd, ee."""
+    """Read a CSV written by `write_csv` back into arrays t, q, qd, qdd, ee (qdd is absent from CSVs
+    written before the acceleration columns)."""
     with Path(path).open() as fh:
         rows = list(csv.reader(fh))
     head, data = rows[0], np.asarray(rows[1:], dtype=np.float64)
-    pos = [i for i, h in enumerate(head) if h.endswith("_pos")]
-    vel = [i for i, h in enumerate(head) if h.endswith("_vel")]
+    cols = {suffix: [i for i, h in enumerate(head) if h.endswith(suffix)] for suffix in ("_pos", "_vel", "_acc")}
     ee = [i for i, h in enumerate(head) if h.startswith("ee_")]
-    return {"t": data[:, 0], "q": data[:, pos], "qd": data[:, vel], "ee": data[:, ee]}
+    out = {"t": data[:, 0], "q": data[:, cols["_pos"]], "qd": data[:, cols["_vel"]], "ee": data[:, ee]}
+    if cols["_acc"]:
+        out["qdd"] = data[:, cols["_acc"]]
+    return out

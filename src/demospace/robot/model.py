@@ -20,6 +20,7 @@ Everything here is in the robot base frame, SI units, joint order of the model.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
@@ -62,16 +63,39 @@ class Tool:
     collision_length: float = 0.0
     collision_radius: float = 0.0
 
+    def __post_init__(self) -> None:
+        """A RobotError for a tool that is not a rigid body: a payload or collision capsule that would be
+        dropped (a negative mass, inertia or size) would leave torques and collisions checked without it."""
+        sizes = {"pos": 3, "quat": 4, "com": 3, "inertia": 3}
+        for name, n in sizes.items():
+            v = getattr(self, name)
+            if len(v) != n or not all(math.isfinite(float(x)) for x in v):
+                raise RobotError(f"tool: {name} must be {n} finite numbers; got {list(v)}.")
+        for name in ("mass", "collision_length", "collision_radius"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v >= 0):
+                raise RobotError(f"tool: {name} must be a finite number >= 0; got {v} (a negative value would "
+                                 "leave the payload or the gripper out of the torque and collision checks).")
+        if min(self.inertia) < 0:
+            raise RobotError(f"tool: inertia must be principal moments >= 0; got {list(self.inertia)}.")
+        if math.hypot(*self.quat) < 1e-9:
+            raise RobotError(f"tool: quat {list(self.quat)} is not a rotation (zero length).")
+
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Tool:
+        if not isinstance(d, dict):
+            raise RobotError(f"tool: expected an object with keys pos, quat, mass, com, inertia; got "
+                             f"{type(d).__name__}.")
         try:
             kw: dict[str, Any] = {k: tuple(float(x) for x in v) if isinstance(v, list) else float(v)
                                   for k, v in d.items()}
             return cls(**kw)
-        except TypeError as exc:
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, RobotError):
+                raise
             raise RobotError(f"tool: {exc}; expected keys pos, quat, mass, com, inertia.") from None
 
 
@@ -264,6 +288,8 @@ class RobotModel:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RobotModel:
         """Rebuild a robot from `to_dict` (a missing acceleration_limits key: no acceleration limit)."""
+        if not isinstance(d, dict):
+            raise RobotError(f"robot description: expected a JSON object; got {type(d).__name__}.")
         try:
             tool = Tool.from_dict(d.get("tool", {}))
             acc = d.get("acceleration_limits")
@@ -279,6 +305,8 @@ class RobotModel:
         except KeyError as exc:
             raise RobotError(f"robot description lacks the key {exc}.") from None
         except (TypeError, ValueError) as exc:
+            if isinstance(exc, RobotError):
+                raise
             raise RobotError(f"robot description: its limits are not numbers ({exc}).") from None
 
     # --- facts -----------------------------------------------------------------------

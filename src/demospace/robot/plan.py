@@ -65,6 +65,8 @@ class Plan:
     collision: dict[str, Any] = field(default_factory=dict)
     #: the JointTrajectory read from a plan file (`Plan.load`); None for a fresh plan
     exported: dict[str, Any] | None = None
+    #: the joint path `collision` was computed for by this process (a plan file's record is not trusted)
+    _checked_path: JointPath | None = field(default=None, repr=False, compare=False)
 
     @property
     def duration(self) -> float:
@@ -113,6 +115,24 @@ class Plan:
         vel, acc = applied_limits(self)
         return check_points(joint_trajectory(self, rate, joint_prefix), self.robot, vel, acc, where="plan")
 
+    def recheck_collision(self) -> dict[str, Any]:
+        """The joint path's collision check (`check_joint_path`) at the clearance the plan records, run
+        again unless this process ran it on this path; `collision` becomes the fresh summary. A plan made
+        without the check (`collision.checked` false, an explicit choice) is returned as it is."""
+        rec = self.collision
+        if self._checked_path is self.path or not rec.get("checked"):
+            return rec
+        try:
+            clearance = float(rec["required_clearance_mm"]) / 1e3
+        except (KeyError, TypeError, ValueError):
+            raise RobotError("the plan's collision record has no required_clearance_mm; plan it again.") from None
+        if not (math.isfinite(clearance) and clearance >= 0):
+            raise RobotError(f"the plan's required clearance is {rec['required_clearance_mm']!r} mm, not a number "
+                             ">= 0; plan it again.")
+        self.collision = check_joint_path(self.robot, self.path, IKOptions(clearance=clearance), len(self.s_target))
+        self._checked_path = self.path
+        return self.collision
+
     def refit(self, rate: float) -> float:
         """Slow this plan (in place) until the controller's interpolation of its points at `rate` Hz keeps
         the limits (`fit_to_controller`), then `verify` it there; for a plan file made for another rate,
@@ -130,6 +150,7 @@ class Plan:
 
     # --- files -------------------------------------------------------------------------
     def to_dict(self, rate: float = 100.0, joint_prefix: str = "") -> dict[str, Any]:
+        msg = joint_trajectory(self, rate, joint_prefix)  # first: its checks renew `collision`
         return {"format": PLAN_FORMAT, "version": PLAN_VERSION, "source": self.source,
                 "robot": self.robot.to_dict(), "placement": self.placement.to_dict(),
                 "limits": self.limits, "collision": self.collision,
@@ -143,7 +164,7 @@ class Plan:
                            "iterations": self.timing.iterations, "solve_seconds": self.timing.solve_seconds,
                            "slowdown": self.timing.slowdown, "check": self.timing.check},
                 "ik": self.ik, "summary": _jsonable(self.summary()),
-                "joint_trajectory": joint_trajectory(self, rate, joint_prefix),
+                "joint_trajectory": msg,
                 "end_effector": end_effector(self, rate, f"{joint_prefix}base_link")}
 
     def save(self, path: str | Path, rate: float = 100.0, joint_prefix: str = "") -> Path:
@@ -174,6 +195,7 @@ class Plan:
             raise RobotError(f"{path}: not a demospace robot plan (format marker {PLAN_FORMAT!r} missing).")
         if d.get("version") not in (1, PLAN_VERSION):
             raise RobotError(f"{path}: plan version {d.get('version')} is not supported (expected {PLAN_VERSION}).")
+        _check_sections(d, path)
         try:
             robot = RobotModel.from_dict(d["robot"])
             jp = d["joint_path"]
@@ -209,10 +231,44 @@ class Plan:
                        np.asarray(d["target"]["s"], dtype=np.float64), q_w, jpath, timing, d.get("ik", {}),
                        d.get("source", {}), d.get("limits", {}), d.get("collision", {}),
                        exported if isinstance(exported, dict) else None)
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             if isinstance(exc, RobotError):
                 raise
             raise RobotError(f"{path}: malformed plan ({type(exc).__name__}: {exc}).") from None
+
+
+#: the plan file's sections that are JSON objects, as (parent, key); a missing optional one is {}
+_SECTIONS = ((None, "robot"), (None, "joint_path"), (None, "timing"), (None, "target"), (None, "placement"),
+             (None, "limits"), (None, "collision"), (None, "ik"), (None, "source"), ("robot", "tool"),
+             ("timing", "check"))
+#: the most fine-check points per retiming interval a plan file may ask for (`limits.check_factor`)
+MAX_CHECK_FACTOR = 1000
+
+
+def _check_sections(d: dict[str, Any], path: Path) -> None:
+    """A RobotError naming the first section of a plan file that is not a JSON object, or a recorded limit
+    (`limits`: c_warp, safety, check_factor, speed_scale, accel_scale) that is not a number in its range."""
+    for parent, key in _SECTIONS:
+        holder = d if parent is None else d.get(parent)
+        if isinstance(holder, dict) and key in holder and not isinstance(holder[key], dict):
+            name = key if parent is None else f"{parent}.{key}"
+            raise RobotError(f"{path}: the plan's {name!r} is {type(holder[key]).__name__}, not a JSON object; "
+                             "the file was edited or not written by demospace (plan it again).")
+    lim = d.get("limits", {})
+    checks = {"c_warp": lambda v: v >= 0, "safety": lambda v: 0 <= v < 1,
+              "speed_scale": lambda v: 0 < v <= 1, "accel_scale": lambda v: 0 < v <= 1,
+              "check_factor": lambda v: float(v).is_integer() and 1 <= v <= MAX_CHECK_FACTOR}
+    for key, ok in checks.items():
+        if key not in lim:
+            continue
+        v = lim[key]
+        if key == "c_warp" and v is None:  # no warp budget (C_warp = inf)
+            continue
+        number = isinstance(v, int | float) and not isinstance(v, bool) and not math.isnan(v)
+        if not number or not ok(v) or (key != "c_warp" and not math.isfinite(v)):
+            raise RobotError(f"{path}: the plan's limits.{key} is {json.dumps(v)}, not a number in its range "
+                             f"(c_warp >= 0 or null, 0 <= safety < 1, 0 < speed_scale / accel_scale <= 1, check_factor "
+                             f"a whole number from 1 to {MAX_CHECK_FACTOR}); plan it again.")
 
 
 def _num(v: float) -> float | None:
@@ -280,7 +336,8 @@ def plan_path(poses: Any, robot: RobotModel | None = None, placement: Placement 
               "c_warp": _num(c_warp), "check_factor": int(check_factor), "velocity_limits": vel.tolist(),
               "acceleration_limits": None if acc is None else acc.tolist(),
               "torque_limits": robot.torque_limits.tolist()}
-    plan = Plan(robot, placement, target, s_t, q, jpath, timing, ik.summary(), dict(source or {}), limits, collision)
+    plan = Plan(robot, placement, target, s_t, q, jpath, timing, ik.summary(), dict(source or {}), limits, collision,
+                _checked_path=jpath)
     plan.verify(rate)
     return plan
 
@@ -297,10 +354,11 @@ def fit_to_controller(timing: Retimed, constraints: list[Constraint], velocity_l
     The retiming bounds the planned motion, whose joint accelerations jump at its grid points; the
     quintic the controller fits between two points that straddle a jump overshoots (for a switch
     from full acceleration to full braking, up to about 1.7 times the limit)."""
-    from demospace.robot.export import check_rate
+    from demospace.robot.export import _check_samples, check_rate
     from demospace.robot.interpolation import peaks, torque_peaks
 
     check_rate(rate)
+    _check_samples(timing.duration, rate)  # before sampling the points of a mistyped rate
     sd, slowdown = timing.sd.copy(), timing.slowdown
 
     def need(k: float) -> float:
@@ -338,27 +396,60 @@ def fit_to_controller(timing: Retimed, constraints: list[Constraint], velocity_l
     return hi
 
 
+#: the most any point of the arm moves between two configurations the collision check visits, as a
+#: fraction of the required clearance (two links approaching each other close at most twice that): the
+#: path then keeps at least half the clearance between them; never below MIN_CHECK_MOTION (m)
+CHECK_MOTION_FRACTION, MIN_CHECK_MOTION = 0.25, 0.0005
+#: the finer grid (per waypoint interval) on which the motion between checks is first measured, and how
+#: many times intervals whose motion is over the step are split
+MOTION_GRID, MAX_REFINEMENTS = 8, 4
+
+
 def check_joint_path(robot: RobotModel, path: JointPath, options: IKOptions, waypoints: int,
                      factor: int = 4) -> dict[str, Any]:
-    """The joint spline between and at the waypoints, `factor` samples per waypoint interval:
-    inside the joint ranges and (with options.collision) at least options.clearance from the
-    arm itself and the table; a RobotError otherwise. Returns the collision summary."""
+    """The joint spline between and at the waypoints: inside the joint ranges and (with options.collision)
+    at least options.clearance from the arm itself, the table and the environment; a RobotError otherwise.
+    Returns the collision summary. The ranges are checked at `factor` samples per waypoint interval; the
+    collisions at configurations so close that no point of the arm moves more than CHECK_MOTION_FRACTION
+    of the clearance between two of them (bounded by `CollisionChecker.motion_bounds` on a grid
+    MOTION_GRID times finer than the waypoints), and at least at those samples."""
     from demospace.robot.collision import require_clearance
 
     s = np.linspace(0.0, 1.0, factor * (waypoints - 1) + 1)
     q = path(s)
     if not np.all(np.isfinite(q)):
         raise RobotError("joint path: the spline is not finite; nothing is planned from it.")
-    out = (q < robot.lower[None, :]) | (q > robot.upper[None, :])
-    if out.any():
-        i, j = np.argwhere(out)[0]
-        raise RobotError(f"joint path: the spline puts {robot.joint_names[j]} at {q[i, j]:.4f} rad at s = {s[i]:.3f}, "
-                         "outside its range. Use more spline segments (a finer grid) or move the path.")
+
+    def in_range(s: np.ndarray, q: np.ndarray) -> None:
+        out = (q < robot.lower[None, :]) | (q > robot.upper[None, :])
+        if out.any():
+            i, j = np.argwhere(out)[0]
+            raise RobotError(f"joint path: the spline puts {robot.joint_names[j]} at {q[i, j]:.4f} rad at "
+                             f"s = {s[i]:.3f}, outside its range. Use more spline segments (a finer grid) or move "
+                             "the path.")
+
+    in_range(s, q)
     if not options.collision:
         return {"checked": False}
-    rep = robot.collisions().check(q)
+    checker = robot.collisions()
+    step = max(CHECK_MOTION_FRACTION * options.clearance, MIN_CHECK_MOTION)
+    s = np.union1d(s, np.linspace(0.0, 1.0, max(MOTION_GRID, factor) * (waypoints - 1) + 1))
+    for _ in range(MAX_REFINEMENTS):  # split each interval whose motion bound is over the step
+        q = path(s)
+        bounds = checker.motion_bounds(q)
+        if not (bounds > step).any():
+            break
+        pieces = np.maximum(1, np.ceil(bounds / step)).astype(int)
+        s = np.unique(np.concatenate([*(np.linspace(a, b, n + 1)[:-1] for a, b, n in
+                                        zip(s[:-1], s[1:], pieces, strict=True)), [1.0]]))
+    else:
+        q = path(s)
+        bounds = checker.motion_bounds(q)
+    in_range(s, q)
+    rep = checker.check(q)
     require_clearance(rep, options.clearance, "the joint path", f" at s = {s[rep.index]:.3f}")
-    return {"checked": True, "required_clearance_mm": 1e3 * options.clearance, **rep.summary()}
+    return {"checked": True, "required_clearance_mm": 1e3 * options.clearance, **rep.summary(),
+            "max_motion_between_checks_mm": 1e3 * float(bounds.max())}
 
 
 def model_poses(model: TrainedModel | str | Path, z: Any, times: Any | None = None) -> np.ndarray:

@@ -177,9 +177,13 @@ class Retimed:
                 "qdd": qs * u[:, None] + qss * (sd ** 2)[:, None]}
 
     def sample_rate(self, rate: float) -> dict[str, np.ndarray]:
-        """Samples every 1/rate seconds from 0 to T (T included)."""
-        n = max(2, int(math.ceil(self.duration * rate)) + 1)
-        times = np.minimum(np.arange(n) / rate, self.duration)
+        """Samples every 1/rate seconds from 0 to T (T included). A regular sample closer to T than
+        `LAST_INTERVAL_MIN` of a period is dropped, so the last interval is never a sliver (it is then up
+        to 1 + LAST_INTERVAL_MIN periods long)."""
+        periods = self.duration * rate
+        n = max(2, int(math.ceil(periods - LAST_INTERVAL_MIN)) + 1)
+        times = np.arange(n) / rate
+        times[-1] = self.duration
         return self.sample(times)
 
     def end_speeds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -198,6 +202,8 @@ class Retimed:
 
 
 # --- helpers -----------------------------------------------------------------------------------
+#: the shortest last interval of `Retimed.sample_rate`, in periods of the sample rate
+LAST_INTERVAL_MIN = 0.01
 #: min over v > 0 of _ramp(v) / v (at v = 2.318), rounded down
 _RAMP_PER_SPEED = 0.239
 
