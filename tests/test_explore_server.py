@@ -16,7 +16,9 @@ import threading
 import time
 import urllib.request
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -396,6 +398,7 @@ def test_two_explorers_exporting_in_the_same_second_keep_both_files(model: Path,
 FULL_DISK = """
 import resource, signal, sys
 from pathlib import Path
+from typing import Any
 import numpy as np
 from demospace.explore import Explorer
 ex = Explorer(sys.argv[1], export_dir=sys.argv[2], demos=False)
@@ -421,13 +424,23 @@ def test_an_export_that_cannot_be_written_leaves_no_file(model: Path, tmp_path: 
     assert list((tmp_path / "ex").iterdir()) == []
 
 
+@contextmanager
+def _serving(ex: Explorer) -> Iterator[Any]:
+    """The explorer's server on a free port, in a thread, for the block."""
+    srv = make_server(ex, port=0)
+    start_in_thread(srv)
+    try:
+        yield srv
+    finally:
+        srv.shutdown()
+        srv.server_close()
+
+
 def test_a_box_validated_again_while_exploring_is_the_one_enforced(model: Path, tmp_path: Path) -> None:
     lib, z, xmax = _wave_entry(model, tmp_path)
     loose = lib.validate("wave", SafetyLimits(workspace={"x": (-10.0, 10.0)}), n_samples=2000)[0].box()
     ex = Explorer("wave", library=lib, export_dir=tmp_path / "exports", demos=False)
-    srv = make_server(ex, port=0)
-    start_in_thread(srv)
-    try:
+    with _serving(ex) as srv:
         tight = lib.validate("wave", SafetyLimits(workspace={"x": (-10.0, float(np.quantile(xmax, 0.7)))}),
                              n_samples=2000)[0].box()
         removed = z[loose.contains(z) & ~tight.contains(z)][0]
@@ -440,9 +453,6 @@ def test_a_box_validated_again_while_exploring_is_the_one_enforced(model: Path, 
         shutil.rmtree(tmp_path / "lib" / "wave" / "validation")  # the report lost: nothing is exported
         status, res = post(srv, "/api/export", {"z": tight.centre.tolist()})
         assert status == 409 and "Restart the explorer" in res["error"]
-    finally:
-        srv.shutdown()
-        srv.server_close()
     assert not (tmp_path / "exports").exists() or list((tmp_path / "exports").iterdir()) == []
 
 
@@ -452,9 +462,7 @@ def test_an_entry_whose_model_is_replaced_while_exploring_exports_nothing(model:
     lib, _, _ = _wave_entry(model, tmp_path)
     box = lib.validate("wave", SafetyLimits(workspace={"x": (-10.0, 10.0)}), n_samples=2000)[0].box()
     ex = Explorer("wave", library=lib, export_dir=tmp_path / "exports", demos=False)
-    srv = make_server(ex, port=0)
-    start_in_thread(srv)
-    try:
+    with _serving(ex) as srv:
         assert post(srv, "/api/export", {"z": box.centre.tolist()})[0] == 200
         weights = lib.get("wave").model_folder / "weights.safetensors"
         other = {k: v + 0.01 for k, v in load_file(weights).items()}  # another model, same shapes
@@ -463,9 +471,6 @@ def test_an_entry_whose_model_is_replaced_while_exploring_exports_nothing(model:
         for path in ("/api/export", "/api/decode"):
             status, res = post(srv, path, {"z": box.centre.tolist()})
             assert status == 409 and "was replaced" in res["error"] and "Restart the explorer" in res["error"], res
-    finally:
-        srv.shutdown()
-        srv.server_close()
     assert len(list((tmp_path / "exports").glob("*.json"))) == 1  # only the export before the swap
 
 
