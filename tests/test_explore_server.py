@@ -398,7 +398,6 @@ def test_two_explorers_exporting_in_the_same_second_keep_both_files(model: Path,
 FULL_DISK = """
 import resource, signal, sys
 from pathlib import Path
-from typing import Any
 import numpy as np
 from demospace.explore import Explorer
 ex = Explorer(sys.argv[1], export_dir=sys.argv[2], demos=False)
