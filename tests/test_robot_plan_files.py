@@ -123,6 +123,16 @@ def test_a_plan_file_is_collision_checked_again(plan_file: dict, tmp_path: Path)
         with pytest.raises(RobotError, match="the joint path collides: table and"):
             use()
     assert not (tmp_path / "out.json").exists() and not (tmp_path / "out.csv").exists()
+    # nor when the edit also says the plan was made without the check: a file is checked at the default clearance
+    for record in ({"checked": False}, None):
+        unchecked = copy.deepcopy(edited)
+        if record is None:
+            del unchecked["collision"]
+        else:
+            unchecked["collision"] = record
+        path.write_text(json.dumps(unchecked))
+        with pytest.raises(RobotError, match=r"the joint path collides: table and .*required clearance 10.0 mm"):
+            Plan.load(path).verify(RATE)
     # an unedited file is checked once and saved with the fresh summary
     (tmp_path / "same.json").write_text(json.dumps(plan_file))
     same = Plan.load(tmp_path / "same.json")
@@ -194,3 +204,61 @@ def test_a_rate_that_is_not_a_number_or_far_too_high_is_refused_at_once(plan_fil
     with pytest.raises(RobotError, match="more than the limit of 200,000"):
         plan.refit(1e6)
     assert time.perf_counter() - start < 5.0  # refused before sampling a million points
+
+
+SLIDE = """
+<mujoco>
+  <worldbody>
+    <body name="carriage">
+      <joint name="lift" type="slide" axis="0 0 1" range="-1 1"/>
+      <geom name="plate" type="box" size="0.2 0.1 0.01" pos="0.5 0 0"/>
+      <body name="arm" pos="0.5 0 0">
+        <joint name="turn" type="hinge" axis="0 0 1" range="-3 3"/>
+        <geom name="rod" type="capsule" size="0.01 0.1" pos="0.3 0 0" euler="0 90 0"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_the_motion_bound_holds_for_slide_and_hinge_joints() -> None:
+    from types import SimpleNamespace
+
+    from demospace.robot.collision import CollisionChecker
+
+    m = mujoco.MjModel.from_xml_string(SLIDE)
+    checker = CollisionChecker(SimpleNamespace(mj=m, nq=2))  # type: ignore[arg-type]
+    rng = np.random.default_rng(0)
+    q = np.cumsum(rng.uniform(-0.002, 0.002, size=(400, 2)), axis=0)
+    reach = checker.reach(q)
+    assert np.all(reach[:, 0] == 1.0)  # a slide moves what it carries by its own travel
+    assert np.all(reach[:, 1] >= 0.4) and np.all(reach[:, 1] <= 0.42)  # the rod's far end: 0.3 + 0.1 + 0.01 m
+    d = mujoco.MjData(m)
+
+    def ends(qi: np.ndarray) -> np.ndarray:
+        d.qpos[:] = qi
+        mujoco.mj_kinematics(m, d)
+        rod = d.geom_xpos[m.geom("rod").id] + np.array([-1.0, 1.0])[:, None] * 0.11 * d.geom_xmat[m.geom("rod").id
+                                                                                            ].reshape(3, 3)[:, 2]
+        return np.vstack([rod, d.geom_xpos[m.geom("plate").id]])
+
+    moved = np.array([np.linalg.norm(ends(b) - ends(a), axis=1).max() for a, b in zip(q[:-1], q[1:], strict=True)])
+    assert np.all(moved <= checker.motion_bounds(q) + 1e-12)
+
+
+def test_a_path_the_check_cannot_visit_densely_enough_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    import demospace.robot.plan as plan_module
+
+    q = np.zeros((4, 7))
+    q[:, 1] = np.linspace(0.0, 0.9, 4)
+    monkeypatch.setattr(plan_module, "MAX_CHECK_CONFIGURATIONS", 200)
+    with pytest.raises(RobotError, match="cannot visit it densely enough .* within 200 configurations"):
+        check_joint_path(RobotModel.gen3(), JointPath(np.linspace(0.0, 1.0, 4), q), IKOptions(clearance=0.0), 4)
+
+
+def test_a_check_factor_beyond_the_limit_is_refused_before_planning(sparse_poses: np.ndarray) -> None:
+    start = time.perf_counter()
+    with pytest.raises(RobotError, match="check factor must be a whole number from 1 to 1000"):
+        plan_path(sparse_poses, grid=40, check_factor=1200)
+    assert time.perf_counter() - start < 2.0

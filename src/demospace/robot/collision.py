@@ -65,9 +65,10 @@ class CollisionChecker:
         self.nq = robot.nq
         self.names = [m.geom(i).name or m.body(int(m.geom_bodyid[i])).name for i in range(m.ngeom)]
         self.geoms = int(np.count_nonzero((m.geom_contype != 0) | (m.geom_conaffinity != 0)))
+        self._moving_cache: tuple[np.ndarray, np.ndarray] | None = None
 
     def _moving(self) -> tuple[np.ndarray, np.ndarray]:
-        """The moving collision geoms and, per joint, which of them it moves (njnt, ngeom) bool."""
+        """The moving collision geoms and, per joint, which of them it moves (nq, ngeom) bool."""
         m = self.mj
         active = ((m.geom_contype != 0) | (m.geom_conaffinity != 0)) & (m.geom_bodyid != 0)
         geoms = np.flatnonzero(active)
@@ -82,21 +83,24 @@ class CollisionChecker:
         return geoms, moves
 
     def reach(self, qs: Any) -> np.ndarray:
-        """Per configuration and joint (N, nq): the largest distance from the joint's anchor of any point of
-        a collision geom the joint moves (geom centre plus its bounding radius), so that turning joint j by
-        a small angle da moves no point of the arm by more than reach[j] * da."""
+        """Per configuration and joint (N, nq): how far a unit of the joint's motion can move a point of
+        the collision geoms it carries. For a hinge, the largest distance of such a point (geom centre plus
+        its bounding radius) from the joint's anchor, so that turning it by a small angle da moves no point
+        by more than reach * da; for a slide joint, 1 (m per m)."""
+        if self._moving_cache is None:
+            self._moving_cache = self._moving()
+        geoms, moves = self._moving_cache
         qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
-        geoms, moves = self._moving()
-        rb = self.mj.geom_rbound[geoms]
+        m, d = self.mj, self.data
+        slide = np.asarray(m.jnt_type[: self.nq] == self._mujoco.mjtJoint.mjJNT_SLIDE)
+        rb = m.geom_rbound[geoms]
         out = np.zeros((len(qs), self.nq))
         for i, q in enumerate(qs):
-            self.data.qpos[:] = q
-            self._mujoco.mj_kinematics(self.mj, self.data)
-            pos = self.data.geom_xpos[geoms]
-            for j in range(self.nq):
-                if moves[j].any():
-                    dist = np.linalg.norm(pos[moves[j]] - self.data.xanchor[j], axis=1) + rb[moves[j]]
-                    out[i, j] = float(dist.max())
+            d.qpos[:] = q
+            self._mujoco.mj_kinematics(m, d)
+            dist = np.linalg.norm(d.geom_xpos[geoms][None, :, :] - d.xanchor[: self.nq, None, :], axis=2) + rb
+            out[i] = np.where(moves, dist, 0.0).max(axis=1, initial=0.0)
+        out[:, slide] = np.where(moves[slide].any(axis=1), 1.0, 0.0)
         return out
 
     def motion_bounds(self, qs: Any) -> np.ndarray:

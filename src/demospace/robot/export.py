@@ -151,7 +151,6 @@ def recheck(plan: Exportable, where: str = "export") -> dict[str, Any]:
     acceleration, torque with the robot's own dynamics and tool, on the fine check grid), whatever the
     plan recorded: a RobotError unless every margin is >= 0; for a `Plan`, its joint path's collision
     check too (`Plan.recheck_collision`). Returns the fresh timing check."""
-    from demospace.robot.plan import MAX_CHECK_FACTOR
     from demospace.robot.retime import fine_check, require_margins
 
     try:
@@ -159,9 +158,6 @@ def recheck(plan: Exportable, where: str = "export") -> dict[str, Any]:
     except (TypeError, ValueError, OverflowError):
         raise RobotError(f"{where}: the plan's check_factor {plan.limits.get('check_factor')!r} is not a "
                          "whole number.") from None
-    if not 1 <= factor <= MAX_CHECK_FACTOR:
-        raise RobotError(f"{where}: the plan's check_factor is {factor}; it must be from 1 to {MAX_CHECK_FACTOR} "
-                         "fine-check points per retiming interval.")
     check, _ = fine_check(plan.timing, plan.constraints(), factor)
     require_margins(check, where)
     collisions = getattr(plan, "recheck_collision", None)  # a Plan: its joint path's collision check, renewed

@@ -36,7 +36,18 @@ from demospace.robot.export import applied_limits, check_points, end_effector, j
 from demospace.robot.ik import IKOptions, IKResult, solve_path
 from demospace.robot.model import RobotModel, wrap_offsets
 from demospace.robot.placement import Placement, smooth_poses
-from demospace.robot.retime import Boundary, Constraint, JointPath, Retimed, fine_check, gen3_limits, margins, retime
+from demospace.robot.retime import (
+    MAX_CHECK_FACTOR,
+    Boundary,
+    Constraint,
+    JointPath,
+    Retimed,
+    check_factor_in_range,
+    fine_check,
+    gen3_limits,
+    margins,
+    retime,
+)
 
 if TYPE_CHECKING:
     from demospace.trained import TrainedModel
@@ -117,11 +128,14 @@ class Plan:
 
     def recheck_collision(self) -> dict[str, Any]:
         """The joint path's collision check (`check_joint_path`) at the clearance the plan records, run
-        again unless this process ran it on this path; `collision` becomes the fresh summary. A plan made
-        without the check (`collision.checked` false, an explicit choice) is returned as it is."""
+        again unless this process made the plan (or ran the check) on this path; `collision` becomes the
+        fresh summary. A plan file that records no check (planned with the check off, an explicit choice
+        only its own process keeps) is checked at the default clearance."""
         rec = self.collision
-        if self._checked_path is self.path or not rec.get("checked"):
+        if self._checked_path is self.path:
             return rec
+        if not rec.get("checked"):  # planned without the check, or edited to say so: the default clearance
+            rec = {"required_clearance_mm": 1e3 * IKOptions().clearance}
         try:
             clearance = float(rec["required_clearance_mm"]) / 1e3
         except (KeyError, TypeError, ValueError):
@@ -241,8 +255,6 @@ class Plan:
 _SECTIONS = ((None, "robot"), (None, "joint_path"), (None, "timing"), (None, "target"), (None, "placement"),
              (None, "limits"), (None, "collision"), (None, "ik"), (None, "source"), ("robot", "tool"),
              ("timing", "check"))
-#: the most fine-check points per retiming interval a plan file may ask for (`limits.check_factor`)
-MAX_CHECK_FACTOR = 1000
 
 
 def _check_sections(d: dict[str, Any], path: Path) -> None:
@@ -255,7 +267,7 @@ def _check_sections(d: dict[str, Any], path: Path) -> None:
             raise RobotError(f"{path}: the plan's {name!r} is {type(holder[key]).__name__}, not a JSON object; "
                              "the file was edited or not written by demospace (plan it again).")
     lim = d.get("limits", {})
-    checks = {"c_warp": lambda v: v >= 0, "safety": lambda v: 0 <= v < 1,
+    checks = {"c_warp": lambda v: v >= 0, "safety": lambda v: 0 <= v < 0.5,
               "speed_scale": lambda v: 0 < v <= 1, "accel_scale": lambda v: 0 < v <= 1,
               "check_factor": lambda v: float(v).is_integer() and 1 <= v <= MAX_CHECK_FACTOR}
     for key, ok in checks.items():
@@ -267,8 +279,8 @@ def _check_sections(d: dict[str, Any], path: Path) -> None:
         number = isinstance(v, int | float) and not isinstance(v, bool) and not math.isnan(v)
         if not number or not ok(v) or (key != "c_warp" and not math.isfinite(v)):
             raise RobotError(f"{path}: the plan's limits.{key} is {json.dumps(v)}, not a number in its range "
-                             f"(c_warp >= 0 or null, 0 <= safety < 1, 0 < speed_scale / accel_scale <= 1, check_factor "
-                             f"a whole number from 1 to {MAX_CHECK_FACTOR}); plan it again.")
+                             f"(c_warp >= 0 or null, 0 <= safety < 0.5, 0 < speed_scale / accel_scale <= 1, "
+                             f"check_factor a whole number from 1 to {MAX_CHECK_FACTOR}); plan it again.")
 
 
 def _num(v: float) -> float | None:
@@ -319,6 +331,7 @@ def plan_path(poses: Any, robot: RobotModel | None = None, placement: Placement 
         bad = int(np.flatnonzero(~np.all(np.isfinite(poses), axis=1))[0])
         raise RobotError(f"pose path: pose {bad} is not finite (NaN or inf); nothing is planned from it.")
     constraints = gen3_limits(robot, c_warp, speed_scale, accel_scale)  # checks the scales first
+    check_factor_in_range(check_factor)  # and the check factor, before the IK and the retiming
     placement = placement or Placement.centered(poses)
     target = placement.apply(smooth_poses(poses, smooth) if smooth else poses)
     s_t = np.linspace(0.0, 1.0, len(target)) if s is None else np.asarray(s, dtype=np.float64)
@@ -400,9 +413,32 @@ def fit_to_controller(timing: Retimed, constraints: list[Constraint], velocity_l
 #: fraction of the required clearance (two links approaching each other close at most twice that): the
 #: path then keeps at least half the clearance between them; never below MIN_CHECK_MOTION (m)
 CHECK_MOTION_FRACTION, MIN_CHECK_MOTION = 0.25, 0.0005
-#: the finer grid (per waypoint interval) on which the motion between checks is first measured, and how
-#: many times intervals whose motion is over the step are split
-MOTION_GRID, MAX_REFINEMENTS = 8, 4
+#: the finer grid (per waypoint interval) on which the motion between checks is first measured, how many
+#: times intervals whose motion is over the step are split, and the most configurations one check visits
+MOTION_GRID, MAX_REFINEMENTS, MAX_CHECK_CONFIGURATIONS = 8, 6, 100_000
+
+
+def _check_grid(path: JointPath, reach: Any, s: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Path positions s refined until no point of the arm moves more than `step` (m) between two
+    neighbours (`CollisionChecker.motion_bounds`' bound, each configuration's reach computed once);
+    returns s, q and the motion bounds. A RobotError if that takes more than MAX_CHECK_CONFIGURATIONS."""
+    q = path(s)
+    r = reach(q)
+    for refinement in range(MAX_REFINEMENTS + 1):
+        bounds = np.sum(np.maximum(r[:-1], r[1:]) * np.abs(np.diff(q, axis=0)), axis=1)
+        over = np.flatnonzero(bounds > step)
+        if len(over) == 0:
+            return s, q, bounds
+        pieces = np.ceil(bounds[over] / step).astype(int)
+        if refinement == MAX_REFINEMENTS or len(s) + int(pieces.sum()) > MAX_CHECK_CONFIGURATIONS:
+            break
+        new_s = np.concatenate([np.linspace(s[i], s[i + 1], n + 1)[1:-1] for i, n in zip(over, pieces, strict=True)])
+        new_q = path(new_s)
+        order = np.argsort(np.concatenate([s, new_s]), kind="stable")
+        s, q, r = (np.concatenate([a, b])[order] for a, b in ((s, new_s), (q, new_q), (r, reach(new_q))))
+    raise RobotError(f"joint path: the collision check cannot visit it densely enough (no point of the arm moving "
+                     f"more than {1e3 * step:.2f} mm between checks) within {MAX_CHECK_CONFIGURATIONS:,} "
+                     "configurations. Raise the required clearance (--clearance) or plan a shorter path.")
 
 
 def check_joint_path(robot: RobotModel, path: JointPath, options: IKOptions, waypoints: int,
@@ -411,8 +447,8 @@ def check_joint_path(robot: RobotModel, path: JointPath, options: IKOptions, way
     at least options.clearance from the arm itself, the table and the environment; a RobotError otherwise.
     Returns the collision summary. The ranges are checked at `factor` samples per waypoint interval; the
     collisions at configurations so close that no point of the arm moves more than CHECK_MOTION_FRACTION
-    of the clearance between two of them (bounded by `CollisionChecker.motion_bounds` on a grid
-    MOTION_GRID times finer than the waypoints), and at least at those samples."""
+    of the clearance between two of them (`CollisionChecker.motion_bounds` on chords of a grid MOTION_GRID
+    times finer than the waypoints, split until it holds), and at least at those samples."""
     from demospace.robot.collision import require_clearance
 
     s = np.linspace(0.0, 1.0, factor * (waypoints - 1) + 1)
@@ -433,18 +469,8 @@ def check_joint_path(robot: RobotModel, path: JointPath, options: IKOptions, way
         return {"checked": False}
     checker = robot.collisions()
     step = max(CHECK_MOTION_FRACTION * options.clearance, MIN_CHECK_MOTION)
-    s = np.union1d(s, np.linspace(0.0, 1.0, max(MOTION_GRID, factor) * (waypoints - 1) + 1))
-    for _ in range(MAX_REFINEMENTS):  # split each interval whose motion bound is over the step
-        q = path(s)
-        bounds = checker.motion_bounds(q)
-        if not (bounds > step).any():
-            break
-        pieces = np.maximum(1, np.ceil(bounds / step)).astype(int)
-        s = np.unique(np.concatenate([*(np.linspace(a, b, n + 1)[:-1] for a, b, n in
-                                        zip(s[:-1], s[1:], pieces, strict=True)), [1.0]]))
-    else:
-        q = path(s)
-        bounds = checker.motion_bounds(q)
+    s, q, bounds = _check_grid(path, checker.reach, np.union1d(
+        s, np.linspace(0.0, 1.0, max(MOTION_GRID, factor) * (waypoints - 1) + 1)), step)
     in_range(s, q)
     rep = checker.check(q)
     require_clearance(rep, options.clearance, "the joint path", f" at s = {s[rep.index]:.3f}")

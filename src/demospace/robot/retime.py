@@ -665,6 +665,7 @@ def fine_check(timed: Retimed, constraints: Sequence[Constraint], factor: int = 
     `factor` sub-intervals of every solver segment (`check_grid`), and the uniform slow-down
     (>= 1; NaN if none can) that would keep every value within `scale` times its limit.
     Of several constraints with one name, the tightest is reported (a NaN always)."""
+    check_factor_in_range(factor)
     grid = check_grid(timed, factor, scale)
     out: dict[str, Any] = {"check_grid": len(grid.s)}
     r_max = math.inf  # scaling time by K multiplies x, u by r = 1 / K^2
@@ -704,6 +705,17 @@ def require_margins(check: dict[str, Any], where: str = "retiming") -> None:
                          f"{unit} against {limit:.6g} {unit}){pos}{grid}.")
 
 
+#: the most fine-check sub-intervals per solver segment (`check_factor`): a bound on the check's memory
+MAX_CHECK_FACTOR = 1000
+
+
+def check_factor_in_range(factor: int) -> None:
+    """A RobotError unless `factor` is a whole number from 1 to MAX_CHECK_FACTOR."""
+    if isinstance(factor, bool) or not isinstance(factor, int | np.integer) or not 1 <= factor <= MAX_CHECK_FACTOR:
+        raise RobotError(f"check factor must be a whole number from 1 to {MAX_CHECK_FACTOR} (fine-check points per "
+                         f"solver segment); got {factor!r}.")
+
+
 # --- the entry point ---------------------------------------------------------------------------
 def retime(path: JointPath, constraints: Sequence[Constraint], grid: int = 100, boundary: Boundary = "free",
            safety: float = 0.01, check_factor: int = 10, midpoints: bool = True,
@@ -728,6 +740,7 @@ def retime(path: JointPath, constraints: Sequence[Constraint], grid: int = 100, 
         raise RobotError(f"boundary must be 'free' or 'rest'; got {boundary!r}.")
     if not 0 <= safety < 0.5:
         raise RobotError(f"safety must be in [0, 0.5); got {safety}.")
+    check_factor_in_range(check_factor)
     for c in constraints:
         if not isinstance(c, Constraint):
             raise RobotError(f"unknown retiming constraint {c!r}; use JointSpeedLimit, JointAccelLimit, "
