@@ -330,6 +330,24 @@ def test_cli_runs_every_method_and_writes_its_files(fork_model: Path, tmp_path: 
     motion = np.loadtxt(out / "motion.csv", delimiter=",", skiprows=1)
     assert motion.shape[1] == 8 and np.all(np.diff(motion[:, 0]) > 0)
     assert (out / "overhead.png").is_file()
+    assert res["motion"]["limits"]["checked"] is False  # a model folder: no validated limits to hold it to
+
+
+def test_a_chosen_motion_is_held_to_the_entrys_limits(fork_model: Path) -> None:
+    from demospace.library import SafetyLimits
+    from demospace.tasks.solve import load_task_model
+
+    tmodel = load_task_model(fork_model)
+    path = tmodel.demos[0]
+    x = path[:, 0]
+    tmodel.limits = SafetyLimits(workspace={"x": (float(x.min()) - 0.01, float(x.max()) + 0.01)})
+    assert tmodel.limit_check(path, 5.0) == {"checked": True, "failures": [], "limits": tmodel.limits.describe()}
+    tmodel.limits = SafetyLimits(workspace={"x": (float(x.min()) - 0.01, float(np.median(x)))})
+    assert any("leaves the workspace" in f for f in tmodel.limit_check(path, 5.0)["failures"])
+    speed = float(np.linalg.norm(np.diff(path[:, :3], axis=0), axis=1).sum()) / 5.0
+    tmodel.limits = SafetyLimits(max_speed=100 * speed, duration=5.0)
+    assert tmodel.limit_check(path, 5.0)["failures"] == []
+    assert "shorter than the 5 s" in tmodel.limit_check(path, 4.0)["failures"][0]  # played faster than validated
 
 
 def test_a_scripted_scoop_succeeds_where_a_far_yarn_fails(sim: YarnSim, fork: np.ndarray) -> None:

@@ -60,6 +60,8 @@ def yarn_cmd(
             rates += f", on the arm {a['success_rate']:.0%}" if "error" not in a else f" ({a['error']})"
         typer.echo(f"yarn at {result['string']}: success {rates} ({result['rollouts']} rollouts, "
                    f"{result['wall_s']:.0f} s) -> {out}")
+        if "refused" in result["motion"]:
+            typer.secho(f"warning: {result['motion']['refused']}", fg=typer.colors.YELLOW, err=True)
 
 
 def run_yarn(model: Path, string: list[float], out: Path, method: str, trials: int, image: Path | None,
@@ -110,7 +112,9 @@ def run_yarn(model: Path, string: list[float], out: Path, method: str, trials: i
                         bar.update)
         bar.close()
         best = choices.get("search") or choices.get("1nn") or choices["random"]
-        written = _write_motion(out, best.path, task.duration)
+        limits = tmodel.limit_check(best.path, task.duration)
+        # a motion that breaks the entry's validated limits is never written where a robot could take it
+        written = [] if limits["failures"] else _write_motion(out, best.path, task.duration)
         if gif:
             ok = next((r for r in (best.results or []) if r.success), None)
             if ok is not None:
@@ -130,9 +134,15 @@ def run_yarn(model: Path, string: list[float], out: Path, method: str, trials: i
             "index": nn.demo, "name": tmodel.names[nn.demo or 0],
             "label": task.describe(labels[nn.demo or 0])},
         "methods": {m: c.to_dict(tmodel.names) for m, c in choices.items()},
-        "motion": {"method": best.method, "files": written},
+        "motion": {"method": best.method, "files": written, "limits": limits},
         "rollouts": rollouts, "wall_s": time.perf_counter() - t0}
-    if arm_trials is not None:
+    if limits["failures"]:
+        result["motion"]["refused"] = ("the chosen motion breaks the library entry's limits: "
+                                       f"{'; '.join(limits['failures'])}; motion.csv / motion.json are not "
+                                       "written and the arm does not run it.")
+    if arm_trials is not None and limits["failures"]:
+        result["arm"] = {"error": result["motion"]["refused"]}
+    elif arm_trials is not None:
         result["arm"] = _run_on_arm(task, best.path, pose, trial_seeds(arm_trials, seed), out, arm_grip_depth)
         result["motion"]["files"] = [*written, *(["arm_plan.json"] if "error" not in result["arm"] else [])]
         result["wall_s"] = time.perf_counter() - t0

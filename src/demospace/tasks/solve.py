@@ -40,6 +40,24 @@ class TaskModel:
     demos: np.ndarray  # (N, T, 7) physical units
     names: list[str]
     latents: np.ndarray  # (N, d) encoder means of the demonstrations
+    limits: Any = None  # SafetyLimits of a validated library entry, else None
+
+    def limit_check(self, path: Any, duration: float) -> dict[str, Any]:
+        """A chosen motion (T, 7) played over `duration` s against the entry's trajectory limits (those its
+        validation checked decoded latents against): {"checked": bool, "failures": [reasons]}."""
+        from demospace.library.errors import SafetyError
+        from demospace.library.safety import trajectory_failures
+
+        if self.limits is None:
+            return {"checked": False, "failures": [], "why": "not a validated library entry: no limits to check"}
+        failures: list[str] = []
+        try:
+            self.limits.check_playback(duration, "the task's duration")
+        except SafetyError as exc:
+            failures.append(str(exc))
+        roles = list(getattr(self.trained.normalizer, "roles_", []))
+        failures += trajectory_failures(np.asarray(path, dtype=np.float64), self.trained.channels, roles, self.limits)
+        return {"checked": True, "failures": failures, "limits": self.limits.describe()}
 
     def decode(self, zs: Any) -> np.ndarray:
         """Pose paths (B, T, 7), physical units, for latents inside the box (a TaskError otherwise)."""
@@ -81,7 +99,7 @@ def load_task_model(source: str | Path, demos: str | Path | None = None, library
         names = list(data.labels) if data.labels else [f"demo {i}" for i in range(len(values))]
     latents, _ = tm.encode(values)
     return TaskModel(tm, src.box, src.box_note, src.model_id, np.asarray(values, dtype=np.float64), names,
-                     np.asarray(latents, dtype=np.float64))
+                     np.asarray(latents, dtype=np.float64), src.limits)
 
 
 def nearest(features: Any, demo_features: np.ndarray) -> int:
