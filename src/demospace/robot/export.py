@@ -376,14 +376,15 @@ def write_json(plan: Exportable, path: str | Path, rate: float = 100.0, joint_pr
 def write_csv(plan: Exportable, path: str | Path, rate: float = 100.0) -> Path:
     """CSV: time_s, <joint>_pos..., <joint>_vel..., <joint>_acc..., ee_x ... ee_rz; one row per sample.
 
-    The rows are checked as written (times to the nanosecond, values to 9 digits) by `check_points`,
-    with their accelerations, as `joint_trajectory`'s are: the limits hold for a controller that joins
-    the rows by quintics through positions, velocities and accelerations (as ROS 2's
-    joint_trajectory_controller does when given all three). Without the acceleration columns a
-    controller joins them by cubics, which can exceed the acceleration and torque limits between rows
-    (by about 10-25 % on a plan the limits bind): give it the accelerations."""
-    msg = joint_trajectory(plan, rate)
-    smp = _samples(plan, rate)
+    The timing is re-checked (`recheck`), and the rows are checked as written (times to the nanosecond,
+    values to 9 digits) by `check_points` with their accelerations, as `joint_trajectory`'s points are:
+    the limits hold for a controller that joins the rows by quintics through positions, velocities and
+    accelerations (as ROS 2's joint_trajectory_controller does when given all three). Without the
+    acceleration columns a controller joins them by cubics, which can exceed the acceleration and torque
+    limits between rows (by about 10-25 % on a plan the limits bind): give it the accelerations."""
+    smp = _samples(plan, rate)  # first: it refuses a rate that would make too many points
+    vel, acc = applied_limits(plan)
+    recheck(plan)
     names = plan.robot.joint_names
     head = ["time_s", *[f"{n}_pos" for n in names], *[f"{n}_vel" for n in names], *[f"{n}_acc" for n in names],
             *[f"ee_{f}" for f in POSE_CHANNELS]]
@@ -392,11 +393,10 @@ def write_csv(plan: Exportable, path: str | Path, rate: float = 100.0) -> Path:
             for i in range(len(smp["t"]))]
     nq = len(names)
     written = np.asarray(rows, dtype=np.float64)
-    as_written = {"joint_names": msg["joint_names"], "points": [
+    as_written = {"joint_names": list(names), "points": [
         {"positions": r[1:1 + nq].tolist(), "velocities": r[1 + nq:1 + 2 * nq].tolist(),
          "accelerations": r[1 + 2 * nq:1 + 3 * nq].tolist(), "time_from_start": _stamp(float(r[0]))}
         for r in written]}
-    vel, acc = applied_limits(plan)
     check_points(as_written, plan.robot, vel, acc, where="CSV export", advice=_advice(plan, rate))
     path = Path(path)
     with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:  # the old file stays until the new is whole
