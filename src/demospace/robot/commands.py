@@ -64,7 +64,10 @@ def plan_cmd(
     accel_scale: Annotated[float, typer.Option(help="Fraction of the joint acceleration limits to use (0, 1].")] = 1.0,
     clearance: Annotated[float, typer.Option(help="Smallest distance between arm, tool and table (mm).")] = 10.0,
     collision: Annotated[bool, typer.Option("--collision/--no-collision",
-                                            help="Check self and table collisions along the path.")] = True,
+                                            help="Check self and table collisions along the path. With "
+                                                 "--no-collision the plan is written unchecked; a later export "
+                                                 "of the file (Plan.load, then save, refit, CSV, goal, bag) "
+                                                 "checks it at the default 10 mm.")] = True,
     center: Annotated[str | None, typer.Option(help="Place the path's centre here, base frame x,y,z (m).")] = None,
     yaw: Annotated[float, typer.Option(help="Heading of the demonstration frame about the vertical (deg).")] = -90.0,
     smooth: Annotated[int, typer.Option(help="Savitzky-Golay window for raw recordings (0: none).")] = 0,
