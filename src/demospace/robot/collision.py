@@ -103,11 +103,12 @@ class CollisionChecker:
         out[:, slide] = np.where(moves[slide].any(axis=1), 1.0, 0.0)
         return out
 
-    def motion_bounds(self, qs: Any) -> np.ndarray:
+    def motion_bounds(self, qs: Any, reach: np.ndarray | None = None) -> np.ndarray:
         """Between consecutive configurations qs (N, nq): an upper bound (m) on how far any point of a
-        collision geom moves along the chord between them (N - 1,), from `reach` at both ends."""
+        collision geom moves along the chord between them (N - 1,), from `reach` at both ends (computed
+        unless given, (N, nq))."""
         qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
-        r = self.reach(qs)
+        r = self.reach(qs) if reach is None else reach
         return np.sum(np.maximum(r[:-1], r[1:]) * np.abs(np.diff(qs, axis=0)), axis=1)
 
     def contacts(self, q: Any) -> list[tuple[str, str, float]]:

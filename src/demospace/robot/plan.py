@@ -418,14 +418,17 @@ CHECK_MOTION_FRACTION, MIN_CHECK_MOTION = 0.25, 0.0005
 MOTION_GRID, MAX_REFINEMENTS, MAX_CHECK_CONFIGURATIONS = 8, 6, 100_000
 
 
-def _check_grid(path: JointPath, reach: Any, s: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _check_grid(path: JointPath, reach: Any, motion_bounds: Any, s: np.ndarray,
+                step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Path positions s refined until no point of the arm moves more than `step` (m) between two
     neighbours (`CollisionChecker.motion_bounds`' bound, each configuration's reach computed once);
     returns s, q and the motion bounds. A RobotError if that takes more than MAX_CHECK_CONFIGURATIONS."""
     q = path(s)
     r = reach(q)
     for refinement in range(MAX_REFINEMENTS + 1):
-        bounds = np.sum(np.maximum(r[:-1], r[1:]) * np.abs(np.diff(q, axis=0)), axis=1)
+        bounds = motion_bounds(q, r)
+        if not np.all(np.isfinite(bounds)):  # fails closed
+            raise RobotError("joint path: the collision check's motion bound is not finite; nothing is planned.")
         over = np.flatnonzero(bounds > step)
         if len(over) == 0:
             return s, q, bounds
@@ -469,7 +472,7 @@ def check_joint_path(robot: RobotModel, path: JointPath, options: IKOptions, way
         return {"checked": False}
     checker = robot.collisions()
     step = max(CHECK_MOTION_FRACTION * options.clearance, MIN_CHECK_MOTION)
-    s, q, bounds = _check_grid(path, checker.reach, np.union1d(
+    s, q, bounds = _check_grid(path, checker.reach, checker.motion_bounds, np.union1d(
         s, np.linspace(0.0, 1.0, max(MOTION_GRID, factor) * (waypoints - 1) + 1)), step)
     in_range(s, q)
     rep = checker.check(q)
